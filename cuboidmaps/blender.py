@@ -1,0 +1,124 @@
+"""Running Blender (bpy) work in a fresh child process, and the scene set-up every job shares.
+
+The driver never imports bpy (importing it rewrites sys.path and makes worker pools hang, and
+Blender leaks memory across scenes). `run_job` starts `python -m cuboidmaps.blender_job`, which
+imports the target "module:function", calls it with JSON keyword arguments and writes the JSON
+result to a file; the child exits afterwards. Functions that run there may `import bpy` at
+call time and use the helpers below (they import bpy lazily, so this module is safe to import
+anywhere).
+"""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+from . import conventions as cv
+from .errors import CuboidmapsError
+
+
+class BlenderJobError(CuboidmapsError):
+    """A Blender child process failed (non-zero exit, crash, timeout)."""
+
+
+def run_job(target: str, kwargs: dict, *, timeout: float | None = None, threads: int = 1,
+            log_path: str | os.PathLike | None = None) -> dict:
+    """Run `target` ("package.module:function") in a fresh Python process and return its
+    JSON-able result. `threads` is exported as CUBOIDMAPS_THREADS for the job (Cycles' thread
+    count). Raises BlenderJobError with the tail of the child's output on failure."""
+    with tempfile.TemporaryDirectory(prefix="cuboidmaps-job-") as tmp:
+        args_p, res_p = Path(tmp) / "args.json", Path(tmp) / "result.json"
+        args_p.write_text(json.dumps({"target": target, "kwargs": kwargs}), encoding="utf-8")
+        env = dict(os.environ, CUBOIDMAPS_THREADS=str(threads), PYTHONHASHSEED="0")
+        cmd = [sys.executable, "-m", "cuboidmaps.blender_job", str(args_p), str(res_p)]
+        log = open(log_path, "ab") if log_path else subprocess.PIPE
+        try:
+            proc = subprocess.run(cmd, stdout=log, stderr=subprocess.STDOUT, timeout=timeout, env=env,
+                                  cwd=tmp)
+        except subprocess.TimeoutExpired:
+            raise BlenderJobError(None, target, f"timed out after {timeout} s") from None
+        finally:
+            if log_path:
+                log.close()
+        out = proc.stdout.decode("utf-8", "replace") if proc.stdout else ""
+        if proc.returncode != 0 or not res_p.exists():
+            tail = "\n".join(out.strip().splitlines()[-15:])
+            raise BlenderJobError(None, target, f"exited with code {proc.returncode}"
+                                                + (f"; last output:\n{tail}" if tail else ""))
+        return json.loads(res_p.read_text(encoding="utf-8"))
+
+
+# ---------------------------------------------------------------- helpers for inside a job
+def job_threads() -> int:
+    return max(1, int(os.environ.get("CUBOIDMAPS_THREADS", "1")))
+
+
+def new_scene(width: int, height: int, *, samples: int, seed: int = 0, threads: int | None = None):
+    """Empty factory scene set up for deterministic CPU Cycles: fixed seed and fixed thread
+    count (renders are then bit-identical across runs and thread counts). Returns the scene."""
+    import bpy
+
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    sc = bpy.context.scene
+    sc.render.engine = "CYCLES"
+    sc.cycles.device = "CPU"
+    sc.cycles.samples = int(samples)
+    sc.cycles.seed = int(seed)
+    sc.render.threads_mode = "FIXED"
+    sc.render.threads = int(threads or job_threads())
+    sc.render.resolution_x = int(width)
+    sc.render.resolution_y = int(height)
+    sc.render.resolution_percentage = 100
+    world = bpy.data.worlds.new("world")
+    sc.world = world
+    return sc
+
+
+def add_equirect_camera(scene, camera_to_world):
+    """An equirect camera rendering exactly the panorama whose pose is `camera_to_world`
+    (panorama frame of cuboidmaps.conventions)."""
+    import bpy
+    from mathutils import Matrix
+
+    data = bpy.data.cameras.new("pano")
+    data.type = "PANO"
+    data.panorama_type = "EQUIRECTANGULAR"
+    cam = bpy.data.objects.new("pano", data)
+    scene.collection.objects.link(cam)
+    m = cv.blender_camera_matrix_from_pose(camera_to_world)
+    cam.matrix_world = Matrix(m.tolist())
+    scene.camera = cam
+    return cam
+
+
+def set_multilayer_exr_output(scene, path: str | os.PathLike) -> None:
+    """Float32 multi-part EXR output (Blender 5: media_type must be set before file_format)."""
+    s = scene.render.image_settings
+    s.media_type = "MULTI_LAYER_IMAGE"
+    s.file_format = "OPEN_EXR_MULTILAYER"
+    s.color_depth = "32"
+    s.exr_codec = "ZIP"
+    scene.render.filepath = str(path)
+
+
+def emission_material(name: str, rgb, strength: float = 1.0):
+    """A material that only emits `rgb * strength` (linear), no reflection."""
+    import bpy
+
+    mat = bpy.data.materials.new(name)
+    mat.use_nodes = True
+    nt = mat.node_tree
+    for n in list(nt.nodes):
+        nt.nodes.remove(n)
+    em = nt.nodes.new("ShaderNodeEmission")
+    em.inputs["Color"].default_value = (float(rgb[0]), float(rgb[1]), float(rgb[2]), 1.0)
+    em.inputs["Strength"].default_value = float(strength)
+    out = nt.nodes.new("ShaderNodeOutputMaterial")
+    nt.links.new(em.outputs["Emission"], out.inputs["Surface"])
+    return mat
+
+
+
