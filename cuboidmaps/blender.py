@@ -58,7 +58,9 @@ def job_threads() -> int:
 
 def new_scene(width: int, height: int, *, samples: int, seed: int = 0, threads: int | None = None):
     """Empty factory scene set up for deterministic CPU Cycles: fixed seed and fixed thread
-    count (renders are then bit-identical across runs and thread counts). Returns the scene."""
+    count (renders are then bit-identical across runs and thread counts), denoising off, a
+    black world.
+    Returns the scene."""
     import bpy
 
     bpy.ops.wm.read_factory_settings(use_empty=True)
@@ -72,9 +74,20 @@ def new_scene(width: int, height: int, *, samples: int, seed: int = 0, threads: 
     sc.render.resolution_x = int(width)
     sc.render.resolution_y = int(height)
     sc.render.resolution_percentage = 100
+    # Denoising is on in a factory scene and smears light over the whole image (it changed a
+    # marker test's centroids by pixels); off here, turned on by a job where a pass calls for it.
+    sc.cycles.use_denoising = False
     world = bpy.data.worlds.new("world")
     sc.world = world
+    set_world_color(world, (0.0, 0.0, 0.0))  # a new world glows 0.05 grey: nothing unasked-for
     return sc
+
+
+def set_world_color(world, rgb, strength: float = 1.0) -> None:
+    """Constant world background (linear RGB * strength) on the world's Background node."""
+    bg = next(n for n in world.node_tree.nodes if n.bl_idname == "ShaderNodeBackground")
+    bg.inputs["Color"].default_value = (float(rgb[0]), float(rgb[1]), float(rgb[2]), 1.0)
+    bg.inputs["Strength"].default_value = float(strength)
 
 
 def add_equirect_camera(scene, camera_to_world):

@@ -244,10 +244,11 @@ def ray_box(origins, dirs, box_min, box_max):
         inv = np.where(d != 0, 1.0 / np.where(d != 0, d, 1.0), np.inf)
         t0 = (lo - o) * inv
         t1 = (hi - o) * inv
-        # a parallel ray inside the slab never leaves it; outside it never enters
+        # a parallel ray inside the slab never leaves it (-inf, +inf); outside it the slab
+        # interval is empty (-inf, -inf), so t_exit = -inf: a miss
         par = d == 0
         inside = (o >= lo) & (o <= hi)
-        t0 = np.where(par, np.where(inside, -np.inf, np.inf), t0)
+        t0 = np.where(par, -np.inf, t0)
         t1 = np.where(par, np.where(inside, np.inf, -np.inf), t1)
     tnear = np.minimum(t0, t1)
     tfar = np.maximum(t0, t1)

@@ -401,6 +401,7 @@ def parse_home(v: Any, path: str) -> tuple[Home | None, list[Problem]]:
         r.bad("floors", "expected at least one floor")
     floors: list[Floor] = []
     all_rooms: dict[str, Room] = {}
+    all_declared: set[str] = set()
     room_ids, pass_ids, win_ids, floor_ids = [], [], [], []
     for fi, fv in enumerate(floors_v or []):
         ff = f"floors[{fi}]"
@@ -410,7 +411,12 @@ def parse_home(v: Any, path: str) -> tuple[Home | None, list[Problem]]:
         fid = r.get(fd, "id", ff, "str")
         floor_ids.append((ff, fid))
         rooms = []
-        for ri, rv in enumerate(r.get(fd, "rooms", ff, "list", default=[]) or []):
+        rooms_v = r.get(fd, "rooms", ff, "list", default=[]) or []
+        # ids of rooms that are declared, valid or not: a broken room is reported once, not
+        # again by every passageway and panorama that names it
+        declared = {rv["id"] for rv in rooms_v if isinstance(rv, dict) and isinstance(rv.get("id"), str)}
+        all_declared.update(declared)
+        for ri, rv in enumerate(rooms_v):
             room = _parse_room(rv, r, f"{ff}.rooms[{ri}]")
             if room is not None:
                 rooms.append(room)
@@ -433,7 +439,7 @@ def parse_home(v: Any, path: str) -> tuple[Home | None, list[Problem]]:
         floor_rooms = {rm.id: rm for rm in rooms}
         for pf, pw in passes:
             for k, rid in enumerate(pw.rooms):
-                if rid not in floor_rooms:
+                if rid not in declared:
                     r.bad(f"{pf}.rooms[{k}]", f"room {rid!r} is not a room of floor {fid!r}")
             if pw.rooms[0] == pw.rooms[1]:
                 r.bad(f"{pf}.rooms", f"a passageway joins two different rooms, got {list(pw.rooms)}")
@@ -450,9 +456,9 @@ def parse_home(v: Any, path: str) -> tuple[Home | None, list[Problem]]:
                                    f"{rm.floor_z}..{rm.ceiling_z} m")
         for wf, w in wins:
             rm = floor_rooms.get(w.room)
-            if rm is None:
+            if w.room not in declared:
                 r.bad(f"{wf}.room", f"room {w.room!r} is not a room of floor {fid!r}")
-            elif not _on_wall(w.segment, rm, w.thickness):
+            elif rm is not None and not _on_wall(w.segment, rm, w.thickness):
                 r.bad(f"{wf}.segment", f"not on a wall of room {w.room!r}")
         floors.append(Floor(id=fid, rooms=tuple(rooms), passageways=tuple(p for _, p in passes),
                             windows=tuple(w for _, w in wins)))
@@ -476,7 +482,7 @@ def parse_home(v: Any, path: str) -> tuple[Home | None, list[Problem]]:
             room = None
         if fl is not None and fl not in fids:
             r.bad(f"{kf}.floor", f"floor {fl!r} is not a floor of this home")
-        if room is not None and room not in all_rooms:
+        if room is not None and room not in all_declared:
             r.bad(f"{kf}.room", f"room {room!r} is not a room of this home")
         if pid is not None:
             if "/" in pid or "\\" in pid or pid.startswith("."):
@@ -529,9 +535,6 @@ def polygon_problem(pts: list[tuple[float, float]]) -> str | None:
     for i in range(n):
         if math.dist(v[i], v[(i + 1) % n]) < 1e-9:
             return f"vertices {i} and {(i + 1) % n} coincide"
-    area = 0.5 * sum(v[i][0] * v[(i + 1) % n][1] - v[(i + 1) % n][0] * v[i][1] for i in range(n))
-    if abs(area) < 1e-9:
-        return "has zero area"
     for i in range(n):
         a, b = v[i], v[(i + 1) % n]
         for j in range(i + 1, n):
@@ -540,6 +543,9 @@ def polygon_problem(pts: list[tuple[float, float]]) -> str | None:
             c, dd = v[j], v[(j + 1) % n]
             if _segments_intersect(a, b, c, dd):
                 return f"not simple: edge {i} crosses edge {j}"
+    area = 0.5 * sum(v[i][0] * v[(i + 1) % n][1] - v[(i + 1) % n][0] * v[i][1] for i in range(n))
+    if abs(area) < 1e-9:
+        return "has zero area"
     return None
 
 

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from . import hdrio, schema
-from .errors import CuboidmapsError, Problem
+from .errors import CuboidmapsError, Problem, UsageError
 
 
 def validate_panorama(pano_dir: Path) -> list[Problem]:
@@ -59,14 +59,18 @@ def validate_home(home_dir: Path) -> list[Problem]:
     """Problems of one homes/<id>/ folder: home.json and every panorama it lists."""
     hp = home_dir / schema.HOME_JSON
     v, problems = schema.read_json(hp)
-    if problems:
-        return problems
-    home, problems = schema.parse_home(v, str(hp))
+    home = None
+    if not problems:
+        home, problems = schema.parse_home(v, str(hp))
+    panos_root = home_dir / schema.PANOS_DIR
     if home is None:
+        # home.json is broken, but its panoramas can still be checked: every folder on disk
+        if panos_root.is_dir():
+            for pd in sorted(p for p in panos_root.iterdir() if p.is_dir() and not p.name.startswith(".")):
+                problems.extend(validate_panorama(pd))
         return problems
     if home.id != home_dir.name:
         problems.append(Problem(str(hp), "home_id", f"must equal the folder name {home_dir.name!r}, got {home.id!r}"))
-    panos_root = home_dir / schema.PANOS_DIR
     listed = {p.id for p in home.panoramas}
     for ref in home.panoramas:
         pd = panos_root / ref.id
@@ -111,7 +115,7 @@ def register(sub) -> None:
 def main(args) -> int:
     root = Path(args.dataset)
     if not root.is_dir():
-        raise CuboidmapsError(root, "", "dataset folder not found")
+        raise UsageError(root, "dataset", "dataset folder not found")
     problems = validate_dataset(root)
     if args.json:
         print(json.dumps({"ok": not problems, "problems": [p.to_json() for p in problems]}, indent=1))

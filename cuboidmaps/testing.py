@@ -1,0 +1,71 @@
+"""Tiny analytic datasets for tests (no Blender): two box rooms joined by a door, with
+panoramas whose depth is exact (ray-box intersection) and whose colour is a smooth function of
+direction. Every stage's tests can build one in a temporary folder in milliseconds.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from . import conventions as cv
+from . import geometry, hdrio, schema
+
+#: Two rooms side by side along x, sharing the wall x = 4 (zero thickness), with a door.
+TINY_HOME = {
+    "format_version": cv.FORMAT_VERSION,
+    "home_id": "h0000",
+    "floors": [{
+        "id": "f0",
+        "rooms": [
+            {"id": "r0", "kind": "room", "polygon": [[0, 0], [4, 0], [4, 3], [0, 3], [0, 0]],
+             "floor_z": 0.0, "ceiling_z": 2.6},
+            {"id": "r1", "kind": "room", "polygon": [[4, 0], [7, 0], [7, 3], [4, 3], [4, 0]],
+             "floor_z": 0.0, "ceiling_z": 2.6},
+        ],
+        "passageways": [{"id": "d0", "kind": "door", "rooms": ["r0", "r1"],
+                         "segment": [[4, 1.0], [4, 1.9]], "bottom_z": 0.0, "top_z": 2.1, "thickness": 0.0}],
+        "windows": [{"id": "w0", "room": "r0", "segment": [[1, 0], [2.5, 0]], "sill_z": 0.9, "head_z": 2.0}],
+    }],
+    "panoramas": [{"id": "k0", "floor": "f0", "room": "r0"}, {"id": "k1", "floor": "f0", "room": "r1"}],
+}
+TINY_CAMERAS = {"k0": ((2.0, 1.5, 1.5), 0.0), "k1": ((5.5, 1.5, 1.4), 0.7)}
+
+
+def dataset_meta_json(name: str = "tiny") -> dict:
+    return {"format_version": cv.FORMAT_VERSION, "name": name, "source": "synthetic", "units": cv.UNITS,
+            "hdr_scale": 1.0, "thresholds": schema.Thresholds().__dict__.copy()}
+
+
+def box_panorama(room_min, room_max, camera_to_world, height: int, width: int):
+    """(rgb (H, W, 3) float32, depth (H, W) float32) of a camera inside an axis-aligned box:
+    depth is the exact distance to the box wall along each ray; colour = 500 + 400 * |d| per
+    axis of the world direction (smooth, positive)."""
+    o, d = geometry.equirect_rays(height, width, camera_to_world, dtype=np.float64)
+    _, t_exit, _, _ = geometry.ray_box(o, d, room_min, room_max)
+    rgb = (500.0 + 400.0 * np.abs(d)).astype(np.float32)
+    return rgb, t_exit.astype(np.float32)
+
+
+def make_tiny_dataset(root: str | Path, *, height: int = 32, width: int = 64, homes: int = 1) -> Path:
+    """Write a valid tiny dataset (dataset.json, homes/h000k/...) under `root`; returns root."""
+    root = Path(root)
+    schema.write_json(root / schema.DATASET_JSON, dataset_meta_json())
+    for h in range(homes):
+        home = dict(TINY_HOME, home_id=f"h{h:04d}")
+        hd = root / schema.HOMES_DIR / home["home_id"]
+        schema.write_json(hd / schema.HOME_JSON, home)
+        rooms = {r["id"]: r for r in home["floors"][0]["rooms"]}
+        for ref in home["panoramas"]:
+            pos, yaw = TINY_CAMERAS[ref["id"]]
+            pose = cv.pose_from_position_yaw(pos, yaw)
+            room = rooms[ref["room"]]
+            poly = np.asarray(room["polygon"], dtype=float)
+            lo = [poly[:, 0].min(), poly[:, 1].min(), room["floor_z"]]
+            hi = [poly[:, 0].max(), poly[:, 1].max(), room["ceiling_z"]]
+            rgb, depth = box_panorama(lo, hi, pose, height, width)
+            pd = hd / schema.PANOS_DIR / ref["id"]
+            hdrio.write_rgb(pd / schema.RGB_EXR, rgb)
+            hdrio.write_depth(pd / schema.DEPTH_EXR, depth)
+            schema.write_json(pd / schema.POSE_JSON, schema.pose_json(pose))
+    return root
