@@ -37,14 +37,38 @@ def dataset_meta_json(name: str = "tiny") -> dict:
             "hdr_scale": 1.0, "thresholds": schema.Thresholds().__dict__.copy()}
 
 
-def box_panorama(room_min, room_max, camera_to_world, height: int, width: int):
+def box_panorama(room_min, room_max, camera_to_world, height: int, width: int, *, openings=()):
     """(rgb (H, W, 3) float32, depth (H, W) float32) of a camera inside an axis-aligned box:
     depth is the exact distance to the box wall along each ray; colour = 500 + 400 * |d| per
-    axis of the world direction (smooth, positive)."""
+    axis of the world direction (smooth, positive).
+
+    openings: [(exit_face, lo (3,), hi (3,), beyond)] — where a ray leaves through `exit_face`
+    (0..5 as geometry.ray_box) at a point inside the box lo..hi, it goes on: `beyond` is None
+    (outdoors: depth inf, sky colour 2000) or (box_min, box_max) of the room behind.
+    """
     o, d = geometry.equirect_rays(height, width, camera_to_world, dtype=np.float64)
-    _, t_exit, _, _ = geometry.ray_box(o, d, room_min, room_max)
+    _, t_exit, _, face = geometry.ray_box(o, d, room_min, room_max)
     rgb = (500.0 + 400.0 * np.abs(d)).astype(np.float32)
-    return rgb, t_exit.astype(np.float32)
+    depth = t_exit.copy()
+    for exit_face, lo, hi, beyond in openings:
+        p = o + d * t_exit[..., None]
+        through = (face == exit_face) & np.all((p >= np.asarray(lo) - 1e-9) & (p <= np.asarray(hi) + 1e-9), axis=-1)
+        if beyond is None:
+            depth[through] = np.inf
+            rgb[through] = 2000.0
+        else:
+            _, t2, _, _ = geometry.ray_box(o, d, beyond[0], beyond[1])
+            depth[through] = t2[through]
+            rgb[through] *= 0.5
+    return rgb, depth.astype(np.float32)
+
+
+#: Openings of the tiny home, per room: the door on x = 4 and the window on y = 0 of r0.
+TINY_OPENINGS = {
+    "r0": [(1, (4, 1.0, 0.0), (4, 1.9, 2.1), ((4, 0, 0), (7, 3, 2.6))),
+           (2, (1, 0, 0.9), (2.5, 0, 2.0), None)],
+    "r1": [(0, (4, 1.0, 0.0), (4, 1.9, 2.1), ((0, 0, 0), (4, 3, 2.6)))],
+}
 
 
 def make_tiny_dataset(root: str | Path, *, height: int = 32, width: int = 64, homes: int = 1) -> Path:
@@ -63,7 +87,7 @@ def make_tiny_dataset(root: str | Path, *, height: int = 32, width: int = 64, ho
             poly = np.asarray(room["polygon"], dtype=float)
             lo = [poly[:, 0].min(), poly[:, 1].min(), room["floor_z"]]
             hi = [poly[:, 0].max(), poly[:, 1].max(), room["ceiling_z"]]
-            rgb, depth = box_panorama(lo, hi, pose, height, width)
+            rgb, depth = box_panorama(lo, hi, pose, height, width, openings=TINY_OPENINGS[ref["room"]])
             pd = hd / schema.PANOS_DIR / ref["id"]
             hdrio.write_rgb(pd / schema.RGB_EXR, rgb)
             hdrio.write_depth(pd / schema.DEPTH_EXR, depth)

@@ -1,0 +1,164 @@
+"""A cuboid per room (thesis §3.1.2.1): width and depth from the floor plan, height from depth.
+
+The cuboid's frame: its local x axis follows the room's dominant wall direction (yaw, radians
+counter-clockwise from world +x, in [-pi/4, pi/4)); width is the extent along local x, depth
+along local y, from the bounding box of the polygon in that frame (for an axis-aligned room, the
+world bounding box). Height: planes fitted robustly (open3d RANSAC, fixed seed) to the depth
+points on the room's ceiling and floor; the floor plan's heights are the fallback, reported as
+such, when no panorama sees enough of either.
+
+World faces of a cuboid are named as `conventions.FACE_NAMES` in its local frame (wall_xmin is
+the wall at local x = -width/2, ...). Viewer-relative names (thesis: front, back, left, right)
+follow from the direction a viewer looks into the room through a passageway: back = the far wall
+(outward normal along the view), front = the wall the viewer looks through (normal against it),
+left / right as the viewer sees them.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import open3d as o3d
+from matplotlib.path import Path as MplPath
+
+from cuboidmaps import geometry
+from cuboidmaps.schema import Room
+
+WALL_FACES = ("wall_xmin", "wall_xmax", "wall_ymin", "wall_ymax")
+_OUTWARD = {"wall_xmin": (-1.0, 0.0), "wall_xmax": (1.0, 0.0), "wall_ymin": (0.0, -1.0), "wall_ymax": (0.0, 1.0)}
+
+
+@dataclass(frozen=True)
+class RoomCuboid:
+    """centre: (x, y) world metres; yaw: radians; width/depth/height: metres; floor_z: metres;
+    height_source: "depth" or "floor plan"."""
+
+    room: str
+    centre: tuple[float, float]
+    yaw: float
+    width: float
+    depth: float
+    floor_z: float
+    height: float
+    height_source: str
+
+    def to_world(self, local_xy) -> np.ndarray:
+        c, s = math.cos(self.yaw), math.sin(self.yaw)
+        p = np.asarray(local_xy, dtype=np.float64)
+        return np.stack([c * p[..., 0] - s * p[..., 1] + self.centre[0],
+                         s * p[..., 0] + c * p[..., 1] + self.centre[1]], axis=-1)
+
+    def to_local(self, world_xy) -> np.ndarray:
+        c, s = math.cos(self.yaw), math.sin(self.yaw)
+        p = np.asarray(world_xy, dtype=np.float64) - np.asarray(self.centre)
+        return np.stack([c * p[..., 0] + s * p[..., 1], -s * p[..., 0] + c * p[..., 1]], axis=-1)
+
+    def outward_normal(self, face: str) -> np.ndarray:
+        """World xy unit outward normal of a wall face."""
+        n = np.asarray(_OUTWARD[face])
+        c, s = math.cos(self.yaw), math.sin(self.yaw)
+        return np.array([c * n[0] - s * n[1], s * n[0] + c * n[1]])
+
+
+def dominant_yaw(room: Room) -> float:
+    """The room's wall direction modulo 90 degrees (length-weighted circular mean of 4x the edge
+    angles), in [-pi/4, pi/4)."""
+    v = room.vertices
+    e = np.roll(v, -1, axis=0) - v
+    ang = np.arctan2(e[:, 1], e[:, 0])
+    w = np.linalg.norm(e, axis=1)
+    m = np.angle((w * np.exp(4j * ang)).sum()) / 4.0
+    return float((m + math.pi / 4) % (math.pi / 2) - math.pi / 4)
+
+
+def plan_cuboid(room: Room) -> RoomCuboid:
+    """The cuboid from the floor plan alone (height from the plan's floor_z / ceiling_z)."""
+    yaw = dominant_yaw(room)
+    c, s = math.cos(yaw), math.sin(yaw)
+    v = room.vertices
+    loc = np.stack([c * v[:, 0] + s * v[:, 1], -s * v[:, 0] + c * v[:, 1]], axis=1)
+    lo, hi = loc.min(0), loc.max(0)
+    mid = (lo + hi) / 2
+    centre = (float(c * mid[0] - s * mid[1]), float(s * mid[0] + c * mid[1]))
+    return RoomCuboid(room=room.id, centre=centre, yaw=yaw, width=float(hi[0] - lo[0]), depth=float(hi[1] - lo[1]),
+                      floor_z=room.floor_z, height=room.ceiling_z - room.floor_z, height_source="floor plan")
+
+
+def edge_faces(room: Room, cuboid: RoomCuboid) -> list[str]:
+    """For each polygon edge, the cuboid wall face its outward normal points at."""
+    v = room.vertices
+    area2 = float(np.sum(v[:, 0] * np.roll(v[:, 1], -1) - np.roll(v[:, 0], -1) * v[:, 1]))
+    out = []
+    for k in range(len(v)):
+        e = v[(k + 1) % len(v)] - v[k]
+        # outward normal: right of the edge for counter-clockwise polygons, left for clockwise
+        n = np.array([e[1], -e[0]]) if area2 > 0 else np.array([-e[1], e[0]])
+        n /= np.linalg.norm(n)
+        out.append(max(WALL_FACES, key=lambda f: float(cuboid.outward_normal(f) @ n)))
+    return out
+
+
+def viewer_faces(cuboid: RoomCuboid, forward_xy) -> dict[str, str]:
+    """{"front"|"back"|"left"|"right": world wall face name} for a viewer looking along
+    `forward_xy` (world, need not be unit) into the cuboid; floor and ceiling map to themselves."""
+    f = np.asarray(forward_xy, dtype=np.float64)
+    f = f / np.linalg.norm(f)
+    left = np.array([-f[1], f[0]])
+    score = {name: (lambda face, d=d: float(cuboid.outward_normal(face) @ d))
+             for name, d in (("back", f), ("front", -f), ("left", left), ("right", -left))}
+    out = {"floor": "floor", "ceiling": "ceiling"}
+    remaining = list(WALL_FACES)
+    for name in ("back", "front", "left", "right"):
+        best = max(remaining, key=score[name])
+        out[name] = best
+        remaining.remove(best)
+    return out
+
+
+def fit_height(room: Room, panoramas, *, stride: int = 2, min_points: int = 200, seed: int = 0):
+    """Floor and ceiling heights of `room` from depth: (floor_z, ceiling_z, n_floor, n_ceiling)
+    or None for a surface no panorama saw. panoramas: iterable of (depth (H, W), pose (4, 4))
+    of cameras in the room. Points used: inside the polygon shrunk by 0.15 m, more than 0.3 m
+    above (ceiling) or below (floor) the camera, seen at least 30 degrees off horizontal."""
+    path = MplPath(room.vertices)
+    ceil_pts, floor_pts = [], []
+    for depth, pose in panoramas:
+        depth = np.asarray(depth)
+        o, d = geometry.equirect_rays(depth.shape[0], depth.shape[1], pose, dtype=np.float64)
+        dd = depth[::stride, ::stride]
+        d = d[::stride, ::stride]
+        ok = np.isfinite(dd) & (dd > 0) & (np.abs(d[..., 2]) > 0.5)
+        p = o + d[ok] * dd[ok][:, None]
+        inside = path.contains_points(p[:, :2], radius=-0.15) | path.contains_points(p[:, :2], radius=0.15)
+        inside &= path.contains_points(p[:, :2])
+        p = p[inside]
+        ceil_pts.append(p[p[:, 2] > o[2] + 0.3])
+        floor_pts.append(p[p[:, 2] < o[2] - 0.3])
+    o3d.utility.random.seed(seed)
+    res = []
+    for pts in (np.concatenate(floor_pts) if floor_pts else np.zeros((0, 3)),
+                np.concatenate(ceil_pts) if ceil_pts else np.zeros((0, 3))):
+        if len(pts) < min_points:
+            res.append((None, len(pts)))
+            continue
+        pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts))
+        plane, inl = pc.segment_plane(distance_threshold=0.02, ransac_n=3, num_iterations=300)
+        a, b, c, dcoef = plane
+        if abs(c) < 0.97 or len(inl) < min_points // 2:  # not a horizontal plane: clutter
+            res.append((None, len(pts)))
+            continue
+        res.append((float(np.median(pts[np.asarray(inl)][:, 2])), len(inl)))
+    (fz, nf), (cz, nc) = res
+    return fz, cz, nf, nc
+
+
+def room_cuboid(room: Room, panoramas) -> RoomCuboid:
+    """The room's cuboid: plan width and depth, height from depth where floor and ceiling are
+    both seen (else the plan's height, height_source = "floor plan")."""
+    base = plan_cuboid(room)
+    fz, cz, _, _ = fit_height(room, list(panoramas))
+    if fz is None or cz is None or cz <= fz:
+        return base
+    return RoomCuboid(room=base.room, centre=base.centre, yaw=base.yaw, width=base.width, depth=base.depth,
+                      floor_z=fz, height=cz - fz, height_source="depth")

@@ -1,0 +1,184 @@
+"""Floor reconstruction from depth panoramas, and the check that the annotated floor plan is
+aligned with it (thesis §3.1.2.2: "the ground truth floor plans are aligned with this
+orthographic projection in the world coordinate frame").
+
+All panoramas of a floor are lifted to world points with their depth and pose and fused into
+one open3d point cloud (voxel-downsampled). Points at wall height (away from floor and ceiling)
+seen nearly horizontally are the walls; projected orthographically they form a wall raster, the
+scan's floor plan. The annotated plan's walls (polygon edges, openings removed) are sampled
+as 2D points; a 2D ICP (open3d point-to-point, z = 0) from the scan's wall points to them
+estimates the residual misalignment. The plan is accepted when the median distance of scan wall
+points to the annotated walls, at identity, is within `tolerance_m`; otherwise it is refused
+with the estimated correction in the message.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+import open3d as o3d
+from matplotlib.path import Path as MplPath
+
+from cuboidmaps import geometry
+from cuboidmaps.errors import CuboidmapsError
+from cuboidmaps.schema import Floor
+
+
+@dataclass(frozen=True)
+class FloorReconstruction:
+    """points: (N, 3) float64 fused world points (voxel size `voxel_m`); wall_points: (M, 2)
+    the wall-height subset in xy; floor_points: (K, 2) xy of points on the floor."""
+
+    points: np.ndarray
+    wall_points: np.ndarray
+    floor_points: np.ndarray
+    voxel_m: float
+
+
+@dataclass(frozen=True)
+class Alignment:
+    """residual_m: RMS distance (m) from the scan's wall points to the plan's walls as given
+    (points within the correspondence gate); fitness: the fraction within it; the best rigid 2D
+    correction (rotation_deg, translation_m: the motion taking the scan onto the plan) and its
+    largest displacement (correction_m); aligned_residual_m: the RMS after it."""
+
+    residual_m: float
+    aligned_residual_m: float
+    rotation_deg: float
+    translation_m: tuple[float, float]
+    wall_points: int
+    fitness: float
+    correction_m: float
+
+    def to_json(self) -> dict:
+        d = dict(self.__dict__)
+        d["translation_m"] = list(self.translation_m)
+        return d
+
+
+def fuse_floor(panoramas, floor: Floor, *, voxel_m: float = 0.03, stride: int = 1) -> FloorReconstruction:
+    """Fuse panoramas of one floor. panoramas: iterable of (depth (H, W), camera_to_world (4, 4));
+    `stride` subsamples pixels (an 8K panorama has 33 M). Wall points are those between 0.3 m
+    above the lowest floor and 0.3 m below the highest ceiling of the floor whose ray is within
+    45 degrees of horizontal."""
+    z_floor = min(r.floor_z for r in floor.rooms)
+    z_ceil = max(r.ceiling_z for r in floor.rooms)
+    chunks, wall_mask, floor_mask = [], [], []
+    for depth, pose in panoramas:
+        d = np.asarray(depth)[::stride, ::stride]
+        o, dirs = geometry.equirect_rays(np.asarray(depth).shape[0], np.asarray(depth).shape[1], pose, dtype=np.float64)
+        dirs = dirs[::stride, ::stride]
+        ok = np.isfinite(d) & (d > 0)
+        pts = o + dirs[ok] * d[ok][:, None]
+        chunks.append(pts)
+        horiz = np.abs(dirs[ok][:, 2]) < np.sqrt(0.5)
+        wall_mask.append(horiz & (pts[:, 2] > z_floor + 0.3) & (pts[:, 2] < z_ceil - 0.3))
+        floor_mask.append(np.abs(pts[:, 2] - z_floor) < 0.05)
+    if not chunks:
+        raise CuboidmapsError(None, "panoramas", f"floor {floor.id!r} has no panoramas with depth")
+    pts = np.concatenate(chunks)
+    labels = np.concatenate(wall_mask).astype(np.float64) + 2 * np.concatenate(floor_mask)
+    pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts))
+    # carry the wall / floor flags through the voxel grid as a colour channel
+    pc.colors = o3d.utility.Vector3dVector(np.stack([labels, labels, labels], 1) / 3.0)
+    pc = pc.voxel_down_sample(voxel_m)
+    fused = np.asarray(pc.points)
+    flag = np.rint(np.asarray(pc.colors)[:, 0] * 3.0)
+    return FloorReconstruction(points=fused, wall_points=fused[flag == 1][:, :2],
+                               floor_points=fused[flag == 2][:, :2], voxel_m=voxel_m)
+
+
+def annotated_wall_points(floor: Floor, spacing_m: float = 0.02) -> np.ndarray:
+    """(N, 2) points every `spacing_m` along the rooms' polygon edges (walls' inner faces)."""
+    out = []
+    for r in floor.rooms:
+        v = r.vertices
+        for k in range(len(v)):
+            a, b = v[k], v[(k + 1) % len(v)]
+            n = max(2, int(np.ceil(np.linalg.norm(b - a) / spacing_m)) + 1)
+            s = np.linspace(0.0, 1.0, n)[:, None]
+            out.append(a + s * (b - a))
+    return np.concatenate(out)
+
+
+def align_floorplan(rec: FloorReconstruction, floor: Floor, *, tolerance_m: float = 0.05,
+                    path: str = "home.json") -> Alignment:
+    """Check the annotated plan against the scan; raise CuboidmapsError (naming `path` and
+    the floor) when the scan's walls sit more than `tolerance_m` (median) from the plan's."""
+    if len(rec.wall_points) < 20:
+        raise CuboidmapsError(path, f"floors[{floor.id}]", f"only {len(rec.wall_points)} wall points in the "
+                                                           "scan: too few panoramas or no depth to align the plan")
+    ann = annotated_wall_points(floor)
+    src = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.c_[rec.wall_points, np.zeros(len(rec.wall_points))]))
+    dst = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.c_[ann, np.zeros(len(ann))]))
+    # Points farther than max_corr from every annotated wall are furniture or clutter at wall
+    # height, not walls: they take no part (ICP's correspondence gate).
+    max_corr = max(4 * tolerance_m, 0.25)
+    reg0 = o3d.pipelines.registration.evaluate_registration(src, dst, max_corr, np.eye(4))
+    # coarse to fine, so a plan off by more than the fine gate is still pulled onto the scan
+    T = np.eye(4)
+    for gate in (1.0, 0.3, max_corr):
+        reg = o3d.pipelines.registration.registration_icp(
+            src, dst, gate, T, o3d.pipelines.registration.TransformationEstimationPointToPoint(),
+            o3d.pipelines.registration.ICPConvergenceCriteria(max_iteration=60))
+        T = np.asarray(reg.transformation)
+    rot = float(np.degrees(np.arctan2(T[1, 0], T[0, 0])))
+    extent = float(np.ptp(ann, axis=0).max())
+    # how far the correction moves the plan's farthest wall point: the misalignment in metres
+    shift = float(np.hypot(T[0, 3], T[1, 3]) + abs(np.radians(rot)) * extent / 2)
+    al = Alignment(residual_m=float(reg0.inlier_rmse), aligned_residual_m=float(reg.inlier_rmse),
+                   rotation_deg=rot, translation_m=(float(T[0, 3]), float(T[1, 3])),
+                   wall_points=len(rec.wall_points), fitness=float(reg0.fitness), correction_m=shift)
+    why = None
+    if reg0.fitness < 0.5:
+        why = (f"only {reg0.fitness:.0%} of the scan's wall points lie within {max_corr:.2f} m of the plan's walls")
+    elif shift > tolerance_m:
+        why = (f"the best rigid correction rotates {rot:.2f} deg and moves ({T[0, 3]:.3f}, {T[1, 3]:.3f}) m, "
+               f"displacing the plan by up to {shift:.3f} m")
+    if why:
+        raise CuboidmapsError(path, f"floors[{floor.id}]",
+                              f"the floor plan does not align with the depth scan (tolerance {tolerance_m} m): {why}")
+    return al
+
+
+def floor_rasters(rec: FloorReconstruction, floor: Floor, metres_per_pixel: float = 0.05):
+    """Orthographic rasters over the floor's bounding box (+0.5 m margin), row 0 at max y:
+    (scan_floor (H, W) bool: cells holding floor points, plan_floor (H, W) bool: cells inside
+    a room polygon, scan_walls (H, W) uint16 wall-point counts, origin (x0, y1) metres)."""
+    allv = np.concatenate([r.vertices for r in floor.rooms])
+    x0, y0 = allv.min(0) - 0.5
+    x1, y1 = allv.max(0) + 0.5
+    W = int(np.ceil((x1 - x0) / metres_per_pixel))
+    H = int(np.ceil((y1 - y0) / metres_per_pixel))
+
+    def cells(p):
+        c = np.floor((p[:, 0] - x0) / metres_per_pixel).astype(int)
+        r = np.floor((y1 - p[:, 1]) / metres_per_pixel).astype(int)
+        ok = (c >= 0) & (c < W) & (r >= 0) & (r < H)
+        return r[ok], c[ok]
+
+    scan_floor = np.zeros((H, W), bool)
+    r, c = cells(rec.floor_points)
+    scan_floor[r, c] = True
+    # the voxel grid leaves gaps of about one voxel between floor samples: close them
+    k = max(1, int(np.ceil(rec.voxel_m / metres_per_pixel)))
+    if k > 1 or rec.voxel_m >= metres_per_pixel:
+        kernel = np.ones((2 * k + 1, 2 * k + 1), np.uint8)
+        scan_floor = cv2.morphologyEx(scan_floor.astype(np.uint8), cv2.MORPH_CLOSE, kernel).astype(bool)
+    walls = np.zeros((H, W), np.uint16)
+    r, c = cells(rec.wall_points)
+    np.add.at(walls, (r, c), 1)
+    ys, xs = np.mgrid[0:H, 0:W]
+    centres = np.stack([x0 + (xs.ravel() + 0.5) * metres_per_pixel, y1 - (ys.ravel() + 0.5) * metres_per_pixel], 1)
+    plan = np.zeros(H * W, bool)
+    for room in floor.rooms:
+        plan |= MplPath(room.vertices).contains_points(centres)
+    return scan_floor, plan.reshape(H, W), walls, (float(x0), float(y1))
+
+
+def floorplan_iou(rec: FloorReconstruction, floor: Floor, metres_per_pixel: float = 0.05) -> float:
+    """IoU of the scan's floor area and the plan's room area on the floor raster."""
+    scan, plan, _, _ = floor_rasters(rec, floor, metres_per_pixel)
+    union = (scan | plan).sum()
+    return float((scan & plan).sum() / union) if union else 0.0

@@ -1,0 +1,166 @@
+"""Face segmentation of a panorama from its room's floor plan, with depth-aware occlusion.
+
+Thesis §3.1.2.2: the room's walls are projected back into the panorama; the rest of the upper
+pixels are ceiling, the lower ones floor. Here every pixel's ray is intersected with the room's
+own surfaces (each polygon edge as a vertical wall from floor_z to ceiling_z, the ceiling and
+the floor as the polygon at their heights), and the measured depth decides what the pixel shows:
+
+- depth agrees with the nearest surface (within max(tol_abs, tol_rel * distance)): that face;
+- depth is shorter: something stands in front (``occluded``: furniture, people, the camera rig);
+- depth is longer (or no hit) where the wall has a passageway or a window: that opening;
+- depth is longer elsewhere: ``mismatch`` (the floor plan disagrees with the scan).
+
+Index mask values (int16): see `LEGEND_KINDS`; walls are numbered by polygon edge, openings by
+their order in home.json. `legend` lists each value used with its kind, room, wall edge or id.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from matplotlib.path import Path as MplPath
+
+from cuboidmaps import geometry
+from cuboidmaps.errors import CuboidmapsError
+from cuboidmaps.schema import Home, Room
+
+UNKNOWN, FLOOR, CEILING, OCCLUDED, MISMATCH = 0, 1, 2, 3, 4
+WALL_BASE = 10  # wall edge k -> 10 + k
+PASSAGE_BASE = 1000  # passageway j of the floor -> 1000 + j
+WINDOW_BASE = 2000  # window j of the floor -> 2000 + j
+LEGEND_KINDS = {UNKNOWN: "unknown", FLOOR: "floor", CEILING: "ceiling", OCCLUDED: "occluded", MISMATCH: "mismatch"}
+
+
+@dataclass(frozen=True)
+class Segmentation:
+    """mask: (H, W) int16 face indices; legend: [{"index", "kind", "room", "edge"|"id"}];
+    model_distance: (H, W) float32 metres to the room's own surface along each ray (inf where
+    the ray leaves the room's height range without a hit, which cannot happen inside it)."""
+
+    mask: np.ndarray
+    legend: list[dict]
+    model_distance: np.ndarray
+
+    def fraction(self, index: int) -> float:
+        return float((self.mask == index).mean())
+
+
+def room_surface_distance(room: Room, origin: np.ndarray, dirs: np.ndarray):
+    """Distance along rays to the room's own surfaces from inside it.
+
+    origin: (3,) metres; dirs: (H, W, 3) unit world directions. Returns (t (H, W) float64,
+    surface (H, W) int16: FLOOR, CEILING or WALL_BASE + edge, hit point (H, W, 3))."""
+    v = room.vertices
+    n = len(v)
+    ox, oy, oz = origin
+    dx, dy, dz = dirs[..., 0], dirs[..., 1], dirs[..., 2]
+    best_t = np.full(dirs.shape[:2], np.inf)
+    surface = np.full(dirs.shape[:2], UNKNOWN, np.int16)
+    for k in range(n):
+        a, b = v[k], v[(k + 1) % n]
+        ex, ey = b[0] - a[0], b[1] - a[1]
+        # o + t d = a + s e  (in xy): solve the 2x2 system by Cramer's rule
+        den = dx * (-ey) - dy * (-ex)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            rx, ry = a[0] - ox, a[1] - oy
+            t = (rx * (-ey) - ry * (-ex)) / den
+            s = (dx * ry - dy * rx) / den
+        z = oz + t * dz
+        ok = (np.abs(den) > 1e-12) & (t > 1e-9) & (s >= 0) & (s <= 1) & (z >= room.floor_z) & (z <= room.ceiling_z)
+        closer = ok & (t < best_t)
+        best_t[closer] = t[closer]
+        surface[closer] = WALL_BASE + k
+    path = MplPath(v)
+    for z_plane, label, sign in ((room.ceiling_z, CEILING, 1), (room.floor_z, FLOOR, -1)):
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = (z_plane - oz) / dz
+        ok = (sign * dz > 1e-12) & (t > 0) & (t < best_t)
+        if ok.any():
+            px = ox + t[ok] * dx[ok]
+            py = oy + t[ok] * dy[ok]
+            inside = path.contains_points(np.stack([px, py], axis=1), radius=1e-6)
+            # a point on the polygon's boundary counts as inside (matplotlib's radius sign
+            # depends on orientation, so test both)
+            inside |= path.contains_points(np.stack([px, py], axis=1), radius=-1e-6)
+            idx = np.flatnonzero(ok)[inside]
+            flat_t, flat_s = best_t.reshape(-1), surface.reshape(-1)
+            flat_t[idx] = t.reshape(-1)[idx]
+            flat_s[idx] = label
+    hit = origin + dirs * np.where(np.isfinite(best_t), best_t, 0.0)[..., None]
+    return best_t, surface, hit
+
+
+def _openings_on_wall(home: Home, room: Room):
+    """[(edge k, kind "passageway"|"window", index value, id, (s0, s1) metres along the edge,
+    (z0, z1))] for every opening of `room` lying on one of its edges."""
+    out = []
+    v = room.vertices
+    for floor in home.floors:
+        if room not in floor.rooms:
+            continue
+        items = [(PASSAGE_BASE + j, "passageway", p.id, p.segment, p.bottom_z, p.top_z, p.thickness)
+                 for j, p in enumerate(floor.passageways) if room.id in p.rooms]
+        items += [(WINDOW_BASE + j, "window", w.id, w.segment, w.sill_z, w.head_z, w.thickness)
+                  for j, w in enumerate(floor.windows) if w.room == room.id]
+        for value, kind, oid, seg, z0, z1, thick in items:
+            p0, p1 = np.asarray(seg[0]), np.asarray(seg[1])
+            for k in range(len(v)):
+                a, b = v[k], v[(k + 1) % len(v)]
+                e = b - a
+                L = float(np.linalg.norm(e))
+                t = e / L
+                nrm = np.array([-t[1], t[0]])
+                off = max(abs(float((p0 - a) @ nrm)), abs(float((p1 - a) @ nrm)))
+                if off <= thick / 2 + 0.02:
+                    s = sorted([float((p0 - a) @ t), float((p1 - a) @ t)])
+                    if s[1] >= -0.02 and s[0] <= L + 0.02:
+                        out.append((k, kind, value, oid, (s[0], s[1]), (z0, z1)))
+                        break
+    return out
+
+
+def segment_panorama(home: Home, room_id: str, depth: np.ndarray, camera_to_world, *,
+                     tol_abs: float = 0.05, tol_rel: float = 0.02) -> Segmentation:
+    """Segment one panorama taken inside room `room_id` of `home`.
+
+    depth: (H, W) metres along the ray (inf = no hit); camera_to_world: (4, 4). Tolerance for
+    "the depth agrees with the surface": max(tol_abs m, tol_rel x distance).
+    """
+    rooms = home.rooms()
+    if room_id not in rooms:
+        raise CuboidmapsError(None, "room", f"room {room_id!r} is not in home {home.id!r}")
+    room = rooms[room_id]
+    depth = np.asarray(depth)
+    if depth.ndim != 2:
+        raise CuboidmapsError(None, "depth", f"expected (H, W) depth, got shape {depth.shape}")
+    origin, dirs = geometry.equirect_rays(depth.shape[0], depth.shape[1], camera_to_world, dtype=np.float64)
+    t, surface, hit = room_surface_distance(room, origin, dirs)
+    tol = np.maximum(tol_abs, tol_rel * np.where(np.isfinite(t), t, 0.0))
+    d = np.where(np.isfinite(depth), depth, np.inf)
+    agree = np.abs(d - t) <= tol
+    shorter = d < t - tol
+    longer = ~agree & ~shorter
+    mask = np.where(agree, surface, UNKNOWN).astype(np.int16)
+    mask[shorter] = OCCLUDED
+    mask[longer] = MISMATCH
+    legend = {FLOOR: {"index": FLOOR, "kind": "floor", "room": room_id},
+              CEILING: {"index": CEILING, "kind": "ceiling", "room": room_id},
+              OCCLUDED: {"index": OCCLUDED, "kind": "occluded", "room": room_id},
+              MISMATCH: {"index": MISMATCH, "kind": "mismatch", "room": room_id}}
+    for k in range(len(room.vertices)):
+        legend[WALL_BASE + k] = {"index": WALL_BASE + k, "kind": "wall", "room": room_id, "edge": k}
+    v = room.vertices
+    for k, kind, value, oid, (s0, s1), (z0, z1) in _openings_on_wall(home, room):
+        a, b = v[k], v[(k + 1) % len(v)]
+        e = (b - a) / np.linalg.norm(b - a)
+        on_wall = surface == WALL_BASE + k
+        s = (hit[..., 0] - a[0]) * e[0] + (hit[..., 1] - a[1]) * e[1]
+        inside = on_wall & (s >= s0) & (s <= s1) & (hit[..., 2] >= z0) & (hit[..., 2] <= z1)
+        # an opening shows whatever is behind it: longer depth, or the same depth where a
+        # door leaf or window pane closes it, so both count
+        sel = inside & (longer | agree)
+        mask[sel] = value
+        legend[value] = {"index": value, "kind": kind, "room": room_id, "id": oid, "edge": k}
+    used = set(np.unique(mask).tolist())
+    return Segmentation(mask=mask, legend=[legend[i] for i in sorted(legend) if i in used],
+                        model_distance=t.astype(np.float32))
