@@ -51,3 +51,25 @@ def test_room_without_panoramas_reported(views):
     home, pv = views
     pairs, probs = find_pairs(home, pv[:1])
     assert pairs == [] and any("'r1' has no panoramas" in p.message for p in probs)
+
+
+def test_model_input_crop_and_anchor(views, tmp_path):
+    from cuboidmaps.labeling.model_inputs import inverse_tone_map, make_model_input, tone_map
+
+    home, pv = views
+    k0 = pv[0]
+    rgb = np.full(k0.depth.shape + (3,), 700.0, np.float32)
+    pairs, _ = find_pairs(home, pv)
+    p = next(q for q in pairs if q.source == "k0")
+    door = home.floors[0].passageways[0]
+    m = make_model_input(rgb, k0.depth, k0.pose, door, p.centre_dir, size=32, white=1500.0)
+    assert m.hdr.shape == (32, 32, 3) and m.ldr.dtype == np.uint8
+    assert np.allclose(m.hdr, 700.0)
+    assert m.anchor_source == "depth"
+    assert np.linalg.norm(np.asarray(m.anchor) - [4.0, 1.45, 0.0]) < 0.1
+    # looking at the door: yaw ~ 0 (the door is straight ahead of k0 at x = 4), pitch < 0
+    assert abs(m.yaw) < 0.05 and m.pitch < 0
+    x = np.linspace(0, 1500, 50, dtype=np.float32)[:, None].repeat(3, 1)
+    back = inverse_tone_map(tone_map(x, 1500.0), 1500.0)
+    assert np.all(np.abs(back - x) <= 1500.0 * 0.01)
+    assert tone_map(np.array([[np.nan, np.inf, -1.0]], np.float32), 10.0).tolist() == [[0, 255, 0]]
