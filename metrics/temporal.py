@@ -1,0 +1,199 @@
+"""Temporal consistency of environment maps along a path (thesis Fig. 4.6, made quantitative).
+
+For a sequence of maps M_0 .. M_{T-1} (one per point of a path), per step t -> t+1:
+
+- map change: the solid-angle-weighted L1 change, relative to the maps' mean magnitude:
+  sum_px,c Omega |M_{t+1} - M_t| / sum_px,c Omega (|M_t| + |M_{t+1}|) / 2, in [0, 2]
+  (0 when both maps are black); and the absolute version, sum Omega |dM| / (4 pi * 3), the mean
+  change per steradian and channel in HDR units.
+- irradiance change: the same relative L1 over the irradiance E(n) = sum_px Omega max(0, n.d) L
+  of a diffuse sphere at K normals (IRRADIANCE_NORMALS: the 6 axes and 8 diagonals of the
+  panorama frame), per RGB channel. A white Lambertian sphere's shading is E / pi, so the
+  relative figure is the same for it.
+- jitter: the relative L1 of the second difference M_{t+1} - 2 M_t + M_{t-1} (and of E): a
+  path whose maps change smoothly has jitter << change; flicker raises jitter to the level of
+  change.
+
+A sequence's figures are the mean (and max) over steps. `compare` puts several sequences (ours,
+a ground truth, a blend, ...) side by side; `plot` draws the per-step curves.
+"""
+from __future__ import annotations
+
+import functools
+import math
+from pathlib import Path
+from typing import Mapping, Sequence
+
+import numpy as np
+
+from cuboidmaps import conventions as cv
+from cuboidmaps.errors import CuboidmapsError
+
+
+def _normals() -> np.ndarray:
+    axes = np.vstack([np.eye(3), -np.eye(3)])
+    diag = np.array([[x, y, z] for x in (1, -1) for y in (1, -1) for z in (1, -1)], dtype=np.float64) / math.sqrt(3)
+    return np.vstack([axes, diag])
+
+
+#: (14, 3) unit normals, panorama frame: +x, +y, +z, -x, -y, -z, then the 8 diagonals.
+IRRADIANCE_NORMALS = _normals()
+IRRADIANCE_NORMALS.flags.writeable = False
+
+
+@functools.lru_cache(maxsize=8)
+def _weights(height: int, width: int) -> np.ndarray:
+    """(K, H * W) float64: max(0, n_k . d_px) * Omega_px (steradians), read-only."""
+    d = cv.equirect_directions(height, width, dtype=np.float64).reshape(-1, 3)
+    om = np.repeat(cv.solid_angles(height, width), width)
+    w = np.maximum(IRRADIANCE_NORMALS @ d.T, 0.0) * om[None, :]
+    w.flags.writeable = False
+    return w
+
+
+def _as_map(m, name="map") -> np.ndarray:
+    a = np.asarray(m)
+    if a.ndim != 3 or a.shape[2] != 3:
+        raise CuboidmapsError(None, name, f"expected an (H, W, 3) environment map, got shape {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise CuboidmapsError(None, name, "has non-finite values")
+    return a
+
+
+def irradiance(envmap) -> np.ndarray:
+    """Irradiance E(n) = sum_px Omega max(0, n . d) L(d) at IRRADIANCE_NORMALS: (14, 3) float64,
+    in the map's units times steradians (a constant map of value L gives pi L)."""
+    m = _as_map(envmap)
+    h, w = m.shape[:2]
+    return _weights(h, w) @ m.reshape(-1, 3).astype(np.float64)
+
+
+def _rel(num: float, den: float) -> float:
+    return 0.0 if den <= 0 else float(num / den)
+
+
+def temporal_consistency(frames: Sequence, positions=None) -> dict:
+    """Per-step and mean map / irradiance change and jitter of a sequence of >= 2 maps.
+
+    frames: T maps (H, W, 3) of one shape (or a (T, H, W, 3) array); positions: optional (T, 3)
+    world points (metres) of the frames, for the step lengths. Returns a JSON-able dict:
+    map_change, map_change_abs, irradiance_change: per-step lists (T - 1); map_jitter,
+    irradiance_jitter: per inner frame (T - 2); and their `_mean` / `_max`; step_m when
+    positions are given.
+    """
+    maps = [_as_map(f, f"frames[{i}]") for i, f in enumerate(frames)]
+    if len(maps) < 2:
+        raise CuboidmapsError(None, "frames", f"need at least 2 frames, got {len(maps)}")
+    shape = maps[0].shape
+    for i, m in enumerate(maps):
+        if m.shape != shape:
+            raise CuboidmapsError(None, f"frames[{i}]", f"shape {m.shape} differs from frames[0] {shape}")
+    h, w = shape[:2]
+    om = cv.solid_angles(h, w)[:, None, None]
+    mag = [float((np.abs(m) * om).sum()) for m in maps]
+    irr = [irradiance(m) for m in maps]
+    imag = [float(np.abs(e).sum()) for e in irr]
+    mc, mca, ic = [], [], []
+    for t in range(len(maps) - 1):
+        d = float((np.abs(maps[t + 1].astype(np.float64) - maps[t]) * om).sum())
+        mc.append(_rel(d, 0.5 * (mag[t] + mag[t + 1])))
+        mca.append(d / (4 * math.pi * 3))
+        ic.append(_rel(float(np.abs(irr[t + 1] - irr[t]).sum()), 0.5 * (imag[t] + imag[t + 1])))
+    mj, ij = [], []
+    for t in range(1, len(maps) - 1):
+        d2 = maps[t + 1].astype(np.float64) - 2 * maps[t] + maps[t - 1]
+        mj.append(_rel(float((np.abs(d2) * om).sum()), mag[t]))
+        ij.append(_rel(float(np.abs(irr[t + 1] - 2 * irr[t] + irr[t - 1]).sum()), imag[t]))
+    out = {"frames": len(maps), "map_change": mc, "map_change_abs": mca, "irradiance_change": ic,
+           "map_jitter": mj, "irradiance_jitter": ij}
+    for k in ("map_change", "map_change_abs", "irradiance_change", "map_jitter", "irradiance_jitter"):
+        vals = out[k]
+        out[f"{k}_mean"] = float(np.mean(vals)) if vals else 0.0
+        out[f"{k}_max"] = float(np.max(vals)) if vals else 0.0
+    if positions is not None:
+        pos = np.asarray(positions, dtype=np.float64).reshape(-1, 3)
+        if len(pos) != len(maps):
+            raise CuboidmapsError(None, "positions", f"{len(pos)} positions for {len(maps)} frames")
+        out["step_m"] = np.linalg.norm(np.diff(pos, axis=0), axis=1).tolist()
+    return out
+
+
+def frame_errors(frames: Sequence, truth: Sequence) -> dict:
+    """Per-frame relative L1 error of maps and irradiance against a ground-truth sequence:
+    sum Omega |M - G| / sum Omega |G| (and the same over E). Returns lists and means."""
+    if len(frames) != len(truth):
+        raise CuboidmapsError(None, "truth", f"{len(truth)} truth frames for {len(frames)} frames")
+    me, ie = [], []
+    for i, (m, g) in enumerate(zip(frames, truth)):
+        m, g = _as_map(m, f"frames[{i}]"), _as_map(g, f"truth[{i}]")
+        if m.shape != g.shape:
+            raise CuboidmapsError(None, f"truth[{i}]", f"shape {g.shape} differs from the frame's {m.shape}")
+        om = cv.solid_angles(*m.shape[:2])[:, None, None]
+        me.append(_rel(float((np.abs(m.astype(np.float64) - g) * om).sum()), float((np.abs(g) * om).sum())))
+        eg = irradiance(g)
+        ie.append(_rel(float(np.abs(irradiance(m) - eg).sum()), float(np.abs(eg).sum())))
+    return {"map_error": me, "irradiance_error": ie, "map_error_mean": float(np.mean(me)),
+            "irradiance_error_mean": float(np.mean(ie))}
+
+
+def compare(sequences: Mapping[str, Sequence], positions=None, truth: str | None = None) -> dict:
+    """Consistency of several sequences side by side: {"sequences": {name: temporal_consistency},
+    "truth": name or None}; with `truth` naming one of them, each other sequence also gets
+    `vs_truth` (frame_errors) and the ratios of its mean change to the truth's
+    (`map_change_ratio`, `irradiance_change_ratio`; 1 = as steady as the truth)."""
+    if truth is not None and truth not in sequences:
+        raise CuboidmapsError(None, "truth", f"no sequence named {truth!r}; have {sorted(sequences)}")
+    res = {name: temporal_consistency(seq, positions) for name, seq in sequences.items()}
+    if truth is not None:
+        g = res[truth]
+        for name, seq in sequences.items():
+            if name == truth:
+                continue
+            res[name]["vs_truth"] = frame_errors(seq, sequences[truth])
+            for k in ("map_change", "irradiance_change"):
+                den = g[f"{k}_mean"]
+                res[name][f"{k}_ratio"] = None if den == 0 else res[name][f"{k}_mean"] / den
+    return {"sequences": res, "truth": truth}
+
+
+def plot(report: dict, path: str | Path, title: str = "temporal consistency") -> Path:
+    """Per-step map change and irradiance change of every sequence of a `compare` report, one
+    line each (the truth dashed), as a PNG at `path` (written atomically)."""
+    import os
+    import tempfile
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    seqs = report["sequences"]
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.6), constrained_layout=True)
+    for name, r in seqs.items():
+        steps = np.arange(1, len(r["map_change"]) + 1)
+        if "step_m" in r:
+            steps = np.cumsum(r["step_m"])
+        style = "--" if name == report.get("truth") else "-"
+        for ax, key in zip(axes, ("map_change", "irradiance_change")):
+            ax.plot(steps, r[key], style, marker="o", ms=3,
+                    label=f"{name} (mean {r[key + '_mean']:.3g})")
+    xlabel = "path length (m)" if any("step_m" in r for r in seqs.values()) else "step"
+    for ax, what in zip(axes, ("map change (relative L1 per step)", "diffuse-sphere irradiance change")):
+        ax.set_xlabel(xlabel)
+        ax.set_ylabel(what)
+        ax.set_ylim(bottom=0)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.suptitle(title)
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp.png", dir=p.parent)
+    os.close(fd)
+    try:
+        fig.savefig(tmp, dpi=110)
+        os.replace(tmp, p)
+    finally:
+        plt.close(fig)
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+    return p
