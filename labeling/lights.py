@@ -1,0 +1,853 @@
+"""Light detection and ambient per face (thesis §3.1.2.2-3.1.2.3; docs/labels.md).
+
+The thesis's detection, read as implemented here (every decision is argued in docs/labels.md):
+
+1. Take the maximum M of the region's scalar values (luminance by default). If M > light_min,
+   search for a light at the first pixel (row-major) holding M.
+2. The patch starts as the 3x3 square centred on that pixel. While the patch holds at least one
+   value >= t = grow_fraction * M (t rounded to float32), the values of the patch above t are
+   taken into the light, the whole patch is set to 0 and the patch grows: with the default
+   ``growth="centred"`` by one pixel on every side (3x3, 5x5, 7x7, ...); with
+   ``growth="literal"`` by one row and one column (3x3, 4x4, 5x5, ...; an even patch reaches one
+   further down and to the right than up and to the left).
+3. The candidate is a light if it holds at least min_light_fraction of the region's pixels.
+4. Repeat on what is left (zeroed patches stay zero) until the maximum no longer exceeds
+   light_min: several lights per region, each with its own M and t.
+
+Columns wrap around the equirect seam (a patch that crosses the left edge continues at the right
+edge, so a light across the seam is one light); rows are clipped at the poles.
+
+Two implementations return identical candidates, pixel for pixel:
+
+- `method="reference"` is the text transcribed: global argmax over the working image, patches
+  checked and zeroed whole, step by step.
+- `method="fast"` (default) thresholds the image once at f32(grow_fraction * light_min), the
+  lowest t any seed can have, and works on that sparse "bright set" only: pixels below it can
+  never be above a seed's t, so they never join a light, never keep a patch growing and never
+  seed. The next seed is an argmax over the live seed values (ties: the smaller flat index, as
+  numpy's argmax on the whole image). A patch's growth is decided in one step per window: each
+  bright pixel in the rows of the window gets its ring index (the patch size at which it first
+  enters the patch), a bincount of the live above-t pixels' rings gives the first empty ring,
+  and that is exactly where the step-by-step growth stops, because the patch's earlier rings are
+  zero when a ring is checked. The window doubles until the first empty ring lies inside it.
+  Zeroing a patch marks its bright pixels dead.
+
+Inputs are (H, W, 3) scene-linear RGB in the dataset's HDR units. Non-finite pixels (NaN or inf
+in any channel) are left out of everything (not light, not ambient, not counted in the face);
+negative channel values are clamped to 0. Both are reported (count and first pixel).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field, replace
+
+import cv2
+import numpy as np
+
+from cuboidmaps.errors import CuboidmapsError
+from cuboidmaps.schema import THESIS_THRESHOLDS, Thresholds
+
+# ---------------------------------------------------------------- definitions
+#: Rec. 709 / sRGB linear-light luminance weights, used for the scalar test by default. A grey
+#: pixel (r = g = b = v) has luminance v, so the thesis's grey HDR thresholds keep their meaning.
+LUMINANCE_WEIGHTS = (0.2126, 0.7152, 0.0722)
+SCALARS = ("luminance", "max")
+GROWTHS = ("centred", "literal")
+METHODS = ("fast", "reference")
+
+#: The profile for panoramas of unknown scale: light_min and ambient_max are multiples of the
+#: panorama's reference level (the median of its positive finite scalar values). The thesis's
+#: 15000 is 12x a typical ambient of 1250 (its middle ambient bin), hence 12.
+RELATIVE_THRESHOLDS = Thresholds(name="relative", light_min=12.0, grow_fraction=0.8,
+                                 min_light_fraction=0.015, ambient_max=12.0, relative=True)
+#: Named threshold profiles (`--profile NAME`); datasets carry theirs in dataset.json.
+PROFILES: dict[str, Thresholds] = {"thesis": THESIS_THRESHOLDS, "relative": RELATIVE_THRESHOLDS}
+#: The relative profile's reference level is taken on a regular subsample of at most this many
+#: pixels (every k-th pixel in row-major order): deterministic, and a median needs no more.
+RELATIVE_SAMPLE = 1 << 20
+#: A region is reported as saturated when at least this fraction of its pixels share the
+#: maximum value (a clipping plateau).
+SATURATION_WARN_FRACTION = 0.10
+
+
+def get_profile(name: str) -> Thresholds:
+    """The named thresholds profile (one of PROFILES); CuboidmapsError naming the choices."""
+    if name not in PROFILES:
+        raise CuboidmapsError(None, "profile", f"unknown thresholds profile {name!r}; expected one of "
+                                               f"{', '.join(sorted(PROFILES))}")
+    return PROFILES[name]
+
+
+def check_thresholds(th: Thresholds) -> None:
+    """Raise CuboidmapsError (field thresholds.<name>) for values detection cannot use."""
+    def bad(f, msg):
+        raise CuboidmapsError(None, f"thresholds.{f}", msg)
+
+    for f in ("light_min", "ambient_max", "grow_fraction", "min_light_fraction"):
+        v = getattr(th, f)
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+            bad(f, f"expected a finite number, got {v!r}")
+    if th.light_min <= 0:
+        bad("light_min", f"must be > 0, got {th.light_min}")
+    if th.ambient_max <= 0:
+        bad("ambient_max", f"must be > 0, got {th.ambient_max}")
+    if not 0 < th.grow_fraction < 1:
+        bad("grow_fraction", f"must be in (0, 1), got {th.grow_fraction}")
+    if not 0 < th.min_light_fraction <= 1:
+        bad("min_light_fraction", f"must be in (0, 1], got {th.min_light_fraction}")
+    if not th.relative and not _grow_threshold(th.grow_fraction, th.light_min) > 0:
+        bad("light_min", f"grow_fraction * light_min must be a positive float32, got {th.light_min:g}")
+
+
+# ---------------------------------------------------------------- stray pixels and preparation
+@dataclass(frozen=True)
+class StrayKind:
+    """Pixels of one kind of stray value: how many and the first one (row, col), row-major."""
+
+    count: int
+    first: tuple[int, int]
+
+    def to_json(self) -> dict:
+        return {"count": self.count, "first": list(self.first)}
+
+
+@dataclass(frozen=True)
+class StrayReport:
+    """Stray pixels of a panorama: `kinds` {nan, posinf, neginf, negative: StrayKind} (a pixel
+    counts once for each kind it shows in any channel); `excluded`: pixels left out of
+    everything (non-finite in any channel), with the first one; negative finite channel values
+    are clamped to 0 and the pixel kept."""
+
+    kinds: dict = field(default_factory=dict)
+    excluded: StrayKind | None = None
+
+    @property
+    def any(self) -> bool:
+        return bool(self.kinds)
+
+    def to_json(self) -> dict:
+        d = {k: v.to_json() for k, v in self.kinds.items()}
+        if self.excluded is not None:
+            d["excluded"] = self.excluded.to_json()
+        return d
+
+    def messages(self) -> list[str]:
+        names = {"nan": "NaN", "posinf": "+inf", "neginf": "-inf", "negative": "negative"}
+        out = []
+        for k in ("nan", "posinf", "neginf", "negative"):
+            if k in self.kinds:
+                s = self.kinds[k]
+                what = "clamped to 0" if k == "negative" else "left out of lights, ambient and face size"
+                out.append(f"{s.count} pixels with {names[k]} values, first at pixel (row {s.first[0]}, "
+                           f"col {s.first[1]}): {what}")
+        return out
+
+
+def _first(mask2d: np.ndarray) -> tuple[int, int]:
+    i = int(np.argmax(mask2d.ravel()))
+    return divmod(i, mask2d.shape[1])
+
+
+@dataclass
+class Prepared:
+    """A panorama ready for detection.
+
+    rgb: (H, W, 3) float32, finite, >= 0 (the input itself when it was clean, else a cleaned
+    copy with left-out pixels set to 0); scalar: (H, W) float32, the scalar test value
+    (luminance or max channel; 0 at left-out pixels); valid: (H, W) bool of the pixels that are
+    not left out, or None when all are; stray: what was found; path: for messages.
+    """
+
+    rgb: np.ndarray
+    scalar: np.ndarray
+    valid: np.ndarray | None
+    stray: StrayReport
+    scalar_mode: str = "luminance"
+    path: str = ""
+    _reference_level: float | None = field(default=None, repr=False)
+    _reference_done: bool = field(default=False, repr=False)
+    _bright: dict = field(default_factory=dict, repr=False)
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return self.scalar.shape
+
+    def bright(self, floor: np.float32):
+        """Pixels of the whole panorama with scalar >= floor (> 0, so never a left-out pixel):
+        (flat indices (n,) int64 ascending, values (n,) float32); cached per floor, so that the
+        faces of one panorama threshold it once."""
+        key = float(floor)
+        if key not in self._bright:
+            self._bright[key] = _bright_set(self.scalar, None, np.float32(floor))
+        return self._bright[key]
+
+    def reference_level(self) -> float | None:
+        """Median of the positive finite scalar values over a regular subsample of at most
+        RELATIVE_SAMPLE pixels (whole panorama); None if no pixel is positive."""
+        if not self._reference_done:
+            flat = self.scalar.ravel()
+            step = max(1, -(-flat.size // RELATIVE_SAMPLE))
+            sample = flat[::step]
+            sample = sample[sample > 0]
+            self._reference_level = float(np.median(sample)) if sample.size else None
+            self._reference_done = True
+        return self._reference_level
+
+
+_TO_DIFF = np.array([[1, -1, 0], [0, 1, 0], [0, -1, 1]], np.float32)
+_FROM_DIFF = np.array([[LUMINANCE_WEIGHTS[0], 1.0, LUMINANCE_WEIGHTS[2]]], np.float32)
+_CHUNK_ROWS = 32
+
+
+def _scalar(rgb: np.ndarray, mode: str) -> np.ndarray:
+    """(H, W) float32 scalar test values of clean (H, W, 3) float32 RGB.
+
+    Luminance is evaluated as g + wr (r - g) + wb (b - g) (the same linear map, since the
+    weights sum to 1), so that a grey pixel r = g = b = v gives exactly v in float32 and the
+    thesis's grey thresholds apply unchanged; two cv2.transform passes over row chunks."""
+    if mode == "max":
+        return np.maximum(np.maximum(rgb[..., 0], rgb[..., 1]), rgb[..., 2])
+    h = rgb.shape[0]
+    out = np.empty(rgb.shape[:2], np.float32)
+    for i in range(0, h, _CHUNK_ROWS):
+        d = cv2.transform(rgb[i:i + _CHUNK_ROWS], _TO_DIFF)
+        out[i:i + _CHUNK_ROWS] = cv2.transform(d, _FROM_DIFF).reshape(out[i:i + _CHUNK_ROWS].shape)
+    return out
+
+
+def prepare(rgb, *, scalar: str = "luminance", path: str | None = None) -> Prepared:
+    """Check and clean a panorama once, for any number of region detections.
+
+    rgb: (H, W, 3) array of any float dtype (converted to float32), scene-linear, HDR units.
+    scalar: "luminance" (LUMINANCE_WEIGHTS) or "max" (largest channel) for the scalar test.
+    Raises CuboidmapsError for a wrong shape or dtype; stray values are reported, never raised.
+    """
+    where = "" if path is None else str(path)
+    if scalar not in SCALARS:
+        raise CuboidmapsError(where, "scalar", f"expected one of {', '.join(SCALARS)}, got {scalar!r}")
+    a = np.asarray(rgb)
+    if a.ndim != 3 or a.shape[2] != 3 or a.shape[0] < 1 or a.shape[1] < 1:
+        raise CuboidmapsError(where, "rgb", f"expected an (H, W, 3) colour image, got shape {a.shape}")
+    if not np.issubdtype(a.dtype, np.floating):
+        raise CuboidmapsError(where, "rgb", f"expected floating-point HDR values, got dtype {a.dtype}")
+    a = np.ascontiguousarray(a, dtype=np.float32)
+    s = _scalar(a, scalar)
+    lo = float(np.min(a))  # NaN if any NaN
+    hi = float(np.max(s))  # +inf if any channel is +inf (weights are positive)
+    if lo >= 0 and math.isfinite(hi):
+        return Prepared(rgb=a, scalar=s, valid=None, stray=StrayReport(), scalar_mode=scalar, path=where)
+    # the slow path, only for panoramas that hold stray values
+    kinds: dict[str, StrayKind] = {}
+    finite = np.isfinite(a)
+    for name, m in (("nan", np.isnan(a)), ("posinf", np.isposinf(a)), ("neginf", np.isneginf(a)),
+                    ("negative", finite & (a < 0))):
+        px = m.any(axis=2)
+        n = int(np.count_nonzero(px))
+        if n:
+            kinds[name] = StrayKind(n, _first(px))
+    valid = finite.all(axis=2)
+    n_bad = int(valid.size - np.count_nonzero(valid))
+    excluded = StrayKind(n_bad, _first(~valid)) if n_bad else None
+    clean = np.zeros_like(a)
+    np.maximum(a, np.float32(0), where=finite, out=clean)
+    del finite
+    clean[~valid] = 0  # a left-out pixel is 0 in every channel, so its scalar is 0 too
+    s = _scalar(clean, scalar)
+    return Prepared(rgb=clean, scalar=s, valid=valid if n_bad else None, stray=StrayReport(kinds, excluded),
+                    scalar_mode=scalar, path=where)
+
+
+# ---------------------------------------------------------------- thresholds resolution
+@dataclass(frozen=True)
+class Resolved:
+    """Absolute thresholds for one panorama: `thresholds` (relative=False) or None when they
+    cannot be defined (a relative profile on an all-black panorama); `reference_level` is the
+    median used by a relative profile (None for an absolute one)."""
+
+    thresholds: Thresholds | None
+    reference_level: float | None
+    message: str | None = None
+
+
+def resolve_thresholds(th: Thresholds, prep: Prepared) -> Resolved:
+    """Turn a profile into absolute thresholds for this panorama (relative: multiples of the
+    panorama's reference level, see Prepared.reference_level)."""
+    check_thresholds(th)
+    if not th.relative:
+        return Resolved(th, None)
+    level = prep.reference_level()
+    if level is None:
+        return Resolved(None, None, "no pixel is brighter than 0: a relative profile has no reference "
+                                    "level, so no light is searched")
+    lm = th.light_min * level
+    if not np.float32(th.grow_fraction * lm) > 0 or not math.isfinite(lm):
+        return Resolved(None, level, f"reference level {level:g} is too small for float32 thresholds")
+    return Resolved(replace(th, light_min=lm, ambient_max=th.ambient_max * level, relative=False,
+                            name=f"{th.name} (x{level:.6g})"), level)
+
+
+# ---------------------------------------------------------------- results
+@dataclass(frozen=True)
+class Light:
+    """One detected light (or rejected candidate) on a region.
+
+    bbox: (x0, y0, x1, y1) pixels, ends exclusive; x1 > W means the box wraps across the seam
+      (columns x0..x1-1 taken modulo W); the shortest such column interval is used.
+    rows, cols: (n,) int32 pixel coordinates, sorted row-major; pixels = n.
+    seed: (row, col) of the maximum that started it; peak: that maximum (scalar); threshold: t.
+    strength: mean RGB of the light pixels; strength_scalar: mean scalar value (the thesis's
+      strength); colour: strength / strength_scalar (so colour * strength_scalar = strength).
+    size_pct: 100 * bbox area / region pixels, at most 100 (thesis: % of the face);
+    fraction: pixels / region pixels (the acceptance test); aspect: bbox width / height (pixels).
+    centroid: (x, y) continuous pixel coordinates (pixel centres at k + 0.5), x in [0, W).
+    position: (u, v) of the centroid within the region's bounding box, in [0, 1].
+    """
+
+    bbox: tuple[int, int, int, int]
+    rows: np.ndarray
+    cols: np.ndarray
+    seed: tuple[int, int]
+    peak: float
+    threshold: float
+    strength: tuple[float, float, float]
+    strength_scalar: float
+    colour: tuple[float, float, float]
+    size_pct: float
+    fraction: float
+    aspect: float
+    centroid: tuple[float, float]
+    position: tuple[float, float]
+
+    @property
+    def pixels(self) -> int:
+        return int(self.rows.size)
+
+    def mask(self, shape: tuple[int, int]) -> np.ndarray:
+        """(H, W) bool mask of the light's pixels."""
+        m = np.zeros(shape, dtype=bool)
+        m[self.rows, self.cols] = True
+        return m
+
+    def flat(self, width: int) -> np.ndarray:
+        """(n,) int64 flat indices row * W + col, ascending."""
+        return self.rows.astype(np.int64) * width + self.cols
+
+    def to_json(self) -> dict:
+        return {
+            "bbox": list(self.bbox), "pixels": self.pixels,
+            "strength": [round(float(v), 4) for v in self.strength],
+            "strength_scalar": round(self.strength_scalar, 4),
+            "colour": [round(float(v), 6) for v in self.colour],
+            "size_pct": round(self.size_pct, 6), "fraction": round(self.fraction, 8),
+            "aspect": round(self.aspect, 6),
+            "centroid": [round(v, 4) for v in self.centroid],
+            "position": [round(v, 6) for v in self.position],
+            "seed": list(self.seed), "peak": round(self.peak, 4), "threshold": round(self.threshold, 4),
+        }
+
+
+@dataclass(frozen=True)
+class Ambient:
+    """Mean of a region's pixels after dropping values above ambient_max and light pixels:
+    rgb (3 floats) and scalar, over `pixels` pixels (> 0; a region with none has ambient None)."""
+
+    rgb: tuple[float, float, float]
+    scalar: float
+    pixels: int
+
+    def to_json(self) -> dict:
+        return {"rgb": [round(float(v), 4) for v in self.rgb], "scalar": round(self.scalar, 4),
+                "pixels": self.pixels}
+
+
+@dataclass
+class Detection:
+    """Lights and ambient of one region of one panorama.
+
+    lights: accepted lights in detection order (brightest seed first); rejected: candidates
+    that held too few pixels; shape (H, W); region_pixels: pixels of the region counted for the
+    fractions (non-finite ones excluded); region_bbox as Light.bbox; thresholds: the absolute
+    values used (None if none could be defined); ambient: Ambient or None (no pixel left).
+    """
+
+    shape: tuple[int, int]
+    lights: list[Light]
+    rejected: list[Light]
+    profile: Thresholds
+    thresholds: Thresholds | None
+    reference_level: float | None
+    region_pixels: int
+    region_bbox: tuple[int, int, int, int]
+    ambient: Ambient | None
+    stray: StrayReport
+    warnings: list[str]
+    notes: list[str]
+    method: str
+    growth: str
+    scalar_mode: str
+
+    @property
+    def candidates(self) -> int:
+        return len(self.lights) + len(self.rejected)
+
+    def label_image(self) -> np.ndarray:
+        """(H, W) int32: 0 where no light, k + 1 on the pixels of lights[k]."""
+        out = np.zeros(self.shape, dtype=np.int32)
+        for k, lt in enumerate(self.lights):
+            out[lt.rows, lt.cols] = k + 1
+        return out
+
+    def summary(self) -> dict:
+        return face_summary(self)
+
+    def to_json(self) -> dict:
+        th = self.thresholds
+        return {
+            "image": {"height": self.shape[0], "width": self.shape[1]},
+            "lights": [lt.to_json() for lt in self.lights],
+            "rejected_candidates": len(self.rejected),
+            "ambient": None if self.ambient is None else self.ambient.to_json(),
+            "region_pixels": self.region_pixels,
+            "profile": asdict(self.profile),
+            "thresholds": None if th is None else asdict(th),
+            "reference_level": self.reference_level,
+            "method": self.method, "growth": self.growth, "scalar": self.scalar_mode,
+            "stray_pixels": self.stray.to_json(),
+            "warnings": list(self.warnings), "notes": list(self.notes),
+            "summary": face_summary(self),
+        }
+
+
+def face_summary(det: Detection) -> dict:
+    """One light per face, as the cuboid labels need (docs/labels.md, several lights):
+    present; count; strength = mean over the pixels of all lights (RGB and scalar); size_pct =
+    sum of the lights' bounding-box areas as % of the face (at most 100); position = pixel-
+    weighted mean of the lights' positions; dominant = index of the light with most pixels."""
+    if not det.lights:
+        return {"present": False, "count": 0}
+    n = np.array([lt.pixels for lt in det.lights], dtype=np.float64)
+    w = n / n.sum()
+    rgb = np.array([lt.strength for lt in det.lights]).T @ w
+    sc = float(np.array([lt.strength_scalar for lt in det.lights]) @ w)
+    area = sum((lt.bbox[2] - lt.bbox[0]) * (lt.bbox[3] - lt.bbox[1]) for lt in det.lights)
+    pos = np.array([lt.position for lt in det.lights]).T @ w
+    return {
+        "present": True, "count": len(det.lights), "pixels": int(n.sum()),
+        "strength": [round(float(v), 4) for v in rgb], "strength_scalar": round(sc, 4),
+        "size_pct": round(min(100.0, 100.0 * area / max(det.region_pixels, 1)), 6),
+        "position": [round(float(v), 6) for v in pos], "dominant": int(np.argmax(n)),
+    }
+
+
+# ---------------------------------------------------------------- shared helpers
+def _grow_threshold(g: float, m: float) -> np.float32:
+    """t = grow_fraction * M, rounded to float32 (the dtype it is compared in)."""
+    return np.float32(g * float(m))
+
+
+def _f32_above(x: float) -> np.float32:
+    """The smallest float32 v with v > x, so that (float32 array >= it) == (array > x) exactly."""
+    c = np.float32(x)
+    if float(c) <= x:
+        c = np.nextafter(c, np.float32(np.inf))
+    return c
+
+
+def _circular_span(occupied: np.ndarray) -> tuple[int, int]:
+    """Shortest column interval [x0, x1) (x1 may exceed W: wraps) covering the True entries of
+    a (W,) bool array; ties go to the interval that does not wrap, then to the smaller x0."""
+    w = occupied.size
+    idx = np.flatnonzero(occupied)
+    if idx.size == 0:
+        return 0, 0
+    if idx.size == w:
+        return 0, w
+    wrap_gap = int(idx[0] + w - idx[-1] - 1)
+    if idx.size > 1:
+        gaps = np.diff(idx) - 1
+        k = int(np.argmax(gaps))
+        if int(gaps[k]) > wrap_gap:
+            return int(idx[k + 1]), int(idx[k] + 1 + w)
+    return int(idx[0]), int(idx[-1] + 1)
+
+
+def _bbox(rows: np.ndarray, cols: np.ndarray, width: int) -> tuple[int, int, int, int]:
+    occ = np.zeros(width, dtype=bool)
+    occ[cols] = True
+    x0, x1 = _circular_span(occ)
+    return x0, int(rows[0]), x1, int(rows[-1]) + 1  # rows are sorted (row-major)
+
+
+def _rgb_sum(rgbf: np.ndarray, flat: np.ndarray) -> np.ndarray:
+    """Sum of rgbf[flat] ((N, 3) float32 rows), accumulated in float64: (3,) float64."""
+    if flat.size == 0:
+        return np.zeros(3)
+    g = np.take(rgbf, flat, axis=0).reshape(-1, 1, 3)
+    return np.array(cv2.sumElems(g)[:3], dtype=np.float64)
+
+
+def _measure(prep: Prepared, flat: np.ndarray, vals: np.ndarray, seed: int, peak: float, t: float,
+             n_region: int, rbox: tuple[int, int, int, int]) -> Light:
+    h, w = prep.shape
+    rows = (flat // w).astype(np.int32)
+    cols = (flat - rows * np.int64(w)).astype(np.int32)
+    x0, y0, x1, y1 = _bbox(rows, cols, w)
+    rgb = _rgb_sum(prep.rgb.reshape(-1, 3), flat) / flat.size
+    sc = float(np.mean(vals, dtype=np.float64))
+    colour = tuple(float(v) / sc for v in rgb) if sc > 0 else (0.0, 0.0, 0.0)
+    ucols = cols - np.int32(x0)
+    ucols[ucols < 0] += w
+    cxu = x0 + float(ucols.mean(dtype=np.float64)) + 0.5
+    cy = float(rows.mean(dtype=np.float64)) + 0.5
+    fx0, fy0, fx1, fy1 = rbox
+    cx_face = fx0 + ((cxu - fx0) % w)
+    u = (cx_face - fx0) / max(fx1 - fx0, 1)
+    v = (cy - fy0) / max(fy1 - fy0, 1)
+    area = (x1 - x0) * (y1 - y0)
+    return Light(
+        bbox=(x0, y0, x1, y1), rows=rows, cols=cols, seed=divmod(int(seed), w), peak=float(peak),
+        threshold=float(t), strength=tuple(float(v) for v in rgb), strength_scalar=sc, colour=colour,
+        size_pct=min(100.0, 100.0 * area / n_region), fraction=rows.size / n_region,
+        aspect=(x1 - x0) / (y1 - y0), centroid=(cxu % w, cy),
+        position=(min(max(u, 0.0), 1.0), min(max(v, 0.0), 1.0)))
+
+
+def _region_bbox(allowed: np.ndarray | None, shape) -> tuple[int, int, int, int]:
+    h, w = shape
+    if allowed is None:
+        return 0, 0, w, h
+    rows = np.flatnonzero(allowed.any(axis=1))
+    if rows.size == 0:
+        return 0, 0, 0, 0
+    x0, x1 = _circular_span(allowed.any(axis=0))
+    return x0, int(rows[0]), x1, int(rows[-1]) + 1
+
+
+def _is_light(count: int, n_region: int, frac: float) -> bool:
+    return count >= frac * n_region
+
+
+# ---------------------------------------------------------------- the reference
+def _patch(r: int, c: int, s: int, h: int, w: int, growth: str) -> tuple[np.ndarray, np.ndarray]:
+    """Rows (clipped at the poles) and columns (modulo W, no repeats) of the size-s patch."""
+    if growth == "centred":
+        lo, hi = (s - 1) // 2, (s - 1) // 2
+    else:
+        lo, hi = (s - 1) // 2, s // 2
+    rows = np.arange(max(0, r - lo), min(h, r + hi + 1))
+    if s >= w:
+        cols = np.arange(w)
+    else:
+        cols = np.mod(np.arange(c - lo, c + hi + 1), w)
+    return rows, cols
+
+
+def _detect_reference(s_map: np.ndarray, allowed: np.ndarray | None, th: Thresholds, growth: str):
+    """The thesis's text, step by step. Returns candidates [(seed flat, M, t, flat (n,) int64
+    ascending, values (n,) float32)] in detection order."""
+    h, w = s_map.shape
+    a = s_map.copy()
+    if allowed is not None:
+        a[~allowed] = 0
+    step = 2 if growth == "centred" else 1
+    out = []
+    while True:
+        idx = int(np.argmax(a))
+        m = float(a.flat[idx])
+        if not m > th.light_min:
+            break
+        t = _grow_threshold(th.grow_fraction, m)
+        r, c = divmod(idx, w)
+        got_r, got_c, got_v = [], [], []
+        s = 3
+        while True:
+            rows, cols = _patch(r, c, s, h, w, growth)
+            p = a[np.ix_(rows, cols)]
+            hit = p >= t
+            if not hit.any():
+                break
+            ii, jj = np.nonzero(hit)
+            got_r.append(rows[ii])
+            got_c.append(cols[jj])
+            got_v.append(p[ii, jj])
+            a[np.ix_(rows, cols)] = 0
+            s += step
+        flat = np.concatenate(got_r).astype(np.int64) * w + np.concatenate(got_c)
+        vals = np.concatenate(got_v)
+        order = np.argsort(flat, kind="stable")
+        out.append((idx, m, float(t), flat[order], vals[order]))
+    return out
+
+
+# ---------------------------------------------------------------- the fast one
+def _rings(dr: np.ndarray, dx: np.ndarray, w: int, growth: str) -> np.ndarray:
+    """Ring index of pixels at row offset dr and column offset dx (int32, dx in (-W, W)) from the
+    seed: the patch size parameter at which the pixel first enters the patch (centred: half-width
+    d >= 1, patch 2d + 1; literal: side s >= 3)."""
+    f = dx
+    f[f < 0] += w                              # columns to the right, modulo W (dx is a temporary)
+    if growth == "centred":
+        ring = np.minimum(f, w - f)            # circular column distance
+        np.maximum(ring, np.abs(dr), out=ring)
+        return np.maximum(ring, 1, out=ring)
+    b = w - f                                  # columns to the left, modulo W
+    b[f == 0] = 0
+    s_row = np.where(dr >= 0, 2 * dr, 1 - 2 * dr)
+    s_col = np.minimum(2 * f, 1 + 2 * b)
+    return np.maximum(np.maximum(s_row, s_col), 3)
+
+
+def _row_ring(dr: int, growth: str) -> int:
+    """The smallest ring index a pixel at row offset dr can have."""
+    if growth == "centred":
+        return max(abs(dr), 1)
+    return max(2 * dr if dr >= 0 else 1 - 2 * dr, 3)
+
+
+def _bright_set(s_map: np.ndarray, allowed: np.ndarray | None, floor: np.float32):
+    """The region's pixels with scalar >= floor: (flat indices (n,) int64 ascending, values (n,)
+    float32)."""
+    m = s_map >= floor
+    if allowed is not None:
+        m &= allowed
+    flat = np.flatnonzero(m)
+    return flat, s_map.ravel()[flat]
+
+
+def _detect_fast(s_map: np.ndarray, allowed: np.ndarray | None, th: Thresholds, growth: str, bright=None):
+    """Same candidates as _detect_reference (see the module docstring for why). `bright`: the
+    result of _bright_set at f32(grow_fraction * light_min) when the caller has it."""
+    h, w = s_map.shape
+    g = th.grow_fraction
+    floor_t = _grow_threshold(g, th.light_min)   # no seed's t is lower
+    flat, vals = bright if bright is not None else _bright_set(s_map, allowed, floor_t)
+    rows = (flat // w).astype(np.int32)
+    cols = (flat - rows * np.int64(w)).astype(np.int32)
+    dead = np.zeros(flat.size, dtype=bool)
+    seed_pos = np.flatnonzero(vals >= _f32_above(th.light_min))
+    live_v = vals[seed_pos]
+    inv = np.full(flat.size, -1, dtype=np.int64)
+    inv[seed_pos] = np.arange(seed_pos.size)
+    n_dead = 0
+    first = 1 if growth == "centred" else 3
+    out = []
+    while live_v.size:
+        j = int(np.argmax(live_v))
+        m = float(live_v[j])
+        if m < 0:
+            break
+        p = int(seed_pos[j])
+        r, c = int(rows[p]), int(cols[p])
+        t = _grow_threshold(g, m)
+        half = 4
+        while True:
+            lo = int(rows.searchsorted(np.int32(max(r - half, 0)), "left"))
+            hi = int(rows.searchsorted(np.int32(min(r + half, h)), "right"))
+            hit = vals[lo:hi] >= t
+            hit &= ~dead[lo:hi]
+            hit_i = np.flatnonzero(hit)
+            cnt = np.bincount(_rings(rows[lo + hit_i] - r, cols[lo + hit_i] - c, w, growth))
+            z = np.flatnonzero(cnt[first + 1:] == 0)
+            stop = first + 1 + int(z[0]) if z.size else cnt.size
+            # rings below the nearest bright pixel outside the band are complete: every pixel
+            # that could fall in them has been looked at
+            out_dr = []
+            if lo > 0:
+                out_dr.append(int(rows[lo - 1]) - r)
+            if hi < rows.size:
+                out_dr.append(int(rows[hi]) - r)
+            complete = min((_row_ring(d, growth) for d in out_dr), default=math.inf) - 1
+            if stop <= complete:
+                break
+            half *= 2
+        inside = _rings(rows[lo:hi] - r, cols[lo:hi] - c, w, growth) < stop
+        sel = hit & inside
+        kill = inside & ~dead[lo:hi]
+        killed = lo + np.flatnonzero(kill)
+        dead[killed] = True
+        kv = inv[killed]
+        kv = kv[kv >= 0]
+        live_v[kv] = -1.0
+        n_dead += kv.size
+        out.append((int(flat[p]), m, float(t), flat[lo:hi][sel], vals[lo:hi][sel]))
+        if n_dead > live_v.size // 2:
+            keep = live_v >= 0
+            live_v, seed_pos = live_v[keep], seed_pos[keep]
+            inv[:] = -1
+            inv[seed_pos] = np.arange(seed_pos.size)
+            n_dead = 0
+    return out
+
+
+# ---------------------------------------------------------------- ambient
+def _ambient(prep: Prepared, allowed: np.ndarray | None, n_region: int, amax: float,
+             lights: list[Light], bright=None, floor=None) -> Ambient | None:
+    """Mean over the region's pixels with scalar <= ambient_max that are not light pixels.
+    Sums over the whole region once, then subtracts the few pixels above ambient_max (taken from
+    the bright set when it holds them all) and the light pixels not above it."""
+    if n_region == 0:
+        return None
+    s = prep.scalar
+    w = s.shape[1]
+    if allowed is None:
+        tot = np.array(cv2.sumElems(prep.rgb)[:3], dtype=np.float64)
+        tot_s = float(cv2.sumElems(s)[0])
+    else:
+        m8 = allowed.view(np.uint8)
+        tot = np.array(cv2.mean(prep.rgb, mask=m8)[:3], dtype=np.float64) * n_region
+        tot_s = float(cv2.mean(s, mask=m8)[0]) * n_region
+    above = _f32_above(amax)
+    if bright is not None and floor is not None and above >= floor:
+        keep = bright[1] >= above
+        over, over_v = bright[0][keep], bright[1][keep]
+    else:
+        over, over_v = _bright_set(s, allowed, above)
+    rgbf = prep.rgb.reshape(-1, 3)
+    n = n_region - over.size
+    if over.size:
+        tot -= _rgb_sum(rgbf, over)
+        tot_s -= float(over_v.sum(dtype=np.float64))
+    for lt in lights:
+        flat = lt.flat(w)
+        sv = s.ravel()[flat]
+        keep = sv < above
+        if keep.any():
+            tot -= _rgb_sum(rgbf, flat[keep])
+            tot_s -= float(sv[keep].sum(dtype=np.float64))
+            n -= int(np.count_nonzero(keep))
+    if n <= 0:
+        return None
+    mean = np.maximum(tot / n, 0.0)  # cancellation can leave -1e-12 where the true mean is 0
+    return Ambient(rgb=tuple(float(v) for v in mean), scalar=max(tot_s / n, 0.0), pixels=int(n))
+
+
+# ---------------------------------------------------------------- the entry point
+def _allowed_mask(prep: Prepared, region) -> np.ndarray | None:
+    h, w = prep.shape
+    if region is None:
+        return prep.valid
+    r = np.asarray(region)
+    if r.shape != (h, w):
+        raise CuboidmapsError(prep.path, "region", f"expected a boolean mask of shape ({h}, {w}) "
+                                                   f"(the panorama's), got shape {r.shape}")
+    if r.dtype != bool:
+        raise CuboidmapsError(prep.path, "region", f"expected a boolean mask, got dtype {r.dtype}")
+    return r & prep.valid if prep.valid is not None else np.ascontiguousarray(r)
+
+
+def detect_lights(image, region=None, thresholds: Thresholds = THESIS_THRESHOLDS, *,
+                  method: str = "fast", growth: str = "centred", scalar: str = "luminance",
+                  path: str | None = None, resolved: Resolved | None = None) -> Detection:
+    """Detect the lights of a region of an HDR equirect panorama and its ambient.
+
+    image: (H, W, 3) float RGB (HDR units) or a Prepared panorama (to detect several regions of
+    one panorama without preparing it again). region: (H, W) bool face segment, or None for the
+    whole panorama. thresholds: a profile (schema.Thresholds; PROFILES; a dataset's
+    dataset.json); a relative one is resolved on the whole panorama (or pass `resolved`).
+    method: "fast" or "reference" (identical results, see the module docstring); growth:
+    "centred" or "literal"; scalar: "luminance" or "max". Never returns NaN; bad arguments raise
+    CuboidmapsError naming the field.
+    """
+    if method not in METHODS:
+        raise CuboidmapsError(path, "method", f"expected one of {', '.join(METHODS)}, got {method!r}")
+    if growth not in GROWTHS:
+        raise CuboidmapsError(path, "growth", f"expected one of {', '.join(GROWTHS)}, got {growth!r}")
+    prep = image if isinstance(image, Prepared) else prepare(image, scalar=scalar, path=path)
+    res = resolved if resolved is not None else resolve_thresholds(thresholds, prep)
+    allowed = _allowed_mask(prep, region)
+    h, w = prep.shape
+    n_region = h * w if allowed is None else int(np.count_nonzero(allowed))
+    warnings = prep.stray.messages()
+    notes: list[str] = []
+    rbox = _region_bbox(allowed, prep.shape)
+    where = "region" if region is not None else "panorama"
+    lights: list[Light] = []
+    rejected: list[Light] = []
+    amb = None
+    th = res.thresholds
+    if res.message:
+        warnings.append(res.message)
+    if n_region == 0:
+        warnings.append(f"the {where} has no pixels (after leaving out non-finite ones): "
+                        f"no lights, ambient undefined")
+    else:
+        s = prep.scalar
+        bright = floor = None
+        if th is not None:
+            floor = _grow_threshold(th.grow_fraction, th.light_min)
+            bright = prep.bright(floor)
+            if region is not None:
+                keep = allowed.ravel()[bright[0]]
+                bright = bright[0][keep], bright[1][keep]
+        if bright is not None and bright[0].size:
+            peak = float(bright[1].max())
+            at_peak = int(np.count_nonzero(bright[1] == np.float32(peak)))
+        else:
+            peak = float(s.max()) if allowed is None else float(s.max(where=allowed, initial=0.0))
+            eq = s == np.float32(peak)
+            at_peak = int(np.count_nonzero(eq if allowed is None else eq & allowed))
+            del eq
+        th_search = th
+        if peak <= 0:
+            warnings.append(f"the {where} is all black (no value above 0): no lights")
+            th_search = None
+        elif at_peak == n_region:
+            warnings.append(f"every pixel of the {where} has the same value {peak:g}: saturated or "
+                            f"flat, no light can be told from ambient; no lights searched")
+            th_search = None
+        elif at_peak >= SATURATION_WARN_FRACTION * n_region:
+            warnings.append(f"the {where} looks saturated: {100 * at_peak / n_region:.1f} % of its "
+                            f"pixels share the maximum value {peak:g}; light and ambient labels "
+                            f"may be unreliable")
+        if th_search is not None:
+            if not peak > th_search.light_min:
+                notes.append(f"the maximum {peak:g} does not exceed light_min {th_search.light_min:g} "
+                             f"(profile {thresholds.name}): no light searched; for a panorama in "
+                             f"another HDR scale try the relative profile")
+            elif method == "fast":
+                cands = _detect_fast(s, allowed, th_search, growth, bright=bright)
+            else:
+                cands = _detect_reference(s, allowed, th_search, growth)
+            for seed, m, t, flat, vals in (cands if peak > th_search.light_min else ()):
+                lt = _measure(prep, flat, vals, seed, m, t, n_region, rbox)
+                (lights if _is_light(flat.size, n_region, th_search.min_light_fraction)
+                 else rejected).append(lt)
+        amb = _ambient(prep, allowed, n_region, th.ambient_max if th is not None else math.inf, lights,
+                       bright=bright, floor=floor)
+        if amb is None:
+            warnings.append(f"no pixel of the {where} is left for the ambient (all above ambient_max or "
+                            f"light): ambient undefined")
+    return Detection(shape=prep.shape, lights=lights, rejected=rejected, profile=thresholds, thresholds=th,
+                     reference_level=res.reference_level, region_pixels=n_region, region_bbox=rbox,
+                     ambient=amb, stray=prep.stray, warnings=warnings, notes=notes, method=method,
+                     growth=growth, scalar_mode=prep.scalar_mode)
+
+
+def detect_faces(image, faces: dict, thresholds: Thresholds = THESIS_THRESHOLDS, **kw) -> dict:
+    """detect_lights on each face segment of one panorama: {name: (H, W) bool} -> {name:
+    Detection}. The panorama is prepared once and a relative profile resolved once on the whole
+    panorama (not per face, where a uniformly lit face would always hold a "light")."""
+    scalar = kw.pop("scalar", "luminance")
+    prep = image if isinstance(image, Prepared) else prepare(image, scalar=scalar, path=kw.get("path"))
+    res = resolve_thresholds(thresholds, prep)
+    return {name: detect_lights(prep, mask, thresholds, resolved=res, **kw) for name, mask in faces.items()}
+
+
+def same_candidates(a: Detection, b: Detection) -> bool:
+    """True when two detections found the same candidates (lights and rejected), pixel for pixel,
+    in the same order, with the same seeds and thresholds."""
+    w = a.shape[1]
+
+    def key(d):
+        return [(lt.seed, lt.threshold, lt.flat(w)) for lt in d.lights], \
+               [(lt.seed, lt.threshold, lt.flat(w)) for lt in d.rejected]
+
+    if a.shape != b.shape:
+        return False
+    for xs, ys in zip(key(a), key(b)):
+        if len(xs) != len(ys):
+            return False
+        for (s1, t1, f1), (s2, t2, f2) in zip(xs, ys):
+            if s1 != s2 or t1 != t2 or not np.array_equal(f1, f2):
+                return False
+    return True

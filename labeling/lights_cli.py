@@ -1,0 +1,103 @@
+"""`cuboidmaps lights PANO.exr [--profile NAME | --dataset DIR] [--json]`: light detection alone
+on any HDR equirect panorama, no floor plan or depth needed (docs/labels.md).
+
+The whole panorama is the region, so a light needs min_light_fraction of the panorama's pixels
+(the thesis's fraction is of a face: `--min-fraction` sets another for this run). `--json`
+prints {"lights": [{"bbox": [x0, y0, x1, y1], "pixels": n, "strength": [r, g, b], ...}, ...],
+"ambient", "warnings", "stray_pixels", ...}; bbox in pixels, ends exclusive, x1 > width when a
+light wraps across the seam. Warnings (stray pixels, all-black, saturated) also go to stderr.
+Exit 0 with a result (also with warnings), 1 for a file that cannot be read, 2 for usage.
+"""
+from __future__ import annotations
+
+import json
+import sys
+from dataclasses import replace
+
+from cuboidmaps import hdrio
+from cuboidmaps.errors import CuboidmapsError, UsageError
+
+from . import lights as L
+
+
+def register(sub) -> None:
+    p = sub.add_parser("lights", help="detect the lights (and ambient) of one HDR equirect panorama",
+                       description=__doc__.split("\n\n")[1])
+    p.add_argument("panorama", metavar="PANO.exr", help="HDR equirect panorama (OpenEXR, RGB)")
+    src = p.add_mutually_exclusive_group()
+    src.add_argument("--profile", default=None,
+                     help=f"thresholds profile: {', '.join(sorted(L.PROFILES))} (default thesis)")
+    src.add_argument("--dataset", metavar="DIR", default=None,
+                     help="use the thresholds profile of DIR/dataset.json")
+    p.add_argument("--min-fraction", type=float, default=None, metavar="F",
+                   help="a light needs at least this fraction of the panorama's pixels (default: "
+                        "the profile's min_light_fraction)")
+    p.add_argument("--method", choices=L.METHODS, default="fast",
+                   help="fast (default) or reference (the thesis's text step by step; same result, slow)")
+    p.add_argument("--growth", choices=L.GROWTHS, default="centred",
+                   help="patch growth: centred 3x3, 5x5, ... (default) or literal 3x3, 4x4, 5x5, ...")
+    p.add_argument("--scalar", choices=L.SCALARS, default="luminance",
+                   help="value compared with the thresholds: Rec. 709 luminance (default) or max channel")
+    p.add_argument("--json", action="store_true", help="print the result as JSON")
+    p.set_defaults(func=main)
+
+
+def _thresholds(args):
+    if args.dataset is not None:
+        from cuboidmaps.schema import load_dataset_meta
+
+        th = load_dataset_meta(args.dataset).thresholds
+    else:
+        name = args.profile or "thesis"
+        try:
+            th = L.get_profile(name)
+        except CuboidmapsError as e:
+            raise UsageError(None, "--profile", e.message) from None
+    if args.min_fraction is not None:
+        if not 0 < args.min_fraction <= 1:
+            raise UsageError(None, "--min-fraction", f"expected a fraction in (0, 1], got {args.min_fraction}")
+        th = replace(th, min_light_fraction=args.min_fraction)
+    return th
+
+
+def main(args) -> int:
+    th = _thresholds(args)
+    rgb = hdrio.read_rgb(args.panorama, allow_nonfinite=True)
+    det = L.detect_lights(rgb, None, th, method=args.method, growth=args.growth, scalar=args.scalar,
+                          path=args.panorama)
+    for msg in det.warnings:
+        print(f"cuboidmaps lights: warning: {args.panorama}: {msg}", file=sys.stderr)
+    if args.json:
+        out = {"panorama": str(args.panorama)} | det.to_json()
+        print(json.dumps(out, indent=1, allow_nan=False))
+        return 0
+    h, w = det.shape
+    t = det.thresholds
+    print(f"{args.panorama}: {w}x{h}, profile {th.name}", end="")
+    if t is not None:
+        print(f" (light_min {t.light_min:g}, grow_fraction {t.grow_fraction:g}, a light needs "
+              f"{100 * t.min_light_fraction:g} % of the panorama's pixels, ambient_max {t.ambient_max:g})")
+    else:
+        print(" (no thresholds could be defined)")
+    if det.lights:
+        rows = [{"#": k + 1, "bbox": str(list(lt.bbox)), "pixels": lt.pixels,
+                 "strength (r, g, b)": "(" + ", ".join(f"{v:.0f}" for v in lt.strength) + ")",
+                 "size %": f"{lt.size_pct:.2f}", "aspect": f"{lt.aspect:.2f}",
+                 "centroid (x, y)": f"({lt.centroid[0]:.1f}, {lt.centroid[1]:.1f})"}
+                for k, lt in enumerate(det.lights)]
+        from cuboidmaps.bench import print_table
+
+        print_table(rows)
+    else:
+        print("no lights")
+    for n in det.notes:
+        print(f"note: {n}")
+    print(f"candidates: {len(det.lights)} lights, {len(det.rejected)} rejected (fewer pixels than "
+          f"the minimum fraction)")
+    a = det.ambient
+    if a is None:
+        print("ambient: undefined (no pixel left)")
+    else:
+        print(f"ambient: ({a.rgb[0]:.1f}, {a.rgb[1]:.1f}, {a.rgb[2]:.1f}), scalar {a.scalar:.1f}, "
+              f"over {a.pixels} pixels")
+    return 0
