@@ -37,7 +37,7 @@ def dataset_meta_json(name: str = "tiny") -> dict:
             "hdr_scale": 1.0, "thresholds": schema.Thresholds().__dict__.copy()}
 
 
-def box_panorama(room_min, room_max, camera_to_world, height: int, width: int, *, openings=()):
+def box_panorama(room_min, room_max, camera_to_world, height: int, width: int, *, openings=(), lights=()):
     """(rgb (H, W, 3) float32, depth (H, W) float32) of a camera inside an axis-aligned box:
     depth is the exact distance to the box wall along each ray; colour = 500 + 400 * |d| per
     axis of the world direction (smooth, positive).
@@ -45,11 +45,17 @@ def box_panorama(room_min, room_max, camera_to_world, height: int, width: int, *
     openings: [(exit_face, lo (3,), hi (3,), beyond)] — where a ray leaves through `exit_face`
     (0..5 as geometry.ray_box) at a point inside the box lo..hi, it goes on: `beyond` is None
     (outdoors: depth inf, sky colour 2000) or (box_min, box_max) of the room behind.
+    lights: [(exit_face, lo (3,), hi (3,), rgb (3,))] — rectangles on the box's faces that show
+    `rgb` (an emitter flush with the face: depth unchanged).
     """
     o, d = geometry.equirect_rays(height, width, camera_to_world, dtype=np.float64)
     _, t_exit, _, face = geometry.ray_box(o, d, room_min, room_max)
     rgb = (500.0 + 400.0 * np.abs(d)).astype(np.float32)
     depth = t_exit.copy()
+    p_exit = o + d * t_exit[..., None]
+    for exit_face, lo, hi, value in lights:
+        on = (face == exit_face) & np.all((p_exit >= np.asarray(lo) - 1e-9) & (p_exit <= np.asarray(hi) + 1e-9), axis=-1)
+        rgb[on] = np.asarray(value, dtype=np.float32)
     for exit_face, lo, hi, beyond in openings:
         p = o + d * t_exit[..., None]
         through = (face == exit_face) & np.all((p >= np.asarray(lo) - 1e-9) & (p <= np.asarray(hi) + 1e-9), axis=-1)
@@ -63,6 +69,11 @@ def box_panorama(room_min, room_max, camera_to_world, height: int, width: int, *
     return rgb, depth.astype(np.float32)
 
 
+#: A ceiling panel in r0 (1 x 0.8 m centred at (2, 1.5), warm) and a wall lamp on r1's far wall.
+TINY_LIGHTS = {
+    "r0": [(5, (1.5, 1.1, 2.6), (2.5, 1.9, 2.6), (36000.0, 30000.0, 24000.0))],
+    "r1": [(1, (7, 1.2, 1.5), (7, 1.8, 2.0), (20000.0, 20000.0, 20000.0))],
+}
 #: Openings of the tiny home, per room: the door on x = 4 and the window on y = 0 of r0.
 TINY_OPENINGS = {
     "r0": [(1, (4, 1.0, 0.0), (4, 1.9, 2.1), ((4, 0, 0), (7, 3, 2.6))),
@@ -71,8 +82,10 @@ TINY_OPENINGS = {
 }
 
 
-def make_tiny_dataset(root: str | Path, *, height: int = 32, width: int = 64, homes: int = 1) -> Path:
-    """Write a valid tiny dataset (dataset.json, homes/h000k/...) under `root`; returns root."""
+def make_tiny_dataset(root: str | Path, *, height: int = 32, width: int = 64, homes: int = 1,
+                      with_lights: bool = True) -> Path:
+    """Write a valid tiny dataset (dataset.json, homes/h000k/...) under `root`; returns root.
+    With `with_lights`, r0 has a ceiling panel and r1 a wall lamp (TINY_LIGHTS)."""
     root = Path(root)
     schema.write_json(root / schema.DATASET_JSON, dataset_meta_json())
     for h in range(homes):
@@ -87,7 +100,8 @@ def make_tiny_dataset(root: str | Path, *, height: int = 32, width: int = 64, ho
             poly = np.asarray(room["polygon"], dtype=float)
             lo = [poly[:, 0].min(), poly[:, 1].min(), room["floor_z"]]
             hi = [poly[:, 0].max(), poly[:, 1].max(), room["ceiling_z"]]
-            rgb, depth = box_panorama(lo, hi, pose, height, width, openings=TINY_OPENINGS[ref["room"]])
+            rgb, depth = box_panorama(lo, hi, pose, height, width, openings=TINY_OPENINGS[ref["room"]],
+                                      lights=TINY_LIGHTS[ref["room"]] if with_lights else ())
             pd = hd / schema.PANOS_DIR / ref["id"]
             hdrio.write_rgb(pd / schema.RGB_EXR, rgb)
             hdrio.write_depth(pd / schema.DEPTH_EXR, depth)

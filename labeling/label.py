@@ -1,0 +1,414 @@
+"""`cuboidmaps label DATASET`: a cuboid per room with per-face lights and ambient (thesis §3.1.2).
+
+Per home (`label_home`, a pure job the executor maps; it reads only panoramas, depth, poses,
+home.json and dataset.json — never the synthetic truth):
+1. every floor's panoramas are fused and the floor plan's alignment checked (floorplan.py); a
+   floor that does not align is reported and its rooms are not labelled, the rest is;
+2. each panorama is segmented into its room's faces (segmentation.py); the index mask, its legend
+   and an overlay picture are written under homes/H/panos/P/;
+3. each room's cuboid: plan width and depth, height from depth (cuboids.py);
+4. per face of each room: lights (lights.py, the dataset's thresholds profile) on the panorama
+   that sees the face with the most pixels, ambient as the pixel-weighted mean over the room's
+   panoramas. A window's pixels belong to its wall (daylight through it is one of the wall's
+   lights, as in the thesis); pixels of a passageway (the next room), of an occluder in front of
+   the face, or where the scan disagrees with the plan belong to no face.
+   Light size is measured on the face itself: each light pixel's ray meets the face's plane,
+   giving face coordinates in metres; size = the sum of the lights' box areas as % of the face's
+   area (several lights on one face add up, so strength x size keeps the face's emitted power),
+   position = their area-weighted centre in [0, 1] face coordinates (u along the wall from its
+   left end seen from inside, v up; for the ceiling u along local x, v along local y), aspect =
+   width / height of the largest light's box. Strength = mean RGB over all the face's light
+   pixels (the thesis: "the average of the detected light values").
+Then the dataset: the one split by home (splits.py), bins searched on the training homes only
+(bins.py; or a fixed profile), and labels.parquet: one row per room and viewpoint (looking into
+the room through each of its passageways, plus one row in the cuboid's own frame), continuous
+values and classes side by side, faces named front / back / left / right from that viewpoint.
+"""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from cuboidmaps import conventions as cv
+from cuboidmaps.conventions import HALF_MAX
+from cuboidmaps import hdrio, schema
+from cuboidmaps.errors import CuboidmapsError, Problem
+
+from . import cuboids as cb
+from . import floorplan as fp
+from . import lights as lt
+from . import segmentation as sg
+
+LABELS_FORMAT_VERSION = 1
+FACES = ("floor", "ceiling") + cb.WALL_FACES
+LIT_FACES = ("ceiling",) + cb.WALL_FACES
+VIEW_FACES = ("floor", "ceiling", "front", "back", "left", "right")
+HOME_LABELS = "labels.json"
+
+
+# ---------------------------------------------------------------- per panorama
+def face_masks(seg: sg.Segmentation, room, cuboid: cb.RoomCuboid) -> dict[str, np.ndarray]:
+    """{face name: (H, W) bool} for FACES (windows joined to their wall)."""
+    m = seg.mask
+    faces = {"floor": m == sg.FLOOR, "ceiling": m == sg.CEILING}
+    for f in cb.WALL_FACES:
+        faces[f] = np.zeros(m.shape, bool)
+    names = cb.edge_faces(room, cuboid)
+    for k, name in enumerate(names):
+        faces[name] |= m == sg.WALL_BASE + k
+    for e in seg.legend:
+        if e["kind"] == "window":
+            faces[names[e["edge"]]] |= m == e["index"]
+    return faces
+
+
+def _face_frame(cuboid: cb.RoomCuboid, face: str):
+    """(origin (3,), u axis (3,), v axis (3,), extent_u, extent_v) of a face in world metres:
+    walls seen from inside with u to the right and v up; ceiling u = local x, v = local y."""
+    w, d, h = cuboid.width, cuboid.depth, cuboid.height
+    c, s = math.cos(cuboid.yaw), math.sin(cuboid.yaw)
+    ex, ey = np.array([c, s, 0.0]), np.array([-s, c, 0.0])
+    ctr = np.array([cuboid.centre[0], cuboid.centre[1], cuboid.floor_z])
+    up = np.array([0.0, 0.0, 1.0])
+    if face in ("ceiling", "floor"):
+        z = h if face == "ceiling" else 0.0
+        return ctr - ex * w / 2 - ey * d / 2 + up * z, ex, ey, w, d
+    # walls: (outward axis, sign); u runs so that a viewer inside facing the wall has u to the right
+    table = {"wall_xmax": (ex, w / 2, None, d), "wall_xmin": (-ex, w / 2, None, d),
+             "wall_ymax": (ey, d / 2, None, w), "wall_ymin": (-ey, d / 2, None, w)}
+    n, off, _, length = table[face]
+    u = np.cross(n, up)  # facing the wall (looking along n), the right hand is n x up
+    origin = ctr + n * off - u * length / 2
+    return origin, u, up, length, h
+
+
+def light_geometry(det: lt.Detection, cuboid: cb.RoomCuboid, face: str, camera_to_world) -> dict:
+    """Size %, position and aspect of a face's lights measured on the face plane (module doc)."""
+    if not det.lights:
+        return {}
+    h, w = det.shape
+    origin, u, v, eu, ev = _face_frame(cuboid, face)
+    normal = np.cross(u, v)
+    pose = np.asarray(camera_to_world, dtype=np.float64)
+    cam = pose[:3, 3]
+    def on_face(x, y):
+        """(u, v) metres on the face of the rays through pixel coordinates x, y (NaN: misses)."""
+        dirs = cv.pixel_to_direction(x, y, h, w) @ pose[:3, :3].T
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = ((origin - cam) @ normal) / (dirs @ normal)
+        t = np.where(np.isfinite(t) & (t > 0), t, np.nan)
+        p = cam + dirs * t[..., None] - origin
+        return p @ u, p @ v
+
+    boxes = []
+    for light in det.lights:
+        pu, pv = on_face(light.cols + 0.5, light.rows + 0.5)
+        ok = np.isfinite(pu)
+        if not ok.any():
+            continue
+        # pixel centres span a light's box less half a pixel on each side: widen it by half
+        # the footprint of one pixel at the light's centre (from the local Jacobian)
+        cx, cy = light.centroid
+        qu, qv = on_face(np.array([cx, cx + 1.0, cx]), np.array([cy, cy, cy + 1.0]))
+        hu = 0.5 * (abs(qu[1] - qu[0]) + abs(qu[2] - qu[0])) if np.isfinite(qu).all() else 0.0
+        hv = 0.5 * (abs(qv[1] - qv[0]) + abs(qv[2] - qv[0])) if np.isfinite(qv).all() else 0.0
+        boxes.append((max(0.0, pu[ok].min() - hu), max(0.0, pv[ok].min() - hv),
+                      min(eu, pu[ok].max() + hu), min(ev, pv[ok].max() + hv), light.pixels))
+    if not boxes:
+        return {}
+    b = np.array(boxes, dtype=np.float64)
+    area = (b[:, 2] - b[:, 0]) * (b[:, 3] - b[:, 1])
+    face_area = eu * ev
+    big = int(np.argmax(area))
+    cu = ((b[:, 0] + b[:, 2]) / 2 / eu) @ (area / area.sum()) if area.sum() > 0 else float(((b[:, 0] + b[:, 2]) / 2 / eu).mean())
+    cvv = ((b[:, 1] + b[:, 3]) / 2 / ev) @ (area / area.sum()) if area.sum() > 0 else float(((b[:, 1] + b[:, 3]) / 2 / ev).mean())
+    bw, bh = b[big, 2] - b[big, 0], b[big, 3] - b[big, 1]
+    return {"size_pct": float(min(100.0, 100.0 * area.sum() / face_area)),
+            "position": [float(cu), float(cvv)],
+            "aspect": float(bw / bh) if bh > 0 else None,
+            "boxes_m": [[round(float(x), 4) for x in row[:4]] for row in b]}
+
+
+def panorama_warnings(prep) -> list[str]:
+    """What is wrong with a whole panorama for labelling: stray (negative / non-finite) pixels,
+    all black, saturated (half or more of its pixels at the maximum), or clipped at the half-float
+    maximum. Judged on the panorama, not per face: a face mostly covered by one even light (a
+    rendered emitter has one exact value) is not saturation."""
+    out = list(prep.stray.messages())
+    s = prep.scalar
+    valid = prep.valid
+    vals = s if valid is None else s[valid]
+    if vals.size == 0:
+        return out + ["no finite pixel: nothing can be labelled"]
+    peak = float(vals.max())
+    if peak <= 0:
+        out.append("the panorama is all black (no value above 0): no lights, ambient 0")
+    else:
+        frac = float(np.count_nonzero(vals == np.float32(peak))) / vals.size
+        if frac >= 0.5:
+            out.append(f"the panorama looks saturated: {100 * frac:.1f} % of its pixels share the maximum "
+                       f"{peak:g}; its light and ambient labels are unreliable")
+        elif peak >= HALF_MAX and frac > 0:
+            out.append(f"{100 * frac:.2f} % of the panorama's pixels sit at the half-float maximum {peak:g}: "
+                       f"clipped; lights there are stronger than their labels")
+    return out
+
+
+def _overlay(rgb: np.ndarray, mask: np.ndarray, white: float) -> np.ndarray:
+    """A picture to eyeball a segmentation: tone-mapped panorama blended with a colour per
+    index (BGR uint8, as cv2 writes)."""
+    from .model_inputs import tone_map
+
+    base = tone_map(rgb, white)[..., ::-1].astype(np.float32)
+    rng = np.random.default_rng(7)
+    ids = np.unique(mask)
+    pal = {int(i): rng.integers(40, 255, 3) for i in ids}
+    pal[sg.FLOOR] = np.array([60, 160, 60])
+    pal[sg.CEILING] = np.array([200, 120, 40])
+    pal[sg.UNKNOWN] = np.array([0, 0, 0])
+    col = np.zeros(mask.shape + (3,), np.float32)
+    for i, c in pal.items():
+        col[mask == i] = c
+    out = 0.55 * base + 0.45 * col
+    edges = np.zeros(mask.shape, bool)
+    edges[:, 1:] |= mask[:, 1:] != mask[:, :-1]
+    edges[1:] |= mask[1:] != mask[:-1]
+    out[edges] = 255
+    return np.clip(out, 0, 255).astype(np.uint8)
+
+
+# ---------------------------------------------------------------- per home
+def label_home(dataset: str, home_id: str, out: str, write_masks: bool = True) -> dict:
+    """Label one home (module doc, steps 1-4); writes out/homes/<home>/labels.json and the
+    masks; returns that JSON. Problems are recorded in it, never raised for bad data."""
+    root = Path(dataset)
+    hdir = root / schema.HOMES_DIR / home_id
+    odir = Path(out) / "homes" / home_id
+    meta = schema.load_dataset_meta(root)
+    th = meta.thresholds
+    home = schema.load_home(hdir)
+    problems: list[Problem] = []
+    views = {}
+    for ref in home.panoramas:
+        pd = hdir / schema.PANOS_DIR / ref.id
+        try:
+            if not (pd / schema.DEPTH_EXR).exists():
+                raise CuboidmapsError(pd / schema.DEPTH_EXR, "", "panorama has no depth: it cannot be segmented "
+                                                                 "or lifted; left out")
+            rgb = hdrio.read_rgb(pd / schema.RGB_EXR, allow_nonfinite=True)
+            depth = hdrio.read_depth(pd / schema.DEPTH_EXR, allow_nonfinite=True)
+            pose = schema.load_pose(pd)
+            if rgb.shape[:2] != depth.shape:
+                raise CuboidmapsError(pd / schema.DEPTH_EXR, "size", f"depth {depth.shape} differs from rgb {rgb.shape[:2]}")
+            views[ref.id] = (ref, rgb, depth, pose)
+        except CuboidmapsError as e:
+            problems.extend(e.problems)
+    rooms_out = {}
+    alignments = {}
+    for floor in home.floors:
+        fviews = [(v[2], v[3]) for v in views.values() if v[0].floor == floor.id]
+        try:
+            if not fviews:
+                raise CuboidmapsError(hdir / schema.HOME_JSON, f"floors[{floor.id}]", "no panorama with depth on this floor")
+            stride = max(1, fviews[0][0].shape[1] // 1024)
+            rec = fp.fuse_floor(fviews, floor, stride=stride)
+            al = fp.align_floorplan(rec, floor, path=str(hdir / schema.HOME_JSON))
+            alignments[floor.id] = {**al.to_json(), "floorplan_iou": fp.floorplan_iou(rec, floor)}
+        except CuboidmapsError as e:
+            problems.extend(e.problems)
+            continue
+        for room in floor.rooms:
+            rviews = [v for v in views.values() if v[0].room == room.id]
+            rooms_out[room.id] = _label_room(home, room, rviews, th, meta, odir, write_masks, problems)
+    result = {"format_version": LABELS_FORMAT_VERSION, "home": home_id, "rooms": rooms_out,
+              "alignment": alignments, "problems": [p.to_json() for p in problems]}
+    schema.write_json(odir / HOME_LABELS, result)
+    return result
+
+
+def _label_room(home, room, rviews, th, meta, odir, write_masks, problems) -> dict:
+    cuboid = cb.room_cuboid(room, [(v[2], v[3]) for v in rviews]) if rviews else cb.plan_cuboid(room)
+    per_face_pixels = {f: [] for f in FACES}  # [(pano id, pixels, Detection)]
+    for ref, rgb, depth, pose in rviews:
+        seg = sg.segment_panorama(home, room.id, depth, pose)
+        masks = face_masks(seg, room, cuboid)
+        prep = lt.prepare(rgb, path=f"homes/{home.id}/panos/{ref.id}/rgb.exr")
+        dets = lt.detect_faces(prep, masks, th)
+        for msg in panorama_warnings(prep):
+            problems.append(Problem(f"homes/{home.id}/panos/{ref.id}/rgb.exr", "RGB", msg))
+        for f in FACES:
+            per_face_pixels[f].append((ref.id, int(masks[f].sum()), dets[f], pose))
+        if write_masks:
+            pdir = odir / "panos" / ref.id
+            pdir.mkdir(parents=True, exist_ok=True)
+            _write_png(pdir / "mask.png", seg.mask.astype(np.uint16))
+            schema.write_json(pdir / "legend.json", {"legend": seg.legend, "faces": {
+                name: [e["index"] for e in seg.legend if e["kind"] == "wall" and cb.edge_faces(room, cuboid)[e["edge"]] == name]
+                for name in cb.WALL_FACES}})
+            _write_png(pdir / "overlay.png", _overlay(rgb, seg.mask, th.light_min))
+    faces = {}
+    for f in FACES:
+        entries = [e for e in per_face_pixels[f] if e[1] > 0]
+        if not entries:
+            faces[f] = {"pixels": 0, "ambient": None, "light": None, "source_pano": None}
+            if rviews:
+                problems.append(Problem(f"homes/{home.id}", f"rooms[{room.id}].{f}",
+                                        "no panorama of the room sees this face: ambient undefined"))
+            continue
+        amb_w = [(e[2].ambient.rgb, e[2].ambient.pixels) for e in entries if e[2].ambient is not None]
+        ambient = None
+        if amb_w:
+            wsum = sum(n for _, n in amb_w)
+            rgbm = np.sum([np.asarray(c) * n for c, n in amb_w], axis=0) / wsum
+            ambient = {"rgb": [float(x) for x in rgbm], "scalar": float(rgbm @ lt.LUMINANCE_WEIGHTS), "pixels": int(wsum)}
+        best = max(entries, key=lambda e: (e[1], e[0]))
+        light = None
+        if f in LIT_FACES:
+            summ = lt.face_summary(best[2])
+            light = {"present": bool(summ["present"]), "count": int(summ["count"])}
+            if summ["present"]:
+                light.update(strength=summ["strength"], strength_scalar=summ["strength_scalar"],
+                             size_pct_pixels=summ["size_pct"], **light_geometry(best[2], cuboid, f, best[3]))
+        faces[f] = {"pixels": int(sum(e[1] for e in entries)), "ambient": ambient, "light": light,
+                    "source_pano": best[0]}
+    if not rviews:
+        problems.append(Problem(f"homes/{home.id}", f"rooms[{room.id}]", "room has no panoramas: only its plan "
+                                                                        "cuboid is known, no face is labelled"))
+    return {"cuboid": {"centre": list(cuboid.centre), "yaw": cuboid.yaw, "width": cuboid.width,
+                       "depth": cuboid.depth, "height": cuboid.height, "floor_z": cuboid.floor_z,
+                       "height_source": cuboid.height_source},
+            "kind": room.kind, "panoramas": [v[0].id for v in rviews], "faces": faces}
+
+
+def _write_png(path: Path, img: np.ndarray) -> None:
+    tmp = path.with_name(f".{path.name}.tmp.png")
+    if not cv2.imwrite(str(tmp), img):
+        raise CuboidmapsError(path, "", "could not be written")
+    tmp.replace(path)
+
+
+# ---------------------------------------------------------------- the dataset
+def inputs_digest(dataset: Path, home_id: str) -> str:
+    """sha1 over what labelling a home reads: dataset.json, home.json and pose.json contents,
+    and each EXR's size and modification time (hashing gigabytes of pixels to detect an edit
+    would cost more than labelling them)."""
+    import hashlib
+
+    h = hashlib.sha1(LABELS_CODE_VERSION.encode())
+    hdir = dataset / schema.HOMES_DIR / home_id
+    for p in [dataset / schema.DATASET_JSON, hdir / schema.HOME_JSON]:
+        h.update(p.read_bytes() if p.exists() else b"-")
+    pano_root = hdir / schema.PANOS_DIR
+    for pd in sorted(pano_root.iterdir()) if pano_root.is_dir() else []:
+        for name in (schema.POSE_JSON, schema.RGB_EXR, schema.DEPTH_EXR):
+            f = pd / name
+            h.update(f"{pd.name}/{name}".encode())
+            if not f.exists():
+                h.update(b"-")
+            elif name.endswith(".json"):
+                h.update(f.read_bytes())
+            else:
+                st = f.stat()
+                h.update(f"{st.st_size}:{st.st_mtime_ns}".encode())
+    return h.hexdigest()
+
+
+#: Bump when labelling changes what it writes, so finished homes are redone.
+LABELS_CODE_VERSION = "labels-1"
+
+
+def viewpoints(home: schema.Home, room_id: str, cuboid: cb.RoomCuboid):
+    """[(passageway id or None, other room or None, forward xy (2,))]: looking into the room
+    through each of its passageways (forward = the wall's normal pointing into the room), and
+    one view in the cuboid's own frame (forward = local +x) for every room."""
+    out = []
+    room = home.rooms()[room_id]
+    centre = room.vertices.mean(axis=0)
+    for floor in home.floors:
+        for p in floor.passageways:
+            if room_id not in p.rooms:
+                continue
+            a, b = np.asarray(p.segment[0]), np.asarray(p.segment[1])
+            n = np.array([-(b - a)[1], (b - a)[0]])
+            n /= np.linalg.norm(n)
+            if n @ (centre - (a + b) / 2) < 0:
+                n = -n
+            other = p.rooms[0] if p.rooms[1] == room_id else p.rooms[1]
+            out.append((p.id, other, n))
+    out.append((None, None, np.array([math.cos(cuboid.yaw), math.sin(cuboid.yaw)])))
+    return out
+
+
+def training_values(home_labels: list[dict]) -> dict:
+    """{bin parameter: values} over the given homes' labels (bins.search_bins' input)."""
+    vals = {"ambient": [], "light_strength": [], "wall_light_size": [], "ceiling_light_size": [],
+            "cuboid_dimension": []}
+    for hl in home_labels:
+        for room in hl["rooms"].values():
+            c = room["cuboid"]
+            vals["cuboid_dimension"].append((c["width"], c["depth"], c["height"]))
+            for f, fv in room["faces"].items():
+                if fv["ambient"] is not None:
+                    vals["ambient"].append(fv["ambient"]["scalar"])
+                li = fv.get("light")
+                if li and li["present"]:
+                    vals["light_strength"].append(li["strength_scalar"])
+                    if "size_pct" in li:
+                        vals["ceiling_light_size" if f == "ceiling" else "wall_light_size"].append(li["size_pct"])
+    return {k: np.asarray(v, dtype=np.float64) for k, v in vals.items()}
+
+
+def label_rows(home_id: str, hl: dict, home: schema.Home, split: str, bins) -> list[dict]:
+    """One row per room and viewpoint (module doc): continuous values and classes."""
+    rows = []
+    for room_id, room in sorted(hl["rooms"].items()):
+        c = room["cuboid"]
+        cuboid = cb.RoomCuboid(room_id, tuple(c["centre"]), c["yaw"], c["width"], c["depth"], c["floor_z"],
+                               c["height"], c["height_source"])
+        size_cls = bins["cuboid_dimension"].classify((c["width"], c["depth"], c["height"])) \
+            if "cuboid_dimension" in bins.parameters else None
+        for pid, other, fwd in viewpoints(home, room_id, cuboid):
+            vf = cb.viewer_faces(cuboid, fwd)
+            row = {"home": home_id, "split": split, "room": room_id, "kind": room["kind"],
+                   "viewpoint": pid, "from_room": other, "forward_x": float(fwd[0]), "forward_y": float(fwd[1]),
+                   "centre_x": c["centre"][0], "centre_y": c["centre"][1], "yaw": c["yaw"], "floor_z": c["floor_z"],
+                   "width": c["width"], "depth": c["depth"], "height": c["height"],
+                   "height_source": c["height_source"], "size_class": size_cls,
+                   "panoramas": len(room["panoramas"])}
+            for name in VIEW_FACES:
+                face = vf[name]
+                fv = room["faces"][face]
+                amb = fv["ambient"]
+                row[f"{name}_face"] = face
+                row[f"{name}_pixels"] = fv["pixels"]
+                row[f"{name}_ambient"] = None if amb is None else amb["scalar"]
+                for k, ch in enumerate("rgb"):
+                    row[f"{name}_ambient_{ch}"] = None if amb is None else amb["rgb"][k]
+                row[f"{name}_ambient_class"] = bins["ambient"].classify(row[f"{name}_ambient"]) \
+                    if "ambient" in bins.parameters else None
+                if name == "floor":
+                    continue
+                li = fv["light"]
+                present = bool(li and li["present"])
+                row[f"{name}_light"] = None if li is None else present
+                row[f"{name}_light_count"] = 0 if li is None else li["count"]
+                strength = li["strength_scalar"] if present else None
+                row[f"{name}_light_strength"] = strength
+                for k, ch in enumerate("rgb"):
+                    row[f"{name}_light_strength_{ch}"] = li["strength"][k] if present else None
+                size = li.get("size_pct") if present else None
+                row[f"{name}_light_size_pct"] = size
+                pos = li.get("position") if present else None
+                row[f"{name}_light_u"] = None if pos is None else pos[0]
+                row[f"{name}_light_v"] = None if pos is None else pos[1]
+                row[f"{name}_light_aspect"] = li.get("aspect") if present else None
+                row[f"{name}_light_strength_class"] = bins["light_strength"].classify(strength) \
+                    if present and "light_strength" in bins.parameters else None
+                sname = "ceiling_light_size" if name == "ceiling" else "wall_light_size"
+                row[f"{name}_light_size_class"] = bins[sname].classify(size) \
+                    if present and size is not None and sname in bins.parameters else None
+            rows.append(row)
+    return rows
