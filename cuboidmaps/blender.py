@@ -32,7 +32,8 @@ def run_job(target: str, kwargs: dict, *, timeout: float | None = None, threads:
     with tempfile.TemporaryDirectory(prefix="cuboidmaps-job-") as tmp:
         args_p, res_p = Path(tmp) / "args.json", Path(tmp) / "result.json"
         args_p.write_text(json.dumps({"target": target, "kwargs": kwargs}), encoding="utf-8")
-        env = dict(os.environ, CUBOIDMAPS_THREADS=str(threads), PYTHONHASHSEED="0")
+        env = dict(os.environ, CUBOIDMAPS_THREADS=str(threads), PYTHONHASHSEED="0",
+                   CUBOIDMAPS_PARENT_PID=str(os.getpid()))
         cmd = [sys.executable, "-m", "cuboidmaps.blender_job", str(args_p), str(res_p)]
         log = open(log_path, "ab") if log_path else subprocess.PIPE
         try:
