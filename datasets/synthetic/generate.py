@@ -1,0 +1,249 @@
+"""The `cuboidmaps synth` driver: presets, the identity of an output folder, resume, the executor.
+
+Never imports bpy: each home is one job (`render_job.render_home`) that the executor runs in a
+fresh child process. A home appears under its final name only by the atomic rename of a
+finished temporary folder, so rerunning after a crash or a kill -9 skips the homes that exist
+and redoes the rest from scratch; temporary folders of dead processes are removed.
+
+The output folder's identity is dataset.json's "generator" entry (generator version, seed,
+resolution, samples, plan parameters): a folder holding another dataset is refused before
+anything is written. The number of homes is not part of it: home i depends only on (seed, i),
+so a dataset grows by rerunning with a larger --homes.
+"""
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from cuboidmaps import executor as ex
+from cuboidmaps import schema
+from cuboidmaps.errors import CuboidmapsError, UsageError
+
+from .plan import GENERATOR_VERSION, HDR_SCALE, LIGHT_STRENGTH, SMALL, STANDARD, PlanConfig, home_id
+from .render_job import TMP_PREFIX
+
+JOB_TARGET = "cuboidmaps.datasets.synthetic.render_job:render_home"
+LOG_NAME = "synth_runs.jsonl"
+DATASET_NAME = "cuboidmaps-synthetic"
+#: tiny: tests, seconds; demo: the main job, minutes on 2 cores; paper: the thesis's scale
+#: (1000 homes, 8K), to run on a cluster (docs/architecture.md, "Synthetic homes").
+PRESETS = {
+    "tiny": {"homes": 2, "resolution": 128, "samples": 16, "plan": SMALL},
+    "demo": {"homes": 8, "resolution": 256, "samples": 16, "plan": STANDARD},
+    "paper": {"homes": 1000, "resolution": 8192, "samples": 512, "plan": STANDARD},
+}
+MAX_RESOLUTION = 16384
+
+
+@dataclass(frozen=True)
+class SynthConfig:
+    """A resolved run: preset name, number of homes, seed (>= 0), panorama width in pixels
+    (even, height = width / 2), Cycles samples per pixel, and the plan parameters."""
+
+    preset: str
+    homes: int
+    seed: int
+    resolution: int
+    samples: int
+    plan: PlanConfig
+
+    def identity(self) -> dict:
+        """What makes two runs the same dataset (everything but the number of homes)."""
+        return {"name": "cuboidmaps synth", "version": GENERATOR_VERSION, "seed": self.seed,
+                "resolution": [self.resolution, self.resolution // 2], "samples": self.samples,
+                "plan": self.plan.to_json()}
+
+
+def resolve_config(preset: str = "demo", homes: int | None = None, seed: int = 0, resolution: int | None = None,
+                   samples: int | None = None) -> SynthConfig:
+    """A preset with the given overrides; UsageError for any value out of range."""
+    if preset not in PRESETS:
+        raise UsageError(None, "--preset", f"expected one of {', '.join(PRESETS)}, got {preset!r}")
+    p = PRESETS[preset]
+    homes = p["homes"] if homes is None else homes
+    resolution = p["resolution"] if resolution is None else resolution
+    samples = p["samples"] if samples is None else samples
+    for flag, v, lo in (("--homes", homes, 1), ("--seed", seed, 0), ("--samples", samples, 1),
+                        ("--resolution", resolution, 16)):
+        if isinstance(v, bool) or not isinstance(v, int) or v < lo:
+            raise UsageError(None, flag, f"must be an integer >= {lo}, got {v!r}")
+    if resolution % 2 or resolution > MAX_RESOLUTION:
+        raise UsageError(None, "--resolution", f"the panorama width must be even and at most {MAX_RESOLUTION} "
+                                               f"(the height is half of it), got {resolution}")
+    return SynthConfig(preset=preset, homes=homes, seed=seed, resolution=resolution, samples=samples, plan=p["plan"])
+
+
+def dataset_meta(cfg: SynthConfig) -> schema.DatasetMeta:
+    """dataset.json for a synthetic dataset: the thesis's thresholds profile, HDR_SCALE and the
+    generator identity (so the same flags always give the same bytes)."""
+    return schema.DatasetMeta(name=DATASET_NAME, source="synthetic", hdr_scale=HDR_SCALE,
+                              thresholds=schema.THESIS_THRESHOLDS, extra={"generator": cfg.identity()})
+
+
+def check_output(out: Path, cfg: SynthConfig) -> bool:
+    """Refuse (UsageError, nothing written) an output path that is a file, a non-empty folder
+    without dataset.json, or a folder whose dataset.json describes another dataset. Returns
+    whether the folder already holds this dataset."""
+    if out.exists() and not out.is_dir():
+        raise UsageError(out, "--out", "exists and is not a folder")
+    if not out.is_dir():
+        return False
+    dj = out / schema.DATASET_JSON
+    if not dj.exists():
+        if any(out.iterdir()):
+            raise UsageError(out, "--out", "is not empty and holds no dataset.json; refusing to write a "
+                                           "synthetic dataset into it (choose a new or empty folder)")
+        return False
+    v, probs = schema.read_json(dj)
+    if probs:
+        raise UsageError(dj, probs[0].field, f"cannot tell which dataset this folder holds: {probs[0].message}")
+    want = dataset_meta(cfg).to_json()
+    have_gen = v.get("generator") if isinstance(v, dict) else None
+    if not isinstance(v, dict) or v.get("source") != "synthetic" or have_gen != want["generator"]:
+        diffs = []
+        if isinstance(have_gen, dict):
+            for k in ("version", "seed", "resolution", "samples", "plan"):
+                if have_gen.get(k) != want["generator"][k]:
+                    diffs.append(f"{k} {json.dumps(have_gen.get(k))} here, {json.dumps(want['generator'][k])} asked")
+        else:
+            diffs.append(f"source {v.get('source') if isinstance(v, dict) else None!r}, not a cuboidmaps synth dataset")
+        raise UsageError(dj, "generator", "this folder holds a different dataset (" + "; ".join(diffs) +
+                                          "); choose another --out, or the same flags as before to resume")
+    return True
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def remove_stale_temporaries(out: Path) -> list[str]:
+    """Delete homes/.tmp-<home>-<pid> folders whose process is gone; returns their names."""
+    gone = []
+    homes = out / schema.HOMES_DIR
+    if not homes.is_dir():
+        return gone
+    for p in sorted(homes.glob(f"{TMP_PREFIX}*")):
+        try:
+            pid = int(p.name.rsplit("-", 1)[1])
+        except (IndexError, ValueError):
+            continue
+        if not _pid_alive(pid):
+            shutil.rmtree(p, ignore_errors=True)
+            gone.append(p.name)
+    return gone
+
+
+def generate(out: str | os.PathLike, cfg: SynthConfig, *, executor: str = "local", workers: int = 2,
+             retries: int = 2, timeout: float | None = None, progress: bool = True) -> dict:
+    """Generate (or complete) the dataset `cfg` in `out`. Returns a summary dict: homes asked,
+    rendered now, skipped (already complete), failed (keys and errors), retried, panoramas
+    rendered now, wall seconds and the median render seconds per panorama. Raises
+    CuboidmapsError after the other homes completed if any home failed every attempt."""
+    out = Path(out)
+    ex.check_options(executor, workers, retries)
+    if timeout is not None and not timeout > 0:
+        raise UsageError(None, "--timeout", f"must be > 0 seconds, got {timeout}")
+    check_output(out, cfg)
+    (out / schema.HOMES_DIR).mkdir(parents=True, exist_ok=True)
+    schema.write_json(out / schema.DATASET_JSON, dataset_meta(cfg).to_json())
+    remove_stale_temporaries(out)
+    t0 = time.perf_counter()
+    todo, skipped = [], []
+    for i in range(cfg.homes):
+        hid = home_id(i)
+        if (out / schema.HOMES_DIR / hid).is_dir():
+            skipped.append(hid)
+            continue
+        todo.append(ex.Job(hid, JOB_TARGET, {"dataset": str(out.resolve()), "index": i, "seed": cfg.seed,
+                                             "plan_config": cfg.plan.to_json(), "resolution": cfg.resolution,
+                                             "samples": cfg.samples}))
+    log = out / LOG_NAME
+
+    def record(r: ex.JobResult) -> None:
+        entry = {"time": time.strftime("%Y-%m-%dT%H:%M:%S"), "home": r.key, "ok": r.ok, "attempts": r.attempts,
+                 "seconds": round(r.seconds, 3), "executor": executor, "workers": workers,
+                 "error": r.error, **({k: r.result[k] for k in ("status", "panoramas", "render_seconds",
+                                                                "build_seconds", "pixels", "samples")
+                                       if k in r.result} if r.result else {})}
+        with open(log, "a", encoding="utf-8") as fh:
+            fh.write(json.dumps(entry, sort_keys=True) + "\n")
+
+    results = ex.run_jobs(todo, executor=executor, workers=workers, retries=retries, timeout=timeout,
+                          progress=progress, desc="synth homes", on_result=record)
+    failed = [r for r in results if not r.ok]
+    per_pano = [s for r in results if r.ok and r.result for s in r.result.get("render_seconds", [])]
+    summary = {
+        "out": str(out), "homes": cfg.homes, "rendered": sum(1 for r in results if r.ok),
+        "skipped": len(skipped), "failed": [{"home": r.key, "error": r.error} for r in failed],
+        "retried": [{"home": r.key, "attempts": r.attempts} for r in results if r.attempts > 1],
+        "panoramas_rendered": sum(r.result.get("panoramas", 0) for r in results if r.ok and r.result),
+        "seconds": round(time.perf_counter() - t0, 2),
+        "median_panorama_seconds": round(float(np.median(per_pano)), 3) if per_pano else None,
+        "executor": executor, "workers": workers,
+        "resolution": [cfg.resolution, cfg.resolution // 2], "samples": cfg.samples, "seed": cfg.seed,
+    }
+    if failed:
+        err = CuboidmapsError.from_problems([
+            schema.Problem(str(out / schema.HOMES_DIR / r.key), "render",
+                           f"failed after {r.attempts} attempt(s): {r.error}; the other homes completed, "
+                           f"rerun the same command to retry") for r in failed])
+        err.summary = summary
+        raise err
+    return summary
+
+
+# ---------------------------------------------------------------- what the renders hold
+def calibration(dataset: str | os.PathLike, min_pixels: int = 20) -> dict:
+    """Where the stored HDR values of a synthetic dataset fall, from the truth.json mask
+    statistics: the ambient of every face of a panorama's own space it shows with at least
+    `min_pixels` pixels (the thesis's rule: mean of values <= 15000), and the mean pixel value
+    of every fixture it shows with at least `min_pixels` pixels. Percentiles 5/25/50/75/95 and
+    the share inside the thesis's ranges (ambient 250..3500, lights 14000..45000)."""
+    amb, lights, ratio = [], [], []
+    pairs = sees = panos = 0
+    for h in schema.home_dirs(dataset):
+        tr = json.loads((h / "truth.json").read_text(encoding="utf-8"))
+        leg = {str(e["id"]): e for e in tr["legend"]}
+        strength = {li["id"]: li["strength"] for li in tr["lights"]}
+        pairs += len(tr["pairs"])
+        sees += len(tr["sees"])
+        for p in tr["panoramas"]:
+            panos += 1
+            for k, st in p.get("mask_stats", {}).items():
+                e = leg[k]
+                if st["pixels"] < min_pixels:
+                    continue
+                if e["kind"] == "space_face" and e["space"] == p["space"] and st["ambient"] is not None:
+                    amb.append(st["ambient"])
+                elif e["kind"] == "light":
+                    lights.append(st["mean"])
+                    ratio.append(st["max"] / strength[e["light"]])
+
+    def pct(v):
+        return [round(float(x), 1) for x in np.percentile(v, [5, 25, 50, 75, 95])] if v else None
+
+    a, li = np.asarray(amb), np.asarray(lights)
+    return {
+        "panoramas": panos, "pairs": pairs, "sees": sees,
+        "face_ambient_percentiles_5_25_50_75_95": pct(amb),
+        "face_ambient_share_in_250_3500": round(float(np.mean((a >= 250) & (a <= 3500))), 3) if len(a) else None,
+        "face_ambient_share_dark_mid_bright": [round(float(np.mean(a < 750)), 3),
+                                               round(float(np.mean((a >= 750) & (a < 2375))), 3),
+                                               round(float(np.mean(a >= 2375)), 3)] if len(a) else None,
+        "light_pixel_mean_percentiles_5_25_50_75_95": pct(lights),
+        "light_share_in_14000_45000": round(float(np.mean((li >= 14000) & (li <= 45000))), 3) if len(li) else None,
+        "light_max_over_strength_median": round(float(np.median(ratio)), 4) if ratio else None,
+        "light_strength_range": list(LIGHT_STRENGTH),
+    }

@@ -1,0 +1,269 @@
+"""The bpy side of `cuboidmaps synth`: build one home in Blender and render its panoramas.
+
+Runs only inside a `cuboidmaps.blender` child process (the executor starts one per home);
+bpy is imported at call time. `render_home` is a pure function of its arguments: it writes
+the home into a temporary folder next to its final place and renames it into place when every
+file is written, so a home folder under its final name is always complete.
+
+Per panorama it writes rgb.exr ((H, W, 3) float32, stored units = Cycles radiance times
+HDR_SCALE), depth.exr ((H, W) float32 metres along the ray), faces.exr ((H, W) float32 channel
+"id": the legend id of the surface each pixel shows, exact integers), pose.json and
+render.json (the Cycles settings and why). Per home: home.json and truth.json.
+"""
+from __future__ import annotations
+
+import os
+import shutil
+import time
+from pathlib import Path
+
+import numpy as np
+
+from cuboidmaps import blender, hdrio, schema
+from cuboidmaps import conventions as cv
+
+from . import scene as sc_mod
+from . import settings as settings_mod
+from .plan import HDR_SCALE, HomePlan, Material, PlanConfig, generate_home
+
+#: Name of the face-index mask file and its channel.
+FACES_EXR = "faces.exr"
+FACES_CHANNEL = "id"
+RENDER_JSON = "render.json"
+TMP_PREFIX = ".tmp-"
+
+
+def panorama_seed(seed: int, index: int, k: int) -> int:
+    """Cycles' seed for the k-th panorama of home `index`: fixed, distinct per panorama."""
+    return int(np.random.SeedSequence([int(seed), int(index), 1000 + int(k)]).generate_state(1)[0] & 0x7FFFFFFF)
+
+
+# ---------------------------------------------------------------- materials and meshes
+def _material(name: str, mat: Material):
+    """A bpy material for a plan Material (emission in renderer units: stored / HDR_SCALE)."""
+    import bpy
+
+    if mat.kind == "emission":
+        rgb = [c * mat.strength / HDR_SCALE for c in mat.colour]
+        m = blender.emission_material(name, rgb, 1.0)
+        m.cycles.emission_sampling = "FRONT"
+        return m
+    m = bpy.data.materials.new(name)
+    m.use_nodes = True
+    nt = m.node_tree
+    for n in list(nt.nodes):
+        nt.nodes.remove(n)
+    out = nt.nodes.new("ShaderNodeOutputMaterial")
+    if mat.kind == "diffuse":
+        bsdf = nt.nodes.new("ShaderNodeBsdfDiffuse")
+        bsdf.inputs["Color"].default_value = (*mat.albedo, 1.0)
+        bsdf.inputs["Roughness"].default_value = 0.0
+    elif mat.kind == "glossy":
+        bsdf = nt.nodes.new("ShaderNodeBsdfPrincipled")
+        bsdf.inputs["Base Color"].default_value = (*mat.albedo, 1.0)
+        bsdf.inputs["Roughness"].default_value = mat.roughness
+        bsdf.inputs["IOR"].default_value = 1.5
+    elif mat.kind == "opening":
+        bsdf = nt.nodes.new("ShaderNodeBsdfTransparent")
+        bsdf.inputs["Color"].default_value = (1.0, 1.0, 1.0, 1.0)
+    elif mat.kind == "thin_glass":
+        tr = nt.nodes.new("ShaderNodeBsdfTransparent")
+        tr.inputs["Color"].default_value = (1.0, 1.0, 1.0, 1.0)
+        gl = nt.nodes.new("ShaderNodeBsdfGlossy")
+        gl.inputs["Color"].default_value = (1.0, 1.0, 1.0, 1.0)
+        gl.inputs["Roughness"].default_value = 0.0
+        bsdf = nt.nodes.new("ShaderNodeMixShader")
+        bsdf.inputs["Factor"].default_value = mat.reflectance
+        nt.links.new(tr.outputs[0], bsdf.inputs[1])
+        nt.links.new(gl.outputs[0], bsdf.inputs[2])
+    else:
+        raise ValueError(f"material {name!r}: unknown kind {mat.kind!r}")
+    nt.links.new(bsdf.outputs[0], out.inputs["Surface"])
+    return m
+
+
+def build_scene(plan: HomePlan, width: int, settings: dict, *, threads: int | None = None):
+    """A bpy scene of the home: one object per legend entry (pass_index = its legend id), the
+    sky as the world, the sun, a light portal at every window. Returns the scene."""
+    import bpy
+    from mathutils import Vector
+
+    scene = blender.new_scene(width, width // 2, samples=settings["cycles"]["samples"], seed=0, threads=threads)
+    scene.render.use_persistent_data = True  # keep the synced scene between the panoramas
+    settings_mod.apply(scene, settings)
+    ids = {e["key"]: e["id"] for e in sc_mod.legend(plan)}
+    by_key: dict[str, list] = {}
+    for r in sc_mod.scene_rects(plan):
+        by_key.setdefault(r.key, []).append(r)
+    mats = {}
+    for key, rects in by_key.items():
+        verts, faces, mat_idx, slots = [], [], [], []
+        for r in rects:
+            if r.material not in slots:
+                slots.append(r.material)
+            base = len(verts)
+            verts += [tuple(float(c) for c in p) for p in r.corners()]
+            faces.append((base, base + 1, base + 2, base + 3))
+            mat_idx.append(slots.index(r.material))
+        mesh = bpy.data.meshes.new(key)
+        mesh.from_pydata(verts, [], faces)
+        for name in slots:
+            if name not in mats:
+                mats[name] = _material(name, plan.materials[name])
+            mesh.materials.append(mats[name])
+        for poly, mi in zip(mesh.polygons, mat_idx):
+            poly.material_index = mi
+        mesh.update()
+        obj = bpy.data.objects.new(key, mesh)
+        obj.pass_index = ids[key]
+        scene.collection.objects.link(obj)
+    # daylight: uniform sky, sun, portals
+    world = scene.world
+    world.use_nodes = True
+    bg = world.node_tree.nodes["Background"]
+    bg.inputs["Color"].default_value = (*plan.sky.colour, 1.0)
+    bg.inputs["Strength"].default_value = plan.sky.radiance / HDR_SCALE
+    if plan.sky.sun_irradiance > 0:
+        sun = bpy.data.lights.new("sun", "SUN")
+        peak = max(plan.sky.sun_colour)  # a light's colour is capped at 1: the peak goes to energy
+        sun.energy = plan.sky.sun_irradiance * peak / HDR_SCALE
+        sun.color = [c / peak for c in plan.sky.sun_colour]
+        sun.angle = np.radians(plan.sky.sun_angle_deg)
+        so = bpy.data.objects.new("sun", sun)
+        so.rotation_euler = Vector(plan.sky.sun_direction).to_track_quat("Z", "Y").to_euler()
+        so.visible_camera = False  # the sky through a window reads the sky's radiance
+        scene.collection.objects.link(so)
+    for w in plan.windows:
+        s = plan.space(w.spaces[0])
+        axis, plane, inward = s.wall_plane(w.faces[0])
+        pl = bpy.data.lights.new(f"portal_{w.id}", "AREA")
+        pl.cycles.is_portal = True
+        pl.shape = "RECTANGLE"
+        pl.size, pl.size_y = w.hi - w.lo, w.top - w.bottom
+        po = bpy.data.objects.new(f"portal_{w.id}", pl)
+        centre = [0.0, 0.0, (w.bottom + w.top) / 2]
+        centre[axis] = plane
+        centre[1 - axis] = (w.lo + w.hi) / 2
+        po.location = centre
+        outward = [0.0, 0.0, 0.0]
+        outward[axis] = -inward  # the portal emits along its -Z: into the room
+        po.rotation_euler = Vector(outward).to_track_quat("Z", "Y").to_euler()
+        scene.collection.objects.link(po)
+    return scene
+
+
+# ---------------------------------------------------------------- one panorama
+def _parts(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(rgb (H, W, 3) renderer units, depth (H, W) metres with inf for no hit, index (H, W)
+    int32) from Blender's multi-part EXR, decoded once."""
+    parts = hdrio.read_exr(path)
+    rgb = depth = index = None
+    for pname, chans in parts.items():
+        arr = next(iter(chans.values()))
+        if pname.endswith(".Combined"):
+            rgb = np.ascontiguousarray(arr[..., :3], dtype=np.float32)
+        elif pname.endswith(".Depth"):
+            depth = np.array(arr, dtype=np.float32)
+        elif pname.endswith(".Object Index"):
+            index = np.rint(arr).astype(np.int32)
+    if rgb is None or depth is None or index is None:
+        raise hdrio.ExrError(path, "parts", f"expected Combined, Depth and Object Index, found {sorted(parts)}")
+    depth[depth >= cv.BLENDER_BACKGROUND_DEPTH * 0.999] = np.inf
+    if not np.isfinite(rgb).all():
+        raise hdrio.ExrError(path, "Combined", "the render has non-finite values")
+    return rgb, depth, index
+
+
+def mask_stats(rgb: np.ndarray, mask: np.ndarray, ambient_max: float) -> dict:
+    """Per legend id present in `mask`: {"pixels", "mean" (mean of the channel means),
+    "ambient" (the thesis's rule: the mean of channel means <= ambient_max, None if none),
+    "max"} on the stored image `rgb` (H, W, 3). Keys are the ids as strings."""
+    lum = rgb.mean(axis=2, dtype=np.float64)
+    out = {}
+    flat_m, flat_l = mask.ravel(), lum.ravel()
+    order = np.argsort(flat_m, kind="stable")
+    ms, ls = flat_m[order], flat_l[order]
+    ids, starts = np.unique(ms, return_index=True)
+    ends = np.r_[starts[1:], len(ms)]
+    for i, a, b in zip(ids, starts, ends):
+        v = ls[a:b]
+        keep = v[v <= ambient_max]
+        out[str(int(i))] = {"pixels": int(b - a), "mean": round(float(v.mean()), 3),
+                            "ambient": round(float(keep.mean()), 3) if len(keep) else None,
+                            "max": round(float(v.max()), 3)}
+    return out
+
+
+def render_panorama(scene, plan: HomePlan, k: int, pano_dir: Path, settings: dict, scratch: Path) -> dict:
+    """Render camera k of `plan` into pano_dir; returns {"seconds", "stats"}."""
+    import bpy
+
+    cam = plan.cameras[k]
+    pose = cam.camera_to_world
+    if scene.camera is None:
+        blender.add_equirect_camera(scene, pose)
+    else:
+        from mathutils import Matrix
+        scene.camera.matrix_world = Matrix(cv.blender_camera_matrix_from_pose(pose).tolist())
+    seed = panorama_seed(plan.seed, plan.index, k)
+    scene.cycles.seed = seed
+    out = scratch / f"render-{k}.exr"
+    blender.set_multilayer_exr_output(scene, out)
+    t = time.perf_counter()
+    bpy.ops.render.render(write_still=True)
+    seconds = time.perf_counter() - t
+    rgb, depth, index = _parts(out)
+    out.unlink()
+    rgb *= np.float32(HDR_SCALE)
+    pano_dir.mkdir(parents=True, exist_ok=True)
+    hdrio.write_rgb(pano_dir / schema.RGB_EXR, rgb)
+    hdrio.write_depth(pano_dir / schema.DEPTH_EXR, depth)
+    hdrio.write_exr(pano_dir / FACES_EXR, {FACES_CHANNEL: index.astype(np.float32)})
+    schema.write_json(pano_dir / schema.POSE_JSON, schema.pose_json(pose))
+    h, w = depth.shape
+    schema.write_json(pano_dir / RENDER_JSON, {
+        "engine": "CYCLES", "device": "CPU", "resolution": [w, h], "seed": seed, "hdr_scale": HDR_SCALE,
+        "cycles": settings["cycles"], "view_layer": settings["view_layer"], "passes": settings["passes"],
+        "reasons": settings["reasons"], "effects_off": settings["effects_off"],
+        "files": {"rgb.exr": "Combined x hdr_scale", "depth.exr": "Depth", FACES_EXR: "Object Index"},
+    })
+    return {"seconds": seconds, "stats": mask_stats(rgb, index, schema.THESIS_THRESHOLDS.ambient_max)}
+
+
+# ---------------------------------------------------------------- one home (the job)
+def render_home(dataset: str, index: int, seed: int, plan_config: dict, resolution: int, samples: int) -> dict:
+    """Job: generate home `index` of the dataset with `seed` and render it into
+    dataset/homes/<home id>/ (atomically). Returns {"home", "status" ("rendered" or "exists"),
+    "panoramas", "render_seconds" (per panorama), "build_seconds", "total_seconds"}."""
+    t0 = time.perf_counter()
+    plan = generate_home(seed, index, PlanConfig.from_json(plan_config))
+    homes = Path(dataset) / schema.HOMES_DIR
+    final = homes / plan.id
+    if final.is_dir():
+        return {"home": plan.id, "status": "exists", "panoramas": len(plan.cameras)}
+    tmp = homes / f"{TMP_PREFIX}{plan.id}-{os.getpid()}"
+    if tmp.exists():
+        shutil.rmtree(tmp)
+    tmp.mkdir(parents=True)
+    settings = settings_mod.select(plan, samples)
+    scene = build_scene(plan, resolution, settings)
+    build = time.perf_counter() - t0
+    times, stats = [], {}
+    for k, cam in enumerate(plan.cameras):
+        r = render_panorama(scene, plan, k, tmp / schema.PANOS_DIR / cam.id, settings, tmp)
+        times.append(round(r["seconds"], 4))
+        stats[cam.id] = r["stats"]
+    schema.write_json(tmp / schema.HOME_JSON, sc_mod.to_home(plan).to_json())
+    schema.write_json(tmp / "truth.json", sc_mod.truth_json(plan, stats))
+    try:
+        os.rename(tmp, final)
+        status = "rendered"
+    except OSError:
+        if not final.is_dir():
+            raise
+        shutil.rmtree(tmp)  # another run finished the same home first (same bytes)
+        status = "exists"
+    return {"home": plan.id, "status": status, "panoramas": len(plan.cameras), "render_seconds": times,
+            "build_seconds": round(build, 4), "total_seconds": round(time.perf_counter() - t0, 4),
+            "pixels": resolution * (resolution // 2), "samples": samples}
+

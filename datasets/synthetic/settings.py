@@ -1,0 +1,158 @@
+"""Cycles settings that follow from the scene: simulate only the effects a home calls for.
+
+`select(plan, samples)` returns the settings one render gets and, for every choice, the reason
+(recorded per panorama in render.json). `reference(samples)` is the full-effects configuration
+the bench compares against; `with_effect(settings, name)` turns one effect back on. Pure
+Python: the Blender job applies the dict with `apply` (the only function here that touches bpy,
+and only the scene object it is handed).
+
+Rules (each a property of the plan, not of the panorama):
+- glossy bounces only if some material has a glossy lobe (glossy floors, thin-glass panes);
+  a Diffuse BSDF has none, so without them zero glossy bounces is exact;
+- transmission bounces only with refractive materials; the generator has none (panes are thin
+  glass: straight transmission plus a mirror lobe), so they are always 0;
+- transparent bounces only with windows (their panes, glazed or open, are transparent surfaces
+  the camera and shadow rays cross; at most 2 on any path here, 4 allowed);
+- caustics off: no mirror-like (roughness < 0.05) surface exists; glossy highlights still show
+  (they are direct light), only light carried diffuse -> glossy -> light paths is dropped, and
+  glossy filtering (blur_glossy) trades their rare fireflies for a small blur;
+- volume bounces 0: no volumes;
+- passes: Combined, Depth (Z) and Object Index only (what rgb.exr, depth.exr, faces.exr use);
+- per pass: Combined uses adaptive sampling (with >= 16 samples) and OpenImageDenoise with
+  albedo and normal guides (below 512 samples); Depth and Object Index are data passes that
+  Cycles writes from each pixel's first sample, so neither adaptive sampling nor denoising
+  applies to them; pass_alpha_threshold 0 makes the panes write their depth and index;
+- indirect sample clamp at 100 renderer units (100000 stored, twice the brightest fixture):
+  Cycles' default of 10 would darken ordinary indirect light at this HDR scale.
+"""
+from __future__ import annotations
+
+import copy
+
+from .plan import HDR_SCALE, LIGHT_STRENGTH, HomePlan
+
+#: Diffuse bounces: light reaching a space through a passageway from a lit neighbour is at
+#: least 2 bounces; 4 keeps the ambient of unlit spaces within a few per cent (bench synth).
+DIFFUSE_BOUNCES = 4
+GLOSSY_BOUNCES = 2
+TRANSPARENT_BOUNCES = 4
+DENOISE_BELOW_SAMPLES = 512
+ADAPTIVE_FROM_SAMPLES = 16
+ADAPTIVE_THRESHOLD = 0.01
+CLAMP_INDIRECT = 2.0 * LIGHT_STRENGTH[1] / HDR_SCALE
+#: Effects the selection may turn off, for `with_effect` and the bench.
+EFFECTS = ("glossy", "transmission", "transparent", "caustics", "volume", "denoising_off")
+
+
+def select(plan: HomePlan, samples: int) -> dict:
+    """Settings for every panorama of `plan` at `samples` samples per pixel.
+
+    Returns {"cycles": {property: value} for scene.cycles, "view_layer": {property: value},
+    "passes": {pass: how it is sampled}, "reasons": {setting: why}, "effects_off": [names]}.
+    """
+    if int(samples) < 1:
+        raise ValueError(f"samples must be >= 1, got {samples}")
+    samples = int(samples)
+    glossy = plan.has_glossy
+    refractive = plan.has_refractive
+    windows = len(plan.windows) > 0
+    adaptive = samples >= ADAPTIVE_FROM_SAMPLES
+    denoise = samples < DENOISE_BELOW_SAMPLES
+    gb = GLOSSY_BOUNCES if glossy else 0
+    tb = 2 if refractive else 0
+    cyc = {
+        "samples": samples,
+        "use_adaptive_sampling": adaptive,
+        "adaptive_threshold": ADAPTIVE_THRESHOLD,
+        "adaptive_min_samples": 0,
+        "use_denoising": denoise,
+        "denoiser": "OPENIMAGEDENOISE",
+        "denoising_input_passes": "RGB_ALBEDO_NORMAL",
+        "denoising_prefilter": "ACCURATE",
+        "denoising_quality": "HIGH",
+        "diffuse_bounces": DIFFUSE_BOUNCES,
+        "glossy_bounces": gb,
+        "transmission_bounces": tb,
+        "transparent_max_bounces": TRANSPARENT_BOUNCES if windows else 0,
+        "volume_bounces": 0,
+        "max_bounces": DIFFUSE_BOUNCES + gb + tb,
+        "caustics_reflective": False,
+        "caustics_refractive": False,
+        "blur_glossy": 1.0,
+        "sample_clamp_direct": 0.0,
+        "sample_clamp_indirect": CLAMP_INDIRECT,
+        "use_light_tree": True,
+    }
+    reasons = {
+        "glossy_bounces": ("glossy materials present (" + ", ".join(sorted(
+            {m.kind for m in plan.materials.values() if m.kind in ("glossy", "thin_glass")})) + ")")
+        if glossy else "no material has a glossy lobe",
+        "transmission_bounces": "no refractive material (panes are thin glass)" if not refractive else "refractive material",
+        "transparent_max_bounces": f"{len(plan.windows)} window pane(s)" if windows else "no windows",
+        "caustics": "no mirror-like surface; diffuse-glossy-light paths dropped, glossy filtered",
+        "volume_bounces": "no volumes",
+        "use_adaptive_sampling": f"samples {'>=' if adaptive else '<'} {ADAPTIVE_FROM_SAMPLES}",
+        "use_denoising": f"samples {'<' if denoise else '>='} {DENOISE_BELOW_SAMPLES}",
+        "sample_clamp_indirect": "twice the brightest fixture: clamps fireflies only",
+    }
+    off = [e for e, on in (("glossy", glossy), ("transmission", refractive), ("transparent", windows),
+                           ("caustics", False), ("volume", False)) if not on]
+    return {
+        "cycles": cyc,
+        "view_layer": {"use_pass_combined": True, "use_pass_z": True, "use_pass_object_index": True,
+                       "pass_alpha_threshold": 0.0},
+        "passes": {
+            "Combined": {"adaptive_sampling": adaptive, "denoised": denoise},
+            "Depth": {"source": "first sample of each pixel", "adaptive_sampling": False, "denoised": False},
+            "IndexOB": {"source": "first sample of each pixel", "adaptive_sampling": False, "denoised": False},
+        },
+        "reasons": reasons,
+        "effects_off": off,
+    }
+
+
+def reference(samples: int) -> dict:
+    """Full effects, unclamped, no denoising, no adaptive stopping: the bench's reference."""
+    cyc = {
+        "samples": int(samples), "use_adaptive_sampling": False, "adaptive_threshold": ADAPTIVE_THRESHOLD,
+        "adaptive_min_samples": 0, "use_denoising": False, "denoiser": "OPENIMAGEDENOISE",
+        "denoising_input_passes": "RGB_ALBEDO_NORMAL", "denoising_prefilter": "ACCURATE", "denoising_quality": "HIGH",
+        "diffuse_bounces": 8, "glossy_bounces": 8, "transmission_bounces": 8, "transparent_max_bounces": 16,
+        "volume_bounces": 2, "max_bounces": 24, "caustics_reflective": True, "caustics_refractive": True,
+        "blur_glossy": 0.0, "sample_clamp_direct": 0.0, "sample_clamp_indirect": 0.0, "use_light_tree": True,
+    }
+    return {"cycles": cyc, "view_layer": {"use_pass_combined": True, "use_pass_z": True,
+                                          "use_pass_object_index": True, "pass_alpha_threshold": 0.0},
+            "passes": {}, "reasons": {"all": "reference: every effect on"}, "effects_off": []}
+
+
+def with_effect(settings: dict, effect: str) -> dict:
+    """A copy of `settings` with one effect of EFFECTS turned (back) on as in the reference;
+    "denoising_off" turns the denoiser off instead (to measure what denoising buys)."""
+    if effect not in EFFECTS:
+        raise ValueError(f"unknown effect {effect!r}; expected one of {EFFECTS}")
+    s = copy.deepcopy(settings)
+    c = s["cycles"]
+    if effect == "glossy":
+        c["glossy_bounces"] = 8
+    elif effect == "transmission":
+        c["transmission_bounces"] = 8
+    elif effect == "transparent":
+        c["transparent_max_bounces"] = 16
+    elif effect == "caustics":
+        c.update(caustics_reflective=True, caustics_refractive=True, blur_glossy=0.0)
+    elif effect == "volume":
+        c["volume_bounces"] = 2
+    elif effect == "denoising_off":
+        c["use_denoising"] = False
+    c["max_bounces"] = c["diffuse_bounces"] + c["glossy_bounces"] + c["transmission_bounces"]
+    return s
+
+
+def apply(scene, settings: dict) -> None:
+    """Set `settings` (from `select` / `reference`) on a bpy scene and its first view layer."""
+    for k, v in settings["cycles"].items():
+        setattr(scene.cycles, k, v)
+    vl = scene.view_layers[0]
+    for k, v in settings["view_layer"].items():
+        setattr(vl, k, v)
