@@ -20,8 +20,8 @@ class Problem:
     message: str
 
     def __str__(self) -> str:
-        where = f"{self.path}: {self.field}" if self.field else self.path
-        return f"{where}: {self.message}"
+        where = ": ".join(x for x in (self.path, self.field) if x)
+        return f"{where}: {self.message}" if where else self.message
 
     def to_json(self) -> dict:
         return asdict(self)
