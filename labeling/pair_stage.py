@@ -1,0 +1,242 @@
+"""`cuboidmaps pair DATASET [--labels DIR] [--out DIR] [--check] [--json]`: the pairs stage.
+
+Reads the dataset (depth, poses, home.json) and the labels stage's output (labels.json per home,
+labels.parquet, split.json): finds every pair (pairs.py), cuts each pair's model input
+(model_inputs.py), decides Easy / Hard, and writes (default out: DATASET/derived/pairs):
+    pairs.parquet          one row per pair: ids, tests, the passageway's box in the source,
+                           the view (yaw, pitch, fov), the anchor, Easy/Hard, the split, and the
+                           destination cuboid's labels in viewer-relative face names (the labels
+                           row of the destination room seen through this passageway)
+    crops/H/S__P__R.png    the LDR input (tone-mapped, docs/labels.md); .exr beside it: HDR
+    contact_sheet.png      every crop (up to 64) with its ids and Easy/Hard, to eyeball them
+    report.json            counts, problems and, with --check, the scores against the truth
+Easy when a light of the destination room (from its labels: each light's box on its face) is
+visible in the input: a point of the light, seen from the source camera, falls inside the crop
+and the source depth there reaches it (not hidden). Hard otherwise.
+"""
+from __future__ import annotations
+
+import json
+import math
+import sys
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pandas as pd
+from tqdm import tqdm
+
+from cuboidmaps import conventions as cv
+from cuboidmaps import hdrio, schema
+from cuboidmaps.errors import CuboidmapsError, Problem, UsageError
+
+from . import cuboids as cb
+from . import label as lb
+from . import label_stage
+from . import model_inputs as mi
+from . import splits
+from .pairs import PanoView, find_pairs
+
+DEFAULT_OUT = Path("derived") / "pairs"
+PAIRS_PARQUET = "pairs.parquet"
+
+
+def light_points(room_labels: dict, per_light: int = 9) -> np.ndarray:
+    """(N, 3) world points on the room's labelled lights (a 3x3 grid on each light's box)."""
+    c = room_labels["cuboid"]
+    cuboid = cb.RoomCuboid("", tuple(c["centre"]), c["yaw"], c["width"], c["depth"], c["floor_z"], c["height"],
+                           c["height_source"])
+    pts = []
+    for face, fv in room_labels["faces"].items():
+        li = fv.get("light")
+        if not li or not li.get("present") or "boxes_m" not in li:
+            continue
+        origin, u, v, _, _ = lb._face_frame(cuboid, face)
+        # a hair inside the room, so the point is in front of the surface the depth measures
+        # (a wall's u x v points into the room; the ceiling's and floor's point up)
+        inward = {"ceiling": np.array([0.0, 0.0, -1.0]), "floor": np.array([0.0, 0.0, 1.0])}.get(face, np.cross(u, v))
+        for u0, v0, u1, v1 in li["boxes_m"]:
+            g = np.linspace(0.2, 0.8, int(round(math.sqrt(per_light))))
+            for a in g:
+                for b in g:
+                    pts.append(origin + u * (u0 + a * (u1 - u0)) + v * (v0 + b * (v1 - v0)) + 0.01 * inward)
+    return np.asarray(pts, dtype=np.float64).reshape(-1, 3)
+
+
+def is_easy(points: np.ndarray, src: PanoView, yaw: float, pitch: float, fov: float, tol_m: float = 0.05) -> bool:
+    """Is any of the world points visible in the crop (in its field of view, not hidden)?"""
+    if len(points) == 0:
+        return False
+    pose = src.pose
+    rel = (points - pose[:3, 3]) @ pose[:3, :3]
+    dist = np.linalg.norm(rel, axis=1)
+    d = rel / dist[:, None]
+    fwd, right, up = _basis(yaw, pitch)
+    z = d @ fwd
+    t = math.tan(fov / 2)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        a, b = (d @ right) / z, (d @ up) / z
+    inside = (z > 0) & (np.abs(a) <= t) & (np.abs(b) <= t)
+    if not inside.any():
+        return False
+    h, w = src.depth.shape
+    x, y = cv.direction_to_pixel(rel[inside], h, w)
+    i = np.clip(y.astype(int), 0, h - 1)
+    j = x.astype(int) % w
+    seen = src.depth[i, j] >= dist[inside] - max(tol_m, 0.0) - 0.03 * dist[inside]
+    return bool(seen.any())
+
+
+def _basis(yaw, pitch):
+    cy, sy, cp, sp = math.cos(yaw), math.sin(yaw), math.cos(pitch), math.sin(pitch)
+    fwd = np.array([cp * cy, cp * sy, sp])
+    right = np.array([sy, -cy, 0.0])
+    return fwd, right, np.cross(right, fwd)
+
+
+def pair_dataset(dataset: str | Path, labels: str | Path | None = None, out: str | Path | None = None, *,
+                 fov_deg: float = 90.0, size: int = 256, progress: bool = True, check: bool = False) -> dict:
+    root = Path(dataset)
+    if not (root / schema.DATASET_JSON).is_file():
+        raise UsageError(root, "dataset", "not a dataset folder (no dataset.json)")
+    meta = schema.load_dataset_meta(root)
+    labels = Path(labels) if labels is not None else label_stage.default_out(root)
+    if not (labels / label_stage.LABELS_PARQUET).is_file():
+        raise UsageError(labels, "labels", "no labels.parquet here: run `cuboidmaps label DATASET` first "
+                                           "(pairs need the labels' split and the destination rooms' labels)")
+    out = Path(out) if out is not None else root / DEFAULT_OUT
+    out.mkdir(parents=True, exist_ok=True)
+    split, probs = schema.read_json(labels / splits.SPLIT_JSON)
+    if probs:
+        raise CuboidmapsError.from_problems(probs)
+    which = splits.split_of(split)
+    table = pd.read_parquet(labels / label_stage.LABELS_PARQUET)
+    white = meta.thresholds.light_min
+    rows, problems, sheet = [], [], []
+    homes = schema.home_dirs(root)
+    for hdir in tqdm(homes, desc="pair", unit="home", disable=not progress, file=sys.stderr):
+        home = schema.load_home(hdir)
+        hl, pr = schema.read_json(labels / "homes" / home.id / lb.HOME_LABELS)
+        if pr:
+            problems.extend(pr)
+            continue
+        views, rgbs = [], {}
+        for ref in home.panoramas:
+            pd_ = hdir / schema.PANOS_DIR / ref.id
+            try:
+                depth = hdrio.read_depth(pd_ / schema.DEPTH_EXR, allow_nonfinite=True)
+                views.append(PanoView(ref.id, ref.room, depth, schema.load_pose(pd_)))
+            except CuboidmapsError as e:
+                problems.extend(e.problems)
+        pairs, pprobs = find_pairs(home, views)
+        problems.extend(pprobs)
+        passes = {p.id: p for f in home.floors for p in f.passageways}
+        by_id = {v.id: v for v in views}
+        for pr_ in pairs:
+            src = by_id[pr_.source]
+            if pr_.source not in rgbs:
+                rgbs.clear()
+                rgbs[pr_.source] = hdrio.read_rgb(hdir / schema.PANOS_DIR / pr_.source / schema.RGB_EXR,
+                                                  allow_nonfinite=True)
+            m = mi.make_model_input(rgbs[pr_.source], src.depth, src.pose, passes[pr_.passageway], pr_.centre_dir,
+                                    fov=math.radians(fov_deg), size=size, white=white)
+            dest_labels = hl["rooms"].get(pr_.dest_room)
+            if dest_labels is None:
+                problems.append(Problem(f"homes/{home.id}", f"rooms[{pr_.dest_room}]",
+                                        "destination room has no labels (its floor did not align?): pair left out"))
+                continue
+            easy = is_easy(light_points(dest_labels), src, m.yaw, m.pitch, m.fov)
+            name = f"{pr_.source}__{pr_.passageway}__{pr_.dest_room}"
+            cdir = out / "crops" / home.id
+            cdir.mkdir(parents=True, exist_ok=True)
+            tmp = cdir / f".{name}.tmp.png"
+            cv2.imwrite(str(tmp), m.ldr[..., ::-1])
+            tmp.replace(cdir / f"{name}.png")
+            hdrio.write_rgb(cdir / f"{name}.exr", m.hdr)
+            lab = table[(table.home == home.id) & (table.room == pr_.dest_room) & (table.viewpoint == pr_.passageway)]
+            row = {"home": home.id, "split": which.get(home.id), "source": pr_.source, "source_room": pr_.source_room,
+                   "dest_pano": pr_.dest_pano, "dest_room": pr_.dest_room, "passageway": pr_.passageway,
+                   "tests": ",".join(pr_.tests), "open_fraction": pr_.open_fraction,
+                   "bbox_x0": pr_.bbox[0], "bbox_y0": pr_.bbox[1], "bbox_x1": pr_.bbox[2], "bbox_y1": pr_.bbox[3],
+                   "yaw": m.yaw, "pitch": m.pitch, "fov": m.fov, "crop_size": size,
+                   "anchor_x": m.anchor[0], "anchor_y": m.anchor[1], "anchor_z": m.anchor[2],
+                   "anchor_source": m.anchor_source, "difficulty": "easy" if easy else "hard",
+                   "crop_ldr": f"crops/{home.id}/{name}.png", "crop_hdr": f"crops/{home.id}/{name}.exr"}
+            if len(lab):
+                for k, v in lab.iloc[0].items():
+                    if k not in ("home", "split", "room", "viewpoint", "from_room"):
+                        row[f"label_{k}"] = v
+            rows.append(row)
+            if len(sheet) < 64:
+                sheet.append((m.ldr, f"{home.id} {pr_.source}>{pr_.dest_room} {'E' if easy else 'H'}"))
+    df = pd.DataFrame(rows)
+    tmp = out / f".{PAIRS_PARQUET}.tmp"
+    df.to_parquet(tmp, index=False)
+    tmp.replace(out / PAIRS_PARQUET)
+    if sheet:
+        _contact_sheet(out / "contact_sheet.png", sheet)
+    homes_in_two = int(df.groupby("home")["split"].nunique().gt(1).sum()) if len(df) else 0
+    report = {"dataset": str(root), "out": str(out), "pairs": len(df),
+              "easy": int((df["difficulty"] == "easy").sum()) if len(df) else 0,
+              "hard": int((df["difficulty"] == "hard").sum()) if len(df) else 0,
+              "by_test": {t: int(df["tests"].str.contains(t).sum()) for t in ("panorama", "opening")} if len(df) else {},
+              "homes_in_two_splits": homes_in_two,
+              "train": int((df["split"] == "train").sum()) if len(df) else 0,
+              "test": int((df["split"] == "test").sum()) if len(df) else 0,
+              "problems": [p.to_json() for p in problems]}
+    if check:
+        from . import pair_check
+
+        report.update(pair_check.check_pairs(root, df))
+    schema.write_json(out / "report.json", report)
+    return report
+
+
+def _contact_sheet(path: Path, items, cols: int = 8, cell: int = 160) -> None:
+    rows = math.ceil(len(items) / cols)
+    img = np.full((rows * (cell + 18), cols * cell, 3), 32, np.uint8)
+    for k, (ldr, caption) in enumerate(items):
+        r, c = divmod(k, cols)
+        tile = cv2.resize(ldr[..., ::-1], (cell, cell), interpolation=cv2.INTER_AREA)
+        y0 = r * (cell + 18)
+        img[y0:y0 + cell, c * cell:(c + 1) * cell] = tile
+        cv2.putText(img, caption[:26], (c * cell + 2, y0 + cell + 13), cv2.FONT_HERSHEY_SIMPLEX, 0.36,
+                    (230, 230, 230), 1, cv2.LINE_AA)
+    tmp = path.with_name(f".{path.name}.tmp.png")
+    cv2.imwrite(str(tmp), img)
+    tmp.replace(path)
+
+
+def register(sub) -> None:
+    p = sub.add_parser("pair", help="pairs through passageways, model inputs, Easy/Hard, pairs.parquet",
+                       description=__doc__.split("\n\n")[0])
+    p.add_argument("dataset")
+    p.add_argument("--labels", default=None, help="the label stage's folder (default DATASET/derived/labels)")
+    p.add_argument("--out", default=None, help="output folder (default DATASET/derived/pairs)")
+    p.add_argument("--fov", type=float, default=90.0, help="crop field of view, degrees")
+    p.add_argument("--size", type=int, default=256, help="crop size, pixels")
+    p.add_argument("--check", action="store_true", help="score against the synthetic truth")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=main)
+
+
+def main(args) -> int:
+    if not 1 <= args.fov < 180:
+        raise UsageError(None, "--fov", f"must be in [1, 180) degrees, got {args.fov}")
+    if args.size < 8:
+        raise UsageError(None, "--size", f"must be >= 8 pixels, got {args.size}")
+    if not Path(args.dataset).is_dir():
+        raise UsageError(args.dataset, "dataset", "dataset folder not found")
+    rep = pair_dataset(args.dataset, args.labels, args.out, fov_deg=args.fov, size=args.size,
+                       progress=not args.json, check=args.check)
+    if args.json:
+        print(json.dumps(rep, indent=1))
+    else:
+        for p in rep["problems"]:
+            print(f"{p['path']}: {p['field']}: {p['message']}")
+        print(f"{rep['pairs']} pairs ({rep['easy']} easy, {rep['hard']} hard; {rep['train']} train, "
+              f"{rep['test']} test) -> {rep['out']}")
+        for k in ("pair_precision", "pair_recall"):
+            if k in rep:
+                print(f"{k}: {rep[k]}")
+    return 0

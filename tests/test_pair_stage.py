@@ -1,0 +1,54 @@
+"""The pairs stage end to end on the analytic tiny dataset (labels first)."""
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from cuboidmaps.errors import UsageError
+from cuboidmaps.labeling.label_stage import label_dataset
+from cuboidmaps.labeling.pair_stage import is_easy, light_points, pair_dataset
+from cuboidmaps.labeling.pairs import PanoView
+from cuboidmaps.testing import make_tiny_dataset
+
+
+@pytest.fixture(scope="module")
+def paired(tmp_path_factory):
+    root = make_tiny_dataset(tmp_path_factory.mktemp("pr") / "ds", height=128, width=256, homes=3)
+    label_dataset(root, progress=False)
+    rep = pair_dataset(root, progress=False, size=48)
+    return root, rep, pd.read_parquet(root / "derived/pairs/pairs.parquet")
+
+
+def test_pairs_table(paired):
+    root, rep, df = paired
+    assert rep["pairs"] == 6 and rep["homes_in_two_splits"] == 0 and rep["problems"] == []
+    assert set(df["difficulty"]) <= {"easy", "hard"}
+    r = df[(df.home == "h0000") & (df.source == "k0")].iloc[0]
+    # destination r1 seen from r0 through the door on x = 4: looking along +x, far wall x = 7
+    assert r["dest_room"] == "r1" and r["label_back_face"] == "wall_xmax"
+    assert r["label_back_light"]  # r1's lamp is on its far wall
+    assert (root / "derived/pairs" / r["crop_ldr"]).exists() and (root / "derived/pairs" / r["crop_hdr"]).exists()
+    assert (root / "derived/pairs/contact_sheet.png").exists()
+    assert df.groupby("home")["split"].nunique().max() == 1
+
+
+def test_easy_needs_a_visible_light(paired):
+    root, _, _ = paired
+    hl = json.loads((root / "derived/labels/homes/h0000/labels.json").read_text())
+    pts = light_points(hl["rooms"]["r1"])
+    assert len(pts) == 9 and np.allclose(pts[:, 0], 7 - 0.01)
+    depth = np.full((64, 128), 100.0, np.float32)
+    pose = np.eye(4)
+    pose[:3, 3] = [2.0, 1.5, 1.5]
+    src = PanoView("k", "r0", depth, pose)
+    assert is_easy(pts, src, 0.0, 0.0, np.radians(90))  # looking along +x at it
+    assert not is_easy(pts, src, np.pi, 0.0, np.radians(90))  # looking away
+    hidden = PanoView("k", "r0", np.full((64, 128), 1.0, np.float32), pose)
+    assert not is_easy(pts, hidden, 0.0, 0.0, np.radians(90))  # a wall 1 m away hides it
+
+
+def test_pair_needs_labels(tmp_path):
+    root = make_tiny_dataset(tmp_path / "ds")
+    with pytest.raises(UsageError, match="run `cuboidmaps label"):
+        pair_dataset(root, progress=False)
