@@ -17,6 +17,7 @@ COMMAND_MODULES = (
     "cuboidmaps.validate",
     "cuboidmaps.demo",
     "cuboidmaps.bench",
+    "cuboidmaps.envmap",
     "cuboidmaps.datasets.synthetic.cli",
     "cuboidmaps.labeling.lights_cli",
 )

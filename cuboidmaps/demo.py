@@ -22,6 +22,7 @@ from .schema import write_json
 STAGES: list[tuple[str, str]] = [
     ("synth", "cuboidmaps.datasets.synthetic.demo_stage:run"),
     ("validate", "cuboidmaps.validate:demo_stage"),
+    ("envmap", "cuboidmaps.envmap:demo_stage"),
 ]
 
 
