@@ -87,9 +87,9 @@ class Bins:
     """Class -> value tables for `CuboidMap.from_classes` (thesis Table 3.1 by default).
 
     dimension: per size class (small, medium, large) the cuboid's (width, depth, height) metres.
-        Table 3.1's row is OCR-damaged: "(2.5,.2) | (4.5.3) | (9,5)". We read each pair as the
-        footprint (width, depth) = (2.5, 2), (4.5, 3), (9, 5) m, and add a height the table does
-        not bin (DEFAULT_HEIGHT_M); docs/cuboidmaps.md gives the reasons.
+        Table 3.1's row is OCR-damaged: "(2.5,.2) | (4.5.3) | (9,5)". The project reads each
+        pair as (horizontal side, height) (docs/labels.md, the bins the labelling stage writes):
+        small = 2.5 x 2.5 x 2 m, medium 4.5 x 4.5 x 3 m, large 9 x 9 x 5 m.
     ambient: per ambient class (dark, intermediate, bright), HDR units: 250, 1250, 3500.
     strength: per strength class, HDR units: 14000, 22000, 42500.
     wall_light_size / ceiling_light_size: per light size class, the light's area as a fraction
@@ -97,7 +97,7 @@ class Bins:
     light_aspect: horizontal / vertical extent of a light rectangle (1.14, §3.4.1).
     """
 
-    dimension: tuple[tuple[float, float, float], ...] = ((2.5, 2.0, 2.7), (4.5, 3.0, 2.7), (9.0, 5.0, 2.7))
+    dimension: tuple[tuple[float, float, float], ...] = ((2.5, 2.5, 2.0), (4.5, 4.5, 3.0), (9.0, 9.0, 5.0))
     ambient: tuple[float, ...] = (250.0, 1250.0, 3500.0)
     strength: tuple[float, ...] = (14000.0, 22000.0, 42500.0)
     wall_light_size: tuple[float, ...] = (0.05, 0.5, 0.925)
@@ -111,11 +111,27 @@ class Bins:
 
     @classmethod
     def from_json(cls, v: Any, path: str = "") -> "Bins":
-        """Bins from a dict of the `to_json` form (missing keys keep Table 3.1's values); raises
-        CuboidmapsError naming the field for a bad one. Dimensions may be [w, d] (height =
-        DEFAULT_HEIGHT_M) or [w, d, h]."""
+        """Bins from a dict of the `to_json` form, or from the labelling stage's bins.json
+        (docs/labels.md: {"parameters": {name: {"values": ...}}}, light sizes in percent);
+        missing keys keep Table 3.1's values; raises CuboidmapsError naming the field for a bad
+        one. A dimension is [side, height] (a square footprint) or [width, depth, height]."""
         if not isinstance(v, dict):
             raise CuboidmapsError(path, "", f"bins must be an object, got {type(v).__name__}")
+        if isinstance(v.get("parameters"), dict):  # the labelling stage's bins.json
+            prm = v["parameters"]
+
+            def vals(name, per=1.0):
+                e = prm.get(name)
+                if not isinstance(e, dict) or "values" not in e:
+                    return None
+                x = e["values"]
+                return x if per == 1.0 or not isinstance(x, list) else [
+                    y / per if isinstance(y, (int, float)) and not isinstance(y, bool) else y for y in x]
+
+            mine = {"dimension": vals("cuboid_dimension"), "ambient": vals("ambient"),
+                    "strength": vals("light_strength"), "wall_light_size": vals("wall_light_size", 100.0),
+                    "ceiling_light_size": vals("ceiling_light_size", 100.0)}
+            v = {k: x for k, x in mine.items() if x is not None}
         c = _Checker(path)
         kw = {}
         if "dimension" in v:
@@ -127,7 +143,7 @@ class Bins:
                 for i, row in enumerate(rows):
                     vals = c.floats(row, f"dimension[{i}]", (2, 3), positive=True)
                     if vals is not None:
-                        dims.append(tuple(vals) if len(vals) == 3 else (vals[0], vals[1], DEFAULT_HEIGHT_M))
+                        dims.append(tuple(vals) if len(vals) == 3 else (vals[0], vals[0], vals[1]))
                 kw["dimension"] = tuple(dims)
         for key in ("ambient", "strength"):
             if key in v:
@@ -146,8 +162,6 @@ class Bins:
         return cls(**kw)
 
 
-#: Height (metres) given to Table 3.1's footprint-only dimension bins.
-DEFAULT_HEIGHT_M = 2.7
 THESIS_BINS = Bins()
 
 

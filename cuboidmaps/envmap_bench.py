@@ -1,6 +1,6 @@
 """`cuboidmaps bench envmap`: cuboid map -> environment map speed on one core.
 
-The bench cuboid is a thesis-like prediction: a medium room (4.5 x 3 x 2.7 m, Table 3.1 bins)
+The bench cuboid is a thesis-like prediction: a medium room (4.5 x 4.5 x 3 m, Table 3.1 bins)
 with six ambient values, a medium ceiling light and a large window-like light on the back wall;
 each timed call renders from a new point on a path through the room (nothing is reused but the
 per-resolution direction tables, which are the cache the renderer keeps). The renderer is numpy

@@ -73,9 +73,9 @@ CLASSES = {"size": "medium",
 
 def test_from_classes_uses_table_3_1():
     m = CuboidMap.from_classes(CLASSES, view_dir=(1, 0), anchor=(2.0, 3.0, 0.0))
-    assert m.size == (4.5, 3.0, 2.7)
+    assert m.size == (4.5, 4.5, 3.0)  # medium: (side, height) = (4.5, 3)
     # thesis placement: the anchor is the passageway's base, centred on the front wall's floor line
-    front_centre_floor = m.to_world([0.0, -1.5, -1.35])
+    front_centre_floor = m.to_world([0.0, -2.25, -1.5])
     assert np.allclose(front_centre_floor, [2.0, 3.0, 0.0])
     names = m.viewer_faces()
     assert names["back"] == "wall_ymax" and names["front"] == "wall_ymin"
@@ -84,14 +84,14 @@ def test_from_classes_uses_table_3_1():
     by_face = {lt.face: lt for lt in m.lights}
     assert set(by_face) == {"ceiling", names["back"]}
     ceil = by_face["ceiling"]
-    W, D = 4.5, 3.0
+    W, D, H = 4.5, 4.5, 3.0
     assert ceil.strength == (42500.0,) * 3 and ceil.center == (0.0, 0.0)
     assert math.isclose(ceil.extent[0] * ceil.extent[1], 0.025 * W * D)
     assert math.isclose(ceil.extent[0] / ceil.extent[1], 1.14)  # across / along the view
     back = by_face[names["back"]]
     assert back.strength == (14000.0,) * 3
-    assert math.isclose(back.extent[0] * back.extent[1], 0.925 * W * 2.7)  # area kept when clamped
-    assert back.extent[1] <= 2.7 + 1e-12 and back.extent[0] <= W
+    assert math.isclose(back.extent[0] * back.extent[1], 0.925 * W * H)  # area kept when clamped
+    assert back.extent[1] <= H + 1e-12 and back.extent[0] <= W
 
 
 def test_light_rectangle_clamps_keep_area():
@@ -133,12 +133,22 @@ def test_constructors_report_bad_classes():
 
 def test_bins_from_json():
     b = Bins.from_json({"dimension": [[3, 2], [5, 4, 3.0], [8, 6, 3.2]], "ambient": [1, 2, 3]})
-    assert b.dimension[0] == (3.0, 2.0, 2.7) and b.ambient == (1.0, 2.0, 3.0)
+    assert b.dimension[0] == (3.0, 3.0, 2.0) and b.ambient == (1.0, 2.0, 3.0)
+    assert THESIS_BINS.dimension == ((2.5, 2.5, 2.0), (4.5, 4.5, 3.0), (9.0, 9.0, 5.0))
     assert b.strength == THESIS_BINS.strength
     assert Bins.from_json(THESIS_BINS.to_json()) == THESIS_BINS
     with pytest.raises(CuboidmapsError) as e:
         Bins.from_json({"dimension": [[0, 2]], "wall_light_size": [0.5, 1.5]})
     assert {"dimension[0][0]", "wall_light_size"} <= fields(e.value)
+
+
+def test_bins_from_the_labelling_stage():
+    from cuboidmaps.labeling import bins as lbins
+
+    assert Bins.from_json(lbins.THESIS_BINS.to_json()) == THESIS_BINS
+    v = lbins.THESIS_BINS.to_json()
+    v["parameters"]["wall_light_size"]["values"] = [10.0, 40.0, 80.0]  # percent in bins.json
+    assert Bins.from_json(v).wall_light_size == (0.1, 0.4, 0.8)
 
 
 # ---------------------------------------------------------------- JSON form
