@@ -992,28 +992,33 @@ def _box_overlap(e, fw, half_ext):
 
 def _light_region(lt: Light, p, half, rot, H, W):
     """Pixel rows (i0, i1) and column slices [(j0, j1), ...] (one, or two across the seam)
-    that can see the light, padded by two pixels."""
+    that can see the light, padded by two pixels. Plain float math: ten points."""
     n, sgn = FACE_NORMAL[lt.face]
     sa, ta = FACE_AXES[lt.face]
     cs, ct = lt.center
     hs, ht = lt.extent[0] / 2, lt.extent[1] / 2
-    fs = min(max(float(p[sa]), cs - hs), cs + hs)  # the rectangle's point nearest p's foot
-    ft = min(max(float(p[ta]), ct - ht), ct + ht)
+    ps, pt_, pn = float(p[sa]), float(p[ta]), float(p[n])
+    fs = min(max(ps, cs - hs), cs + hs)  # the rectangle's point nearest p's foot
+    ft = min(max(pt_, ct - ht), ct + ht)
+    dn = sgn * float(half[n]) - pn
     # extremes of latitude lie at corners or at points nearest the foot; of azimuth at corners
-    d = np.empty((10, 3))
-    d[:, n] = sgn * half[n] - p[n]
-    d[:, sa] = np.array([cs - hs, cs + hs, cs - hs, cs + hs, fs, fs, fs, cs - hs, cs + hs, cs]) - p[sa]
-    d[:, ta] = np.array([ct - ht, ct - ht, ct + ht, ct + ht, ft, ct - ht, ct + ht, ft, ft, ct]) - p[ta]
-    ys = (0.5 - np.arctan2(d[:9, 2], np.hypot(d[:9, 0], d[:9, 1])) / np.pi) * H
-    i0, i1 = _clip_row(math.floor(ys.min()) - 2, H), _clip_row(math.ceil(ys.max()) + 2, H)
-    if n == 2 and abs(p[sa] - cs) <= hs and abs(p[ta] - ct) <= ht:
+    s_pts = (cs - hs, cs + hs, cs - hs, cs + hs, fs, fs, fs, cs - hs, cs + hs, cs)
+    t_pts = (ct - ht, ct - ht, ct + ht, ct + ht, ft, ct - ht, ct + ht, ft, ft, ct)
+    ys, psis = [], []
+    for s, t in zip(s_pts, t_pts):
+        d = [0.0, 0.0, 0.0]
+        d[n], d[sa], d[ta] = dn, s - ps, t - pt_
+        ys.append((0.5 - math.atan2(d[2], math.hypot(d[0], d[1])) / math.pi) * H)
+        psis.append(math.atan2(d[1], d[0]))
+    ys = ys[:9]
+    i0, i1 = _clip_row(math.floor(min(ys)) - 2, H), _clip_row(math.ceil(max(ys)) + 2, H)
+    if n == 2 and abs(ps - cs) <= hs and abs(pt_ - ct) <= ht:
         # the rectangle surrounds the vertical through p: every column, up to the pole
         return ((0, i1) if sgn > 0 else (i0, H)), [(0, W)]
-    psi = np.arctan2(d[:, 1], d[:, 0])
-    psi_c = psi[9]  # towards the centre; the corners lie within half a turn of it
-    dpsi = np.mod(psi[:4] - psi_c + np.pi, 2 * np.pi) - np.pi
-    xs = (0.5 - (psi_c - rot) / (2 * np.pi)) * W - dpsi * (W / (2 * np.pi))
-    j0, j1 = math.floor(xs.min()) - 2, math.ceil(xs.max()) + 2
+    psi_c = psis[9]  # towards the centre; the corners lie within half a turn of it
+    x_c = (0.5 - (psi_c - rot) / (2 * math.pi)) * W
+    xs = [x_c - ((q - psi_c + math.pi) % (2 * math.pi) - math.pi) * (W / (2 * math.pi)) for q in psis[:4]]
+    j0, j1 = math.floor(min(xs)) - 2, math.ceil(max(xs)) + 2
     if j1 - j0 >= W:
         return (i0, i1), [(0, W)]
     s0 = j0 % W
@@ -1028,7 +1033,10 @@ def _draw_light(out, lt: Light, p, half, rot, ux, uy, H, W) -> None:
     For the pixels of its region: the hit point (s, t) of each pixel-centre ray on the face's
     plane and its derivatives along the pixel's x and y (analytic, from the separable equirect
     directions), hence the footprint per face axis; coverage = product of the two axes'
-    box-filtered interval coverages; zero for rays that leave away from the plane."""
+    box-filtered interval coverages; zero for rays that leave away from the plane. Rows whose
+    every footprint lies inside the rectangle along t skip the per-pixel work: on a wall their
+    coverage is the per-column s coverage, and the polar cap wholly inside a ceiling / floor
+    light is filled."""
     (i0, i1), slices = _light_region(lt, p, half, rot, H, W)
     if i1 <= i0:
         return
@@ -1038,48 +1046,99 @@ def _draw_light(out, lt: Light, p, half, rot, ux, uy, H, W) -> None:
     _, sin_t, cos_t, tan_t, _ = _rows(H)
     dpsi, dth = 2 * np.pi / W, np.pi / H  # radians per pixel, across and down
     cs, ct = lt.center
-    hs, ht = np.float32(lt.extent[0] / 2), np.float32(lt.extent[1] / 2)
+    hs, ht = lt.extent[0] / 2, lt.extent[1] / 2
     rgb = np.asarray(lt.strength, dtype=np.float32)
     f32 = np.float32
-    for j0, j1 in slices:
-        cx, cy = ux[j0:j1], uy[j0:j1]
+    if n == 2:  # only rows on the face's side of the horizon
+        i0, i1 = (i0, min(i1, H // 2)) if sgn > 0 else (max(i0, (H + 1) // 2), i1)
+        if i1 <= i0:
+            return
         st, ctt = sin_t[i0:i1], cos_t[i0:i1]
-        if n == 2:
-            ok = sgn * st > 0
-            if not ok.any():
+        cot = ctt / st
+        rho = np.abs(delta * cot)                      # horizontal distance to the hit, per row
+        ra = np.abs(cot) * (ad * dpsi)                 # |d hit / d column| per unit |u'|
+        rb = ad * dth / (st * st)                      # |d hit / d row| per unit |u|
+        full = 0  # rows (from the pole) whose whole ring lies inside the rectangle
+        d_edge = min(hs - abs(float(p[0]) - cs), ht - abs(float(p[1]) - ct))
+        if d_edge > 0:
+            inside = rho + ra + rb <= d_edge
+            run = inside if sgn > 0 else inside[::-1]
+            full = int(np.argmin(run)) if not run.all() else run.size
+        rc, ra32, rb32 = (delta * cot).astype(f32), ra.astype(f32), rb.astype(f32)
+        e0, e1 = (full, i1 - i0) if sgn > 0 else (0, i1 - i0 - full)  # rows needing pixel work
+        cap = (i0, i0 + full) if sgn > 0 else (i1 - full, i1)
+        for j0, j1 in slices:
+            if cap[1] > cap[0]:
+                out[cap[0]:cap[1], 3 * j0:3 * j1] = np.tile(rgb, j1 - j0)
+            if e1 <= e0:
                 continue
-            sts = np.where(ok, st, 1.0)
-            cot = np.where(ok, ctt / sts, 0.0)
-            rc = (delta * cot).astype(f32)                   # horizontal distance to the hit, per row
-            ra = (np.abs(cot) * (ad * dpsi)).astype(f32)       # |d hit / d column| per unit azimuth
-            rb = (ad * dth / (sts * sts)).astype(f32)          # |d hit / d row|
-            ax, ay = np.abs(cx).astype(f32), np.abs(cy).astype(f32)
-            es = np.multiply.outer(rc, cx.astype(f32))
+            cx, cy = ux[j0:j1].astype(f32), uy[j0:j1].astype(f32)
+            ax, ay = np.abs(cx), np.abs(cy)
+            r_, a_, b_ = rc[e0:e1], ra32[e0:e1], rb32[e0:e1]
+            es = np.multiply.outer(r_, cx)
             es += f32(p[0] - cs)
-            et = np.multiply.outer(rc, cy.astype(f32))
+            et = np.multiply.outer(r_, cy)
             et += f32(p[1] - ct)
-            cov = _interval_cov(es, hs, np.multiply.outer(ra, ay), np.multiply.outer(rb, ax))
-            cov *= _interval_cov(et, ht, np.multiply.outer(ra, ax), np.multiply.outer(rb, ay))
-            cov[~ok] = 0.0
+            cov = _interval_cov(es, f32(hs), np.multiply.outer(a_, ay), np.multiply.outer(b_, ax))
+            cov *= _interval_cov(et, f32(ht), np.multiply.outer(a_, ax), np.multiply.outer(b_, ay))
+            _composite(out[i0 + e0:i0 + e1, 3 * j0:3 * j1], rgb, cov)
+        return
+    ctt = cos_t[i0:i1]
+    tt = tan_t[i0:i1]
+    for j0, j1 in slices:
+        un, um = (ux[j0:j1], uy[j0:j1]) if n == 0 else (uy[j0:j1], ux[j0:j1])
+        ok = delta * un > 0
+        all_ok = bool(ok.all())
+        if not all_ok and not ok.any():
+            continue
+        inv = 1.0 / un if all_ok else np.where(ok, 1.0 / np.where(ok, un, 1.0), 0.0)
+        es = float(p[1 - n]) + delta * um * inv - cs       # s offset, per column
+        inv2 = inv * inv
+        fws = inv2 * (ad * dpsi) if all_ok else np.where(ok, inv2 * (ad * dpsi), 1.0)  # s footprint (exact box)
+        cov_s = _box_overlap(es, fws, hs)
+        if not all_ok:
+            cov_s[~ok] = 0.0
+        cov_s = cov_s.astype(f32)
+        gxc = np.abs(um) * inv2                              # t footprint factors per column
+        gyc = np.abs(inv)
+        a, b = 0, 0
+        if (i1 - i0) * (j1 - j0) > 4096:
+            # rows whose t footprint lies inside [-ht, ht] for every column: coverage = cov_s
+            v = delta * tt
+            lo, hi = float(inv[ok].min()), float(inv[ok].max())
+            zmin = np.minimum(v * lo, v * hi) + (float(p[2]) - ct)
+            zmax = np.maximum(v * lo, v * hi) + (float(p[2]) - ct)
+            fwb = np.abs(tt) * (ad * dpsi * float(gxc[ok].max())) + (ad * dth * float(gyc.max())) / (ctt * ctt)
+            inner = (zmin - fwb >= -ht) & (zmax + fwb <= ht)
         else:
-            un, um = (cx, cy) if n == 0 else (cy, cx)
-            ok = delta * un > 0
-            if not ok.any():
+            inner = np.zeros(1, bool)
+        if inner.any():
+            a = int(np.argmax(inner))
+            b = a + (int(np.argmin(inner[a:])) if not inner[a:].all() else inner.size - a)
+            if inner[b:].any():  # not one run: no shortcut
+                a = b = 0
+        rgbt = np.tile(rgb, j1 - j0)
+        if b > a:
+            _composite(out[i0 + a:i0 + b, 3 * j0:3 * j1], rgb, np.broadcast_to(cov_s, (b - a, j1 - j0)), rgbt)
+        for r0, r1 in ((0, a), (b, i1 - i0)) if b > a else ((0, i1 - i0),):
+            if r1 <= r0:
                 continue
-            inv = np.where(ok, 1.0 / np.where(ok, un, 1.0), 0.0)
-            es = float(p[1 - n]) + delta * um * inv - cs       # s offset, per column
-            fws = np.where(ok, ad * inv * inv * dpsi, 1.0)       # s footprint, per column (exact box)
-            cov_s = np.where(ok, _box_overlap(es, fws, float(hs)), 0.0).astype(f32)
-            et = np.multiply.outer((delta * tan_t[i0:i1]).astype(f32), inv.astype(f32))
+            et = np.multiply.outer((delta * tt[r0:r1]).astype(f32), inv.astype(f32))
             et += f32(p[2] - ct)
-            gx = np.multiply.outer((np.abs(tan_t[i0:i1]) * (ad * dpsi)).astype(f32), (np.abs(um) * inv * inv).astype(f32))
-            gy = np.multiply.outer((ad * dth / (ctt * ctt)).astype(f32), np.abs(inv).astype(f32))
-            cov = _interval_cov(et, ht, gx, gy)
+            gx = np.multiply.outer((np.abs(tt[r0:r1]) * (ad * dpsi)).astype(f32), gxc.astype(f32))
+            gy = np.multiply.outer((ad * dth / (ctt[r0:r1] * ctt[r0:r1])).astype(f32), gyc.astype(f32))
+            cov = _interval_cov(et, f32(ht), gx, gy)
             cov *= cov_s[None, :]
-        view = out[i0:i1, 3 * j0:3 * j1]
-        tmp = np.tile(rgb, j1 - j0)[None, :] - view
-        tmp *= np.repeat(cov, 3, axis=1)
-        view += tmp
+            _composite(out[i0 + r0:i0 + r1, 3 * j0:3 * j1], rgb, cov, rgbt)
+
+
+def _composite(view, rgb, cov, rgbt=None) -> None:
+    """view (rows, 3 cols) += cov * (rgb - view) in place; cov (rows, cols) in [0, 1]."""
+    if rgbt is None:
+        rgbt = np.tile(rgb, view.shape[1] // 3)
+    tmp = rgbt[None, :] - view
+    tmp *= np.repeat(cov, 3, axis=1)
+    view += tmp
 
 
 # ---------------------------------------------------------------- reference (slow) rendering
