@@ -39,7 +39,7 @@ from __future__ import annotations
 import functools
 import math
 import os
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from typing import Any, Iterable, Mapping, Sequence
 
 import numpy as np
@@ -61,7 +61,6 @@ MIN_MARGIN_M = 1e-6
 #: Lights may overhang their face by this much (metres, rounding) and still count as on it.
 FACE_TOLERANCE_M = 1e-6
 
-WALLS = ("wall_xmin", "wall_xmax", "wall_ymin", "wall_ymax")
 #: Face -> (normal axis, outward sign) in the cuboid-local frame.
 FACE_NORMAL = {"floor": (2, -1), "ceiling": (2, 1), "wall_xmin": (0, -1), "wall_xmax": (0, 1),
                "wall_ymin": (1, -1), "wall_ymax": (1, 1)}
@@ -76,7 +75,7 @@ SIZE_CLASSES = ("small", "medium", "large")
 AMBIENT_CLASSES = ("dark", "intermediate", "bright")
 STRENGTH_CLASSES = ("dark", "intermediate", "bright")
 LIGHT_SIZE_CLASSES = ("small", "medium", "large")
-_CLASS_ALIASES = {"intermed": "intermediate", "mid": "intermediate", "medium": "medium"}
+_CLASS_ALIASES = {"intermed": "intermediate"}  # the thesis's own spelling
 #: Faces that can hold a light in the thesis's classes (the floor never does).
 LIGHT_FACES_VIEWER = ("ceiling", "front", "back", "left", "right")
 
@@ -202,7 +201,6 @@ class CuboidMap:
     ambient: Mapping[str, tuple[float, float, float]]
     lights: tuple[Light, ...] = ()
     view_dir: tuple[float, float] | None = None
-    _cache: dict = field(default_factory=dict, init=False, repr=False, compare=False, hash=False)
 
     def __post_init__(self):
         c = _Checker("")
@@ -360,6 +358,10 @@ class CuboidMap:
         strengths = classes.get("light_strength") or {}
         lights = []
         for name, present in (presence.items() if isinstance(presence, Mapping) else []):
+            if name not in LIGHT_FACES_VIEWER and name not in cv.FACE_NAMES[1:]:
+                c.bad(f"light_presence.{name}", f"no light class for this face; expected one of "
+                                                f"{', '.join(LIGHT_FACES_VIEWER)} (the floor holds none)")
+                continue
             if isinstance(present, str):
                 present = {"yes": True, "no": False, "true": True, "false": False}.get(present.lower(), present)
             if not isinstance(present, (bool, np.bool_)) and present not in (0, 1):

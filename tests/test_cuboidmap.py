@@ -121,10 +121,12 @@ def test_from_labels_viewer_positions():
 
 
 def test_constructors_report_bad_classes():
-    bad = dict(CLASSES, size="huge", ambient=dict(CLASSES["ambient"], back="blinding"))
+    bad = dict(CLASSES, size="huge", ambient=dict(CLASSES["ambient"], back="blinding"),
+               light_presence=dict(CLASSES["light_presence"], floor=True, left=True),
+               light_size=dict(CLASSES["light_size"], left=7))
     with pytest.raises(CuboidmapsError) as e:
         CuboidMap.from_classes(bad, view_dir=(1, 0), anchor=(0, 0, 0))
-    assert {"size", "ambient.back"} <= fields(e.value)
+    assert {"size", "ambient.back", "light_presence.floor", "light_size.left", "light_strength.left"} <= fields(e.value)
     with pytest.raises(CuboidmapsError) as e:
         CuboidMap.from_labels({"width": 0, "depth": -1, "height": float("nan"), "ambient": {}},
                               view_dir=(0, 0), centre=(0, 0, 0))
