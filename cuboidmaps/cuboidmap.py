@@ -977,7 +977,11 @@ def _wall_colours(a, b, px, py, psi, W, amb) -> np.ndarray:
     np.maximum(wrap, 0.0, out=wrap)
     ov += wrap
     ov *= 1.0 / delta
-    return ov @ amb[_WALL_IDX]
+    rgb = amb[_WALL_IDX]  # (4, 3); a sum of 4 outer products, not a BLAS call (one thread)
+    out = ov[:, 0:1] * rgb[0]
+    for k in range(1, 4):
+        out += ov[:, k:k + 1] * rgb[k]
+    return out
 
 
 _WALL_IDX = [cv.FACE_NAMES.index(f) for f in _WALLS_CCW]

@@ -49,6 +49,9 @@ def _cpu_ratio(fn, seconds: float = 0.3) -> float:
 
 
 def run(args) -> dict:
+    import cv2
+
+    cv2.setNumThreads(1)  # imported with the kernel's geometry module; the renderer never calls it
     quick = getattr(args, "quick", False)
     cmap = bench_cuboid()
     pts = _points(cmap)
