@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 from matplotlib.path import Path as MplPath
 
-from cuboidmaps import geometry
+from cuboidmaps import conventions as cv
 from cuboidmaps.errors import CuboidmapsError
 from cuboidmaps.schema import Home, Room
 
@@ -90,6 +90,64 @@ def room_surface_distance(room: Room, origin: np.ndarray, dirs: np.ndarray):
     return best_t, surface, hit
 
 
+def _is_convex(v: np.ndarray) -> bool:
+    e = np.roll(v, -1, axis=0) - v
+    cross = e[:, 0] * np.roll(e[:, 1], -1) - e[:, 1] * np.roll(e[:, 0], -1)
+    return bool(np.all(cross >= -1e-12) or np.all(cross <= 1e-12))
+
+
+class _ConvexBands:
+    """Exit distances from inside a convex room, by planes, in the panorama frame.
+
+    For a camera inside a convex room a ray leaves through the nearest plane it moves towards,
+    so no inside-polygon test is needed; and with each plane's normal rotated into the panorama
+    frame, n . d over the image is cos(theta_i) (a cos(phi_j) + b sin(phi_j)) + c sin(theta_i):
+    two broadcast operations per plane, no (H, W, 3) ray array at all. float32 throughout
+    (1e-7 relative: 1 micrometre at 10 m)."""
+
+    def __init__(self, room: Room, pose: np.ndarray, h: int, w: int):
+        self.R = pose[:3, :3]
+        self.o = pose[:3, 3]
+        phi = (0.5 - (np.arange(w) + 0.5) / w) * 2 * np.pi
+        self.cp = np.cos(phi).astype(np.float32)[None, :]
+        self.sp = np.sin(phi).astype(np.float32)[None, :]
+        theta = (0.5 - (np.arange(h) + 0.5) / h) * np.pi
+        self.ct = np.cos(theta).astype(np.float32)[:, None]
+        self.st = np.sin(theta).astype(np.float32)[:, None]
+        v = room.vertices
+        area2 = float(np.sum(v[:, 0] * np.roll(v[:, 1], -1) - np.roll(v[:, 0], -1) * v[:, 1]))
+        self.planes = []  # (surface id, outward normal (3,), signed distance of the camera inside)
+        for k in range(len(v)):
+            a, b = v[k], v[(k + 1) % len(v)]
+            e = b - a
+            n = np.array([e[1], -e[0], 0.0]) if area2 > 0 else np.array([-e[1], e[0], 0.0])
+            n /= np.linalg.norm(n)
+            self.planes.append((WALL_BASE + k, n, float(n[:2] @ (a - self.o[:2]))))
+        self.planes.append((CEILING, np.array([0.0, 0.0, 1.0]), room.ceiling_z - self.o[2]))
+        self.planes.append((FLOOR, np.array([0.0, 0.0, -1.0]), self.o[2] - room.floor_z))
+
+    def dot(self, n_world, r0: int, r1: int) -> np.ndarray:
+        """(r1 - r0, W) float32: n_world . d for the band's rays."""
+        m = (self.R.T @ np.asarray(n_world, dtype=np.float64)).astype(np.float32)
+        return self.ct[r0:r1] * (m[0] * self.cp + m[1] * self.sp) + m[2] * self.st[r0:r1]
+
+    def exit(self, r0: int, r1: int):
+        t_best = None
+        surface = None
+        for sid, n, num in self.planes:
+            den = self.dot(n, r0, r1)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                t = np.float32(num) / den
+            t[den <= 1e-7] = np.inf
+            if t_best is None:
+                t_best, surface = t, np.full(t.shape, sid, np.int16)
+            else:
+                better = t < t_best
+                t_best = np.where(better, t, t_best)
+                surface[better] = sid
+        return t_best, surface
+
+
 def _openings_on_wall(home: Home, room: Room):
     """[(edge k, kind "passageway"|"window", index value, id, (s0, s1) metres along the edge,
     (z0, z1))] for every opening of `room` lying on one of its edges."""
@@ -133,34 +191,61 @@ def segment_panorama(home: Home, room_id: str, depth: np.ndarray, camera_to_worl
     depth = np.asarray(depth)
     if depth.ndim != 2:
         raise CuboidmapsError(None, "depth", f"expected (H, W) depth, got shape {depth.shape}")
-    origin, dirs = geometry.equirect_rays(depth.shape[0], depth.shape[1], camera_to_world, dtype=np.float64)
-    t, surface, hit = room_surface_distance(room, origin, dirs)
-    tol = np.maximum(tol_abs, tol_rel * np.where(np.isfinite(t), t, 0.0))
-    d = np.where(np.isfinite(depth), depth, np.inf)
-    agree = np.abs(d - t) <= tol
-    shorter = d < t - tol
-    longer = ~agree & ~shorter
-    mask = np.where(agree, surface, UNKNOWN).astype(np.int16)
-    mask[shorter] = OCCLUDED
-    mask[longer] = MISMATCH
+    h, w = depth.shape
+    pose = np.asarray(camera_to_world, dtype=np.float64)
+    origin = pose[:3, 3]
+    openings = _openings_on_wall(home, room)
+    v = room.vertices
+    mask = np.empty((h, w), np.int16)
+    model = np.empty((h, w), np.float32)
+    # row bands bound the memory: an 8K panorama's float64 rays alone would take 800 MB
+    band = max(1, (1 << 21) // w)
+    convex = _ConvexBands(room, pose, h, w) if _is_convex(v) else None
+    xs = np.arange(w) + 0.5
+    for r0 in range(0, h, band):
+        r1 = min(h, r0 + band)
+        if convex is not None:
+            t, surface = convex.exit(r0, r1)
+            hit = None
+        else:  # the general path: each ray against each wall segment and the plan polygon
+            gx, gy = np.meshgrid(xs, np.arange(r0, r1) + 0.5)
+            dirs = cv.pixel_to_direction(gx, gy, h, w) @ pose[:3, :3].T
+            t, surface, hit = room_surface_distance(room, origin, dirs)
+        tol = np.maximum(np.float32(tol_abs), np.float32(tol_rel) * np.where(np.isfinite(t), t, np.float32(0)))
+        db = depth[r0:r1]
+        agree = np.abs(db - t) <= tol  # inf - inf is NaN: never agrees, as it must not
+        shorter = db < t - tol
+        mb = np.where(agree, surface, np.int16(MISMATCH)).astype(np.int16)
+        mb[shorter] = OCCLUDED
+        for k, kind, value, oid, (s0, s1), (z0, z1) in openings:
+            on = surface == WALL_BASE + k
+            if not on.any():
+                continue
+            a_, b_ = v[k], v[(k + 1) % len(v)]
+            e = np.array([*(b_ - a_) / np.linalg.norm(b_ - a_), 0.0])
+            if hit is None:
+                tk = t[on]
+                sa = float(e[:2] @ (origin[:2] - a_)) + tk * convex.dot(e, r0, r1)[on]
+                za = float(origin[2]) + tk * convex.dot([0.0, 0.0, 1.0], r0, r1)[on]
+            else:
+                hk = hit[on]
+                sa = (hk[:, 0] - a_[0]) * e[0] + (hk[:, 1] - a_[1]) * e[1]
+                za = hk[:, 2]
+            inside = (sa >= s0) & (sa <= s1) & (za >= z0) & (za <= z1)
+            # an opening shows whatever is behind it: longer depth, or the same depth where a
+            # door leaf or window pane closes it, so both count (not an occluder in front)
+            sel = np.flatnonzero(on)[inside]
+            keep = mb.reshape(-1)[sel] != OCCLUDED
+            mb.reshape(-1)[sel[keep]] = value
+        mask[r0:r1] = mb
+        model[r0:r1] = t
     legend = {FLOOR: {"index": FLOOR, "kind": "floor", "room": room_id},
               CEILING: {"index": CEILING, "kind": "ceiling", "room": room_id},
               OCCLUDED: {"index": OCCLUDED, "kind": "occluded", "room": room_id},
               MISMATCH: {"index": MISMATCH, "kind": "mismatch", "room": room_id}}
     for k in range(len(room.vertices)):
         legend[WALL_BASE + k] = {"index": WALL_BASE + k, "kind": "wall", "room": room_id, "edge": k}
-    v = room.vertices
-    for k, kind, value, oid, (s0, s1), (z0, z1) in _openings_on_wall(home, room):
-        a, b = v[k], v[(k + 1) % len(v)]
-        e = (b - a) / np.linalg.norm(b - a)
-        on_wall = surface == WALL_BASE + k
-        s = (hit[..., 0] - a[0]) * e[0] + (hit[..., 1] - a[1]) * e[1]
-        inside = on_wall & (s >= s0) & (s <= s1) & (hit[..., 2] >= z0) & (hit[..., 2] <= z1)
-        # an opening shows whatever is behind it: longer depth, or the same depth where a
-        # door leaf or window pane closes it, so both count
-        sel = inside & (longer | agree)
-        mask[sel] = value
+    for k, kind, value, oid, _, _ in openings:
         legend[value] = {"index": value, "kind": kind, "room": room_id, "id": oid, "edge": k}
     used = set(np.unique(mask).tolist())
-    return Segmentation(mask=mask, legend=[legend[i] for i in sorted(legend) if i in used],
-                        model_distance=t.astype(np.float32))
+    return Segmentation(mask=mask, legend=[legend[i] for i in sorted(legend) if i in used], model_distance=model)

@@ -139,3 +139,19 @@ def test_split_by_home(tmp_path):
     with pytest.raises(CuboidmapsError, match="one split"):
         splits.load_or_make_split(tmp_path, ids, seed=5)
     assert splits.make_split(["a"], seed=0)["test"] == []
+
+
+def test_convex_fast_path_equals_general_path(tiny, monkeypatch):
+    """The plane-based path for convex rooms and the general per-segment path give the same
+    mask (the general one serves L-shaped and other non-convex rooms)."""
+    _, home, panos = tiny
+    fast = sg.segment_panorama(home, "r0", *panos["k0"])
+    monkeypatch.setattr(sg, "_is_convex", lambda v: False)
+    slow = sg.segment_panorama(home, "r0", *panos["k0"])
+    assert np.mean(fast.mask == slow.mask) > 0.999
+    assert np.allclose(fast.model_distance, slow.model_distance, rtol=1e-5)
+
+
+def test_l_shaped_room_is_not_convex():
+    assert not sg._is_convex(np.array([[0, 0], [4, 0], [4, 2], [2, 2], [2, 4], [0, 4]], float))
+    assert sg._is_convex(np.array([[0, 0], [4, 0], [4, 3], [0, 3]], float))
