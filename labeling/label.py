@@ -151,7 +151,7 @@ def panorama_warnings(prep) -> list[str]:
         if frac >= 0.5:
             out.append(f"the panorama looks saturated: {100 * frac:.1f} % of its pixels share the maximum "
                        f"{peak:g}; its light and ambient labels are unreliable")
-        elif peak >= HALF_MAX and frac > 0:
+        elif peak == np.float32(HALF_MAX):
             out.append(f"{100 * frac:.2f} % of the panorama's pixels sit at the half-float maximum {peak:g}: "
                        f"clipped; lights there are stronger than their labels")
     return out

@@ -16,9 +16,11 @@ itself never does (a test labels a copy with every truth file removed and gets i
   one of the room's windows is a sun patch: a bright region that lights the room, which the
   thesis's detector is meant to find, so light_precision counts it as right and
   light_precision_emitters_only does not. light_recall counts the true lights that the face's
-  labelled panorama shows with at least min_light_fraction of the face's pixels (the thesis's
-  rule: smaller ones are, by its definition, not lights); light_recall_all_visible counts every
-  true light that panorama shows with at least 4 pixels.
+  labelled panorama shows with at least min_light_fraction of the face's pixels and whose
+  luminance exceeds light_min (the thesis's rules: anything smaller or dimmer is, by its
+  definition, not a light); light_recall_all_visible counts every true light above light_min
+  that panorama shows with at least 4 pixels. A detection may account for several true lights:
+  the thesis's growth merges nearby spots or panels into one light (see `_matches`).
 - strength_rel_error_median: |detected - true| / true of the matched lights' strengths
   (luminance of RGB; a window's is its sky's).
 - ambient_rel_error_median: per labelled face, against the truth's ambient of that face: the
@@ -135,11 +137,32 @@ def _sunlit(point: np.ndarray, truth: dict, room: str) -> bool:
     return False
 
 
+def _matches(det: np.ndarray, trues: list[np.ndarray]) -> list[int]:
+    """Which true rectangles a detected box accounts for (indices). A box IoU >= 0.25 with one;
+    or at least half of the box inside one (the bright part of an emitter, e.g. the sun through
+    a window); or every true rectangle whose centre is inside the box (the thesis's growth merges
+    a cluster of nearby spots into one light)."""
+    lo, hi = det.min(0), det.max(0)
+    group = [j for j, t in enumerate(trues) if np.all((t.mean(0) >= lo) & (t.mean(0) <= hi))]
+    if len(group) >= 2:
+        return group
+    ious = [_rect_iou(det, t) for t in trues]
+    if ious and max(ious) >= 0.25:
+        return [int(np.argmax(ious))]
+    area = float(np.prod(det.max(0) - det.min(0)))
+    for j, t in enumerate(trues):
+        lo, hi = np.maximum(det.min(0), t.min(0)), np.minimum(det.max(0), t.max(0))
+        if area > 0 and float(np.prod(np.clip(hi - lo, 0, None))) >= 0.5 * area:
+            return [j]
+    return group
+
+
 def check_dataset(dataset: Path, out: Path, results: dict) -> dict:
     meta = schema.load_dataset_meta(dataset)
     th = meta.thresholds
     ious, mious, dims = [], [], []
-    tp = fp_ = fn = fn_all = sun = 0
+    tp = fp_ = sun = 0
+    owed_found, owed_missed, vis_found, vis_missed = [], [], [], []
     strength_err, ambient_err = [], []
     per_home = {}
     for home_id, hl in sorted(results.items()):
@@ -211,47 +234,50 @@ def check_dataset(dataset: Path, out: Path, results: dict) -> dict:
                     continue
                 src = fv["source_pano"]
                 seen = seen_lights.get(src, {})
-                # true emitters the face's labelled panorama shows: (rect, strength, big enough
-                # for the thesis's rule there, i.e. >= min_light_fraction of the face's pixels)
+                # true emitters the face's labelled panorama shows: (rect, strength, counts for
+                # the recall: big enough for the thesis's rule there, i.e. >= min_light_fraction
+                # of the face's pixels). Every window the panorama shows may be matched (a
+                # detection inside a window is light through it: the sun, a bright sky), but only
+                # windows whose sky is above light_min are owed to the recall.
                 floor_px = th.min_light_fraction * face_pixels.get((src, face), 0)
                 trues = []
                 for li in truth["lights"]:
                     if li["space"] == room_id and li["face"] == face:
                         ent = next(e for e in legend if e["kind"] == "light" and e["light"] == li["id"])
                         n = seen.get(ent["id"], 0)
+                        lum = float(np.asarray(li["rgb"]) @ LUM)
                         if n >= 4:
-                            trues.append((_plane_coords(li["corners"], face), float(np.asarray(li["rgb"]) @ LUM),
-                                          n >= floor_px))
+                            trues.append((_plane_coords(li["corners"], face), lum, lum > th.light_min and n >= floor_px))
                 for w in truth["windows"]:
                     sky = float(np.asarray(w["sky_rgb"]) @ LUM)
-                    if w["space"] == room_id and w["face"] == face and sky > th.light_min:
+                    if w["space"] == room_id and w["face"] == face:
                         ent = next(e for e in legend if e["kind"] == "window" and e["window"] == w["id"])
                         n = seen.get(ent["id"], 0)
                         if n >= 4:
-                            trues.append((_plane_coords(w["corners"], face), sky, n >= floor_px))
+                            trues.append((_plane_coords(w["corners"], face), sky,
+                                          sky > th.light_min and n >= floor_px))
                 boxes = _label_boxes_world(rl, face)
                 dets = [_plane_coords(b, face) for b in boxes]
-                used = set()
+                found = set()
                 strength = fv["light"].get("strength_scalar")
                 for d, bw in zip(dets, boxes):
-                    best, bj = 0.0, None
-                    for j, (tr, _, _) in enumerate(trues):
-                        if j not in used:
-                            iou = _rect_iou(d, tr)
-                            if iou > best:
-                                best, bj = iou, j
-                    if bj is not None and best >= 0.25:
-                        used.add(bj)
+                    hits = _matches(d, [tr for tr, _, _ in trues])
+                    if hits:
                         tp += 1
-                        if strength is not None and len(dets) == 1 and len(trues) >= 1:
-                            strength_err.append(abs(strength - trues[bj][1]) / trues[bj][1])
+                        found.update(hits)
+                        if strength is not None and len(dets) == 1 and len(hits) == 1 and trues[hits[0]][2]:
+                            strength_err.append(abs(strength - trues[hits[0]][1]) / trues[hits[0]][1])
                     elif _sunlit(bw.mean(axis=0), truth, room_id):
                         sun += 1
                     else:
                         fp_ += 1
-                missed = [j for j in range(len(trues)) if j not in used]
-                fn_all += len(missed)
-                fn += sum(1 for j in missed if trues[j][2])
+                for j, (_, strength_j, owed) in enumerate(trues):
+                    if strength_j <= th.light_min and j not in found:
+                        continue  # a dim window nobody owes: only there to be matched
+                    key = (home_id, room_id, face, j)
+                    if owed:
+                        (owed_found if j in found else owed_missed).append(key)
+                    (vis_found if j in found else vis_missed).append(key)
         per_home[home_id] = {"segmentation_miou": float(np.mean(home_miou)) if home_miou else None}
     med = (lambda x: float(np.median(x)) if len(x) else None)
     return {
@@ -259,10 +285,11 @@ def check_dataset(dataset: Path, out: Path, results: dict) -> dict:
         "segmentation_miou": float(np.mean(mious)) if mious else None,
         "light_precision": (tp + sun) / (tp + sun + fp_) if tp + sun + fp_ else None,
         "light_precision_emitters_only": tp / (tp + sun + fp_) if tp + sun + fp_ else None,
-        "light_recall": tp / (tp + fn) if tp + fn else None,
-        "light_recall_all_visible": tp / (tp + fn_all) if tp + fn_all else None,
+        "light_recall": len(owed_found) / (len(owed_found) + len(owed_missed)) if owed_found or owed_missed else None,
+        "light_recall_all_visible": len(vis_found) / (len(vis_found) + len(vis_missed)) if vis_found or vis_missed else None,
         "lights_true_positive": tp, "lights_sun_patches": sun, "lights_false_positive": fp_,
-        "lights_missed": fn, "lights_missed_below_thesis_rule": fn_all - fn,
+        "lights_missed": ["/".join(map(str, k)) for k in owed_missed],
+        "lights_missed_below_thesis_rule": len(vis_missed) - len(owed_missed),
         "strength_rel_error_median": med(strength_err),
         "ambient_rel_error_median": med(ambient_err),
         "dimension_error_median_m": med(dims),
