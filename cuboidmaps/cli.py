@@ -17,9 +17,11 @@ COMMAND_MODULES = (
     "cuboidmaps.validate",
     "cuboidmaps.demo",
     "cuboidmaps.bench",
-    "cuboidmaps.envmap",
     "cuboidmaps.datasets.synthetic.cli",
+    "cuboidmaps.envmap",
     "cuboidmaps.labeling.lights_cli",
+    "cuboidmaps.labeling.label_stage",
+    "cuboidmaps.labeling.pair_stage",
 )
 
 

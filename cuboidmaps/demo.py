@@ -22,6 +22,8 @@ from .schema import write_json
 STAGES: list[tuple[str, str]] = [
     ("synth", "cuboidmaps.datasets.synthetic.demo_stage:run"),
     ("validate", "cuboidmaps.validate:demo_stage"),
+    ("label", "cuboidmaps.labeling.label_stage:demo_stage"),
+    ("pair", "cuboidmaps.labeling.pair_stage:demo_stage"),
     ("envmap", "cuboidmaps.envmap:demo_stage"),
 ]
 

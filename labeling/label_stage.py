@@ -167,3 +167,13 @@ def main(args) -> int:
                 if not isinstance(v, (dict, list)):
                     print(f"{k}: {v}")
     return 0
+
+
+def demo_stage(ctx) -> dict:
+    """Demo stage: label the embedded synthetic dataset into ctx.out/labels and score it against
+    the generator's truth."""
+    rep = label_dataset(ctx.dataset, ctx.out / "labels", seed=ctx.seed, progress=True, check=True)
+    keep = ("floorplan_iou", "segmentation_miou", "light_precision", "light_recall", "strength_rel_error_median",
+            "ambient_rel_error_median", "dimension_error_median_m")
+    return {"rooms": rep["rooms"], "rows": rep["rows"], "problems": len(rep["problems"]),
+            "check": {k: rep["check"][k] for k in keep}}

@@ -240,3 +240,10 @@ def main(args) -> int:
             if k in rep:
                 print(f"{k}: {rep[k]}")
     return 0
+
+
+def demo_stage(ctx) -> dict:
+    """Demo stage: pairs of the embedded dataset into ctx.out/pairs, scored against the truth."""
+    rep = pair_dataset(ctx.dataset, ctx.out / "labels", ctx.out / "pairs", progress=True, check=True)
+    keep = ("pairs", "easy", "hard", "train", "test", "homes_in_two_splits", "pair_precision", "pair_recall")
+    return {k: rep[k] for k in keep}
