@@ -7,7 +7,11 @@ per-resolution direction tables, which are the cache the renderer keeps). The re
 ufuncs only (no BLAS, no OpenCV, no threads), so it runs on one core; cpu_over_wall checks that
 (process CPU time / wall time while timing, ~1.0 on one core).
 
-- envmap_128x256_ms (target <= 1), envmap_512x1024_ms (target <= 20): median ms per map.
+- envmap_128x256_ms (target <= 1), envmap_512x1024_ms (target <= 20): median wall ms per map;
+  `_cpu_ms` beside them: the median process CPU time per map (robust when other processes share
+  the core: report the wall figures from a run whose cpu_over_wall is about 1).
+- the table adds an ambient-only cuboid and a five-light one (the thesis's worst case: a light on
+  the ceiling and every wall).
 - reference_128x256_ms: the brute-force `render_envmap_reference` (ray_box per pixel, one ray
   per pixel), for scale.
 - ni_pp_ratio: the ratio to Neural Illumination++'s per-query inference at the same
@@ -34,11 +38,34 @@ def bench_cuboid() -> CuboidMap:
     return CuboidMap.from_classes(classes, view_dir=(0.0, 1.0), anchor=(0.0, 0.0, 0.0))
 
 
+def five_light_cuboid() -> CuboidMap:
+    """The worst case of the thesis's classes: a light on the ceiling and on all four walls."""
+    faces = ("ceiling", "front", "back", "left", "right")
+    classes = {"size": "medium", "ambient": {f: "intermediate" for f in ("floor",) + faces},
+               "light_presence": {f: True for f in faces}, "light_size": {f: "medium" for f in faces},
+               "light_strength": {f: "bright" for f in faces}}
+    return CuboidMap.from_classes(classes, view_dir=(0.0, 1.0), anchor=(0.0, 0.0, 0.0))
+
+
 def _points(cmap: CuboidMap, n: int = 64) -> np.ndarray:
     t = np.linspace(0.0, 1.0, n)[:, None]
     a = np.array([-1.4, -0.9, -0.2])
     b = np.array([1.2, 1.1, 0.3])
     return cmap.to_world(a + t * (b - a))
+
+
+def _cpu_median(fn, repeat: int) -> float:
+    """Median process CPU time (s) per call: what a call costs on one core even when other
+    processes take the core away now and then (wall time then over-counts)."""
+    import statistics
+
+    fn()
+    ts = []
+    for _ in range(repeat):
+        c = time.process_time()
+        fn()
+        ts.append(time.process_time() - c)
+    return statistics.median(ts)
 
 
 def _cpu_ratio(fn, seconds: float = 0.3) -> float:
@@ -57,29 +84,38 @@ def run(args) -> dict:
     pts = _points(cmap)
     k = {"i": 0}
 
-    def at(h, w, fn=render_envmap, **kw):
+    def at(h, w, fn=render_envmap, m=cmap, **kw):
         def call():
             k["i"] += 1
-            return fn(cmap, pts[k["i"] % len(pts)], h, w, **kw)
+            return fn(m, pts[k["i"] % len(pts)], h, w, **kw)
         return call
 
     rep = 30 if quick else 300
     t_small = timeit(at(128, 256), repeat=rep, warmup=5)
     t_large = timeit(at(512, 1024), repeat=max(10, rep // 10), warmup=2)
     t_ref = timeit(at(128, 256, render_envmap_reference), repeat=max(3, rep // 60), warmup=1)
-    t_small_ambient = timeit(lambda: render_envmap(cmap.with_lights(()), pts[3], 128, 256), repeat=rep, warmup=5)
+    t_small_ambient = timeit(at(128, 256, m=cmap.with_lights(())), repeat=rep, warmup=5)
+    five = five_light_cuboid()
+    t_small_5 = timeit(at(128, 256, m=five), repeat=rep, warmup=5)
+    t_large_5 = timeit(at(512, 1024, m=five), repeat=max(10, rep // 10), warmup=2)
     cpu = _cpu_ratio(at(512, 1024), 0.2 if quick else 0.5)
+    c_small = _cpu_median(at(128, 256), rep)
+    c_large = _cpu_median(at(512, 1024), max(10, rep // 10))
     table = [
         {"case": "128x256", "impl": "render_envmap (2 lights)", "ms": t_small * 1e3},
         {"case": "128x256", "impl": "render_envmap (ambient only)", "ms": t_small_ambient * 1e3},
         {"case": "128x256", "impl": "render_envmap_reference (1 ray/px)", "ms": t_ref * 1e3},
+        {"case": "128x256", "impl": "render_envmap (5 lights, worst case)", "ms": t_small_5 * 1e3},
         {"case": "512x1024", "impl": "render_envmap (2 lights)", "ms": t_large * 1e3},
+        {"case": "512x1024", "impl": "render_envmap (5 lights, worst case)", "ms": t_large_5 * 1e3},
     ]
     return {
         "envmap_128x256_ms": t_small * 1e3,
         "envmap_128x256_ms_target": 1.0,
         "envmap_512x1024_ms": t_large * 1e3,
         "envmap_512x1024_ms_target": 20.0,
+        "envmap_128x256_cpu_ms": c_small * 1e3,
+        "envmap_512x1024_cpu_ms": c_large * 1e3,
         "reference_128x256_ms": t_ref * 1e3,
         "speedup_vs_reference_128x256": t_ref / t_small,
         "cpu_over_wall": cpu,
