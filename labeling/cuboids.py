@@ -3,7 +3,7 @@
 The cuboid's frame: its local x axis follows the room's dominant wall direction (yaw, radians
 counter-clockwise from world +x, in [-pi/4, pi/4)); width is the extent along local x, depth
 along local y, from the bounding box of the polygon in that frame (for an axis-aligned room, the
-world bounding box). Height: planes fitted robustly (open3d RANSAC, fixed seed) to the depth
+world bounding box). Height: planes fitted robustly (seeded RANSAC, then least squares) to the depth
 points on the room's ceiling and floor; the floor plan's heights are the fallback, reported as
 such, when no panorama sees enough of either.
 
@@ -19,7 +19,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-import open3d as o3d
 from matplotlib.path import Path as MplPath
 
 from cuboidmaps import geometry
@@ -135,22 +134,49 @@ def fit_height(room: Room, panoramas, *, stride: int = 2, min_points: int = 200,
         p = p[inside]
         ceil_pts.append(p[p[:, 2] > o[2] + 0.3])
         floor_pts.append(p[p[:, 2] < o[2] - 0.3])
-    o3d.utility.random.seed(seed)
+    rng = np.random.default_rng(seed)
     res = []
     for pts in (np.concatenate(floor_pts) if floor_pts else np.zeros((0, 3)),
                 np.concatenate(ceil_pts) if ceil_pts else np.zeros((0, 3))):
         if len(pts) < min_points:
             res.append((None, len(pts)))
             continue
-        pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts))
-        plane, inl = pc.segment_plane(distance_threshold=0.02, ransac_n=3, num_iterations=300)
-        a, b, c, dcoef = plane
-        if abs(c) < 0.97 or len(inl) < min_points // 2:  # not a horizontal plane: clutter
+        plane, inl = ransac_plane(pts, rng, threshold=0.02, iterations=300)
+        if plane is None or abs(plane[2]) < 0.97 or inl.sum() < min_points // 2:  # not horizontal: clutter
             res.append((None, len(pts)))
             continue
-        res.append((float(np.median(pts[np.asarray(inl)][:, 2])), len(inl)))
+        res.append((float(np.median(pts[inl][:, 2])), int(inl.sum())))
     (fz, nf), (cz, nc) = res
     return fz, cz, nf, nc
+
+
+def ransac_plane(pts: np.ndarray, rng: np.random.Generator, *, threshold: float = 0.02, iterations: int = 300,
+                 max_points: int = 20000):
+    """A plane through 3D points (N, 3) robust to outliers: RANSAC with a seeded numpy
+    generator (the same points and seed give the same plane on any machine, which open3d's
+    multi-threaded segment_plane does not promise), then a least-squares refit on the inliers.
+    Returns ((a, b, c, d) with unit normal, c >= 0, (N,) bool inliers) or (None, None)."""
+    pts = np.asarray(pts, dtype=np.float64)
+    sample = pts if len(pts) <= max_points else pts[np.linspace(0, len(pts) - 1, max_points).astype(int)]
+    idx = rng.integers(0, len(sample), size=(iterations, 3))
+    p0, p1, p2 = sample[idx[:, 0]], sample[idx[:, 1]], sample[idx[:, 2]]
+    n = np.cross(p1 - p0, p2 - p0)
+    norm = np.linalg.norm(n, axis=1)
+    ok = norm > 1e-9
+    if not ok.any():
+        return None, None
+    n = n[ok] / norm[ok, None]
+    d = -np.einsum("ij,ij->i", n, p0[ok])
+    counts = (np.abs(sample @ n.T + d) <= threshold).sum(axis=0)
+    best = int(np.argmax(counts))  # ties: the first, so the result is a function of the seed
+    inl = np.abs(pts @ n[best] + d[best]) <= threshold
+    q = pts[inl]
+    c = q.mean(axis=0)
+    _, _, vt = np.linalg.svd(q - c, full_matrices=False)
+    normal = vt[-1] if vt[-1][2] >= 0 else -vt[-1]
+    dd = -float(normal @ c)
+    inl = np.abs(pts @ normal + dd) <= threshold
+    return (float(normal[0]), float(normal[1]), float(normal[2]), dd), inl
 
 
 def room_cuboid(room: Room, panoramas) -> RoomCuboid:

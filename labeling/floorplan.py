@@ -52,8 +52,10 @@ class Alignment:
     correction_m: float
 
     def to_json(self) -> dict:
-        d = dict(self.__dict__)
-        d["translation_m"] = list(self.translation_m)
+        # micrometres: ICP's reductions run multi-threaded in open3d and differ in the last
+        # bits from run to run; rounded, the same inputs give the same bytes
+        d = {k: (round(v, 6) if isinstance(v, float) else v) for k, v in self.__dict__.items()}
+        d["translation_m"] = [round(v, 6) for v in self.translation_m]
         return d
 
 

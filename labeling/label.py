@@ -216,7 +216,7 @@ def label_home(dataset: str, home_id: str, out: str, write_masks: bool = True) -
             stride = max(1, fviews[0][0].shape[1] // 1024)
             rec = fp.fuse_floor(fviews, floor, stride=stride)
             al = fp.align_floorplan(rec, floor, path=str(hdir / schema.HOME_JSON))
-            alignments[floor.id] = {**al.to_json(), "floorplan_iou": fp.floorplan_iou(rec, floor)}
+            alignments[floor.id] = {**al.to_json(), "floorplan_iou": round(fp.floorplan_iou(rec, floor), 6)}
         except CuboidmapsError as e:
             problems.extend(e.problems)
             continue
