@@ -18,6 +18,7 @@ import shutil
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 
@@ -118,14 +119,20 @@ def check_output(out: Path, cfg: SynthConfig) -> bool:
     return True
 
 
-def _pid_alive(pid: int) -> bool:
+def pid_alive(pid: int) -> bool:
+    """Is process `pid` running? A zombie (dead, not yet reaped: an orphan's fate where the
+    init process does not reap) counts as dead."""
     try:
         os.kill(pid, 0)
     except ProcessLookupError:
         return False
     except PermissionError:
         return True
-    return True
+    try:
+        with open(f"/proc/{pid}/stat", encoding="ascii", errors="replace") as fh:
+            return fh.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except (OSError, IndexError):
+        return True
 
 
 def remove_stale_temporaries(out: Path) -> list[str]:
@@ -139,18 +146,27 @@ def remove_stale_temporaries(out: Path) -> list[str]:
             pid = int(p.name.rsplit("-", 1)[1])
         except (IndexError, ValueError):
             continue
-        if not _pid_alive(pid):
+        if not pid_alive(pid):
             shutil.rmtree(p, ignore_errors=True)
             gone.append(p.name)
     return gone
 
 
+def home_job(out: Path, cfg: SynthConfig, index: int) -> ex.Job:
+    """The executor job that renders home `index` of `cfg` into `out`."""
+    return ex.Job(home_id(index), JOB_TARGET, {"dataset": str(out.resolve()), "index": index, "seed": cfg.seed,
+                                               "plan_config": cfg.plan.to_json(), "resolution": cfg.resolution,
+                                               "samples": cfg.samples})
+
+
 def generate(out: str | os.PathLike, cfg: SynthConfig, *, executor: str = "local", workers: int = 2,
-             retries: int = 2, timeout: float | None = None, progress: bool = True) -> dict:
+             retries: int = 2, timeout: float | None = None, progress: bool = True,
+             on_result: Callable[[ex.JobResult], None] | None = None) -> dict:
     """Generate (or complete) the dataset `cfg` in `out`. Returns a summary dict: homes asked,
     rendered now, skipped (already complete), failed (keys and errors), retried, panoramas
     rendered now, wall seconds and the median render seconds per panorama. Raises
-    CuboidmapsError after the other homes completed if any home failed every attempt."""
+    CuboidmapsError after the other homes completed if any home failed every attempt.
+    on_result: called with each home's JobResult as it ends (after it is logged)."""
     out = Path(out)
     ex.check_options(executor, workers, retries)
     if timeout is not None and not timeout > 0:
@@ -166,9 +182,7 @@ def generate(out: str | os.PathLike, cfg: SynthConfig, *, executor: str = "local
         if (out / schema.HOMES_DIR / hid).is_dir():
             skipped.append(hid)
             continue
-        todo.append(ex.Job(hid, JOB_TARGET, {"dataset": str(out.resolve()), "index": i, "seed": cfg.seed,
-                                             "plan_config": cfg.plan.to_json(), "resolution": cfg.resolution,
-                                             "samples": cfg.samples}))
+        todo.append(home_job(out, cfg, i))
     log = out / LOG_NAME
 
     def record(r: ex.JobResult) -> None:
@@ -179,9 +193,12 @@ def generate(out: str | os.PathLike, cfg: SynthConfig, *, executor: str = "local
                                        if k in r.result} if r.result else {})}
         with open(log, "a", encoding="utf-8") as fh:
             fh.write(json.dumps(entry, sort_keys=True) + "\n")
+        if on_result is not None:
+            on_result(r)
 
     results = ex.run_jobs(todo, executor=executor, workers=workers, retries=retries, timeout=timeout,
                           progress=progress, desc="synth homes", on_result=record)
+    remove_stale_temporaries(out)  # what killed or timed-out attempts left
     failed = [r for r in results if not r.ok]
     per_pano = [s for r in results if r.ok and r.result for s in r.result.get("render_seconds", [])]
     summary = {

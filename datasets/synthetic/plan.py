@@ -38,7 +38,7 @@ from cuboidmaps import conventions as cv
 from .colour import blackbody_rgb
 
 #: Bumped whenever the same (seed, config) would give a different home.
-GENERATOR_VERSION = 1
+GENERATOR_VERSION = 2
 #: Renderer radiance -> stored value: stored = HDR_SCALE * Cycles radiance. A round number that
 #: keeps the renderer's values at 0.1..50 (lights 14..42.5) and the stored ones in the thesis's
 #: units; the ranges the stored values fall in are measured by `cuboidmaps bench synth`.
@@ -65,7 +65,7 @@ class PlanConfig:
     closet_prob: chance per room on an exterior wall of splitting off a closet strip;
     extra_passage_prob: chance per remaining neighbour pair of a second way round (a loop);
     glazed_prob: chance that a home's windows are glazed (thin glass; else open frames);
-    glossy_floor_prob: chance per floor of a glossy finish;
+    glossy_home_prob: chance that a home has glossy floors (then each floor is glossy w.p. 1/2);
     furniture_prob: chance that a home is a harder variant with furniture boxes;
     overcast_prob: chance of an overcast sky (no sun);
     max_panos_per_space: most panoramas in one space.
@@ -78,7 +78,7 @@ class PlanConfig:
     closet_prob: float = 0.3
     extra_passage_prob: float = 0.25
     glazed_prob: float = 0.4
-    glossy_floor_prob: float = 0.3
+    glossy_home_prob: float = 0.4
     furniture_prob: float = 0.35
     overcast_prob: float = 0.3
     max_panos_per_space: int = 3
@@ -403,8 +403,9 @@ def _layout(rng, cfg: PlanConfig, t: float) -> tuple[tuple[float, float], list[t
         sides = [s for s, ok in (("xmin", p[0] == 0.0), ("xmax", p[2] == W), ("ymin", p[1] == 0.0),
                                  ("ymax", p[3] == D)) if ok]
         # room enough for the strip and a room of >= 2.6 m behind it, and a strip >= 2 m long
+        # (two closets side by side at most: a strip of at most 6.4 m)
         sides = [s for s in sides if (p[2] - p[0] if s[0] == "x" else p[3] - p[1]) >= 1.5 + t + 2.6
-                 and (p[3] - p[1] if s[0] == "x" else p[2] - p[0]) >= 2.0]
+                 and 2.0 <= (p[3] - p[1] if s[0] == "x" else p[2] - p[0]) <= 6.4]
         if not sides:
             out.append((kind, p))
             continue
@@ -613,13 +614,14 @@ def _albedo(rng, kind: str) -> tuple[float, float, float]:
 def _materials(rng, spaces: list[Space], passages: list[Opening], windows: list[Opening],
                cfg: PlanConfig) -> dict[str, Material]:
     mats: dict[str, Material] = {}
+    glossy_home = rng.random() < cfg.glossy_home_prob
     wall_main = {}
     for s in spaces:
         main = _albedo(rng, "wall")
         wall_main[s.id] = main
         mats[f"{s.id}/ceiling"] = Material("diffuse", albedo=_albedo(rng, "ceiling"))
         fl = _albedo(rng, "floor")
-        if rng.random() < cfg.glossy_floor_prob:
+        if glossy_home and rng.random() < 0.5:
             mats[f"{s.id}/floor"] = Material("glossy", albedo=fl, roughness=_r(_uni(rng, 0.08, 0.3), 3))
         else:
             mats[f"{s.id}/floor"] = Material("diffuse", albedo=fl)
@@ -657,37 +659,43 @@ def _lights(rng, spaces: list[Space], openings: list[Opening]) -> list[Light]:
 
     for s in spaces:
         w, d, h = s.size
-        none_p = {"room": 0.15, "corridor": 0.3, "closet": 0.5}[s.kind]
+        none_p = {"room": 0.1, "corridor": 0.3, "closet": 0.5}[s.kind]
         r = rng.random()
         temp = _temperature(rng)
         strength = _uni(rng, *LIGHT_STRENGTH)
+        spots_p = {"room": 0.35, "corridor": 0.6, "closet": 0.4}[s.kind]
         if r < none_p:
             pass
-        elif s.kind != "room" or r < none_p + (1 - none_p) * 0.4:
-            # spots: a row along the long side (corridors, closets) or a grid (rooms)
-            size = _uni(rng, 0.08, 0.2)
+        elif r < none_p + (1 - none_p) * spots_p:
+            # downlights: a row along a corridor or closet, a grid in a room
+            size = _uni(rng, 0.12, 0.3)
             if s.kind == "room":
-                nu, nv = int(rng.integers(1, 4)), int(rng.integers(1, 3))
+                nu, nv = int(rng.integers(1, 4)), int(rng.integers(1, 4))
             else:
                 nu, nv = (max(1, min(4, int(round(w / 2.0)))), 1) if w >= d else (1, max(1, min(4, int(round(d / 2.0)))))
-            fu, fv = _uni(rng, 0.3, 0.7), _uni(rng, 0.3, 0.7)
+            fu, fv = _uni(rng, 0.3, 0.75), _uni(rng, 0.3, 0.75)
             for a in range(nu):
                 for b in range(nv):
                     cu = w / 2 + (a - (nu - 1) / 2) * (w * fu / max(nu - 1, 1)) if nu > 1 else w / 2
                     cv_ = d / 2 + (b - (nv - 1) / 2) * (d * fv / max(nv - 1, 1)) if nv > 1 else d / 2
                     add("spot", s, "ceiling", cu - size / 2, cu + size / 2, cv_ - size / 2, cv_ + size / 2, strength, temp)
         else:
+            # panels covering 3 % .. 45 % of the ceiling in all (log-uniform; the thesis's ceiling
+            # light sizes are 2.5 / 17.5 / 50 %), aspect 1 .. 1.8 along the long side
             n_panels = 1 if rng.random() < 0.7 else 2
+            frac = math.exp(_uni(rng, math.log(0.03), math.log(0.45)))
             along_u = w >= d
+            long_, short = (w, d) if along_u else (d, w)
+            area = frac * w * d / n_panels
+            aspect = _uni(rng, 1.0, 1.8)
+            pl = min(math.sqrt(area * aspect), 0.85 * long_ / n_panels)
+            ps = min(math.sqrt(area / aspect), 0.85 * short)
+            jl = _uni(rng, -0.1, 0.1) * long_ if n_panels == 1 else 0.0
+            js = _uni(rng, -0.1, 0.1) * short
             for k in range(n_panels):
-                pw = _uni(rng, 0.3, min(1.4, 0.45 * w / (n_panels if along_u else 1)))
-                pd = _uni(rng, 0.3, min(1.0, 0.45 * d / (1 if along_u else n_panels)))
-                if n_panels == 1:
-                    cu = _uni(rng, 0.35 * w, 0.65 * w)
-                    cv_ = _uni(rng, 0.35 * d, 0.65 * d)
-                else:
-                    cu = w * (k + 1) / 3 if along_u else w / 2
-                    cv_ = d / 2 if along_u else d * (k + 1) / 3
+                cl = min(max(long_ * (k + 0.5) / n_panels + jl, pl / 2 + 0.05), long_ - pl / 2 - 0.05)
+                cs = min(max(short / 2 + js, ps / 2 + 0.05), short - ps / 2 - 0.05)
+                cu, cv_, pw, pd = (cl, cs, pl, ps) if along_u else (cs, cl, ps, pl)
                 add("panel", s, "ceiling", cu - pw / 2, cu + pw / 2, cv_ - pd / 2, cv_ + pd / 2, strength, temp)
         # wall lamps
         if s.kind == "room" and rng.random() < 0.3:
@@ -712,11 +720,11 @@ def _sky(rng, cfg: PlanConfig) -> Sky:
     overcast = rng.random() < cfg.overcast_prob
     if overcast:
         temp = _snap(_uni(rng, 6500, 7500), 50)
-        radiance = _uni(rng, 1500.0, 6000.0)
+        radiance = _uni(rng, 2000.0, 8000.0)
         sun_e = 0.0
     else:
         temp = _snap(_uni(rng, 7500, 12000), 50)
-        radiance = _uni(rng, 2500.0, 12000.0)
+        radiance = _uni(rng, 4000.0, 16000.0)
         sun_e = _uni(rng, 60000.0, 200000.0)
     elev = _uni(rng, math.radians(12), math.radians(55))
     az = _uni(rng, 0, 2 * math.pi)

@@ -153,15 +153,18 @@ def build_scene(plan: HomePlan, width: int, settings: dict, *, threads: int | No
 
 
 # ---------------------------------------------------------------- one panorama
-def _parts(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(rgb (H, W, 3) renderer units, depth (H, W) metres with inf for no hit, index (H, W)
-    int32) from Blender's multi-part EXR, decoded once."""
+def _parts(path: Path) -> tuple[np.ndarray, np.ndarray | None, np.ndarray, np.ndarray]:
+    """(rgb (H, W, 3) renderer units, the undenoised rgb or None without denoising, depth
+    (H, W) metres with inf for no hit, index (H, W) int32) from Blender's multi-part EXR,
+    decoded once."""
     parts = hdrio.read_exr(path)
-    rgb = depth = index = None
+    rgb = noisy = depth = index = None
     for pname, chans in parts.items():
         arr = next(iter(chans.values()))
         if pname.endswith(".Combined"):
             rgb = np.ascontiguousarray(arr[..., :3], dtype=np.float32)
+        elif pname.endswith(".Noisy Image"):
+            noisy = np.ascontiguousarray(arr[..., :3], dtype=np.float32)
         elif pname.endswith(".Depth"):
             depth = np.array(arr, dtype=np.float32)
         elif pname.endswith(".Object Index"):
@@ -171,7 +174,7 @@ def _parts(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     depth[depth >= cv.BLENDER_BACKGROUND_DEPTH * 0.999] = np.inf
     if not np.isfinite(rgb).all():
         raise hdrio.ExrError(path, "Combined", "the render has non-finite values")
-    return rgb, depth, index
+    return rgb, noisy, depth, index
 
 
 def mask_stats(rgb: np.ndarray, mask: np.ndarray, ambient_max: float) -> dict:
@@ -194,27 +197,47 @@ def mask_stats(rgb: np.ndarray, mask: np.ndarray, ambient_max: float) -> dict:
     return out
 
 
-def render_panorama(scene, plan: HomePlan, k: int, pano_dir: Path, settings: dict, scratch: Path) -> dict:
-    """Render camera k of `plan` into pano_dir; returns {"seconds", "stats"}."""
-    import bpy
+def _point_camera(scene, pose) -> None:
+    """Put the scene's equirect camera (added on first use) at panorama pose `pose` (4, 4)."""
+    from mathutils import Matrix
 
-    cam = plan.cameras[k]
-    pose = cam.camera_to_world
     if scene.camera is None:
         blender.add_equirect_camera(scene, pose)
     else:
-        from mathutils import Matrix
         scene.camera.matrix_world = Matrix(cv.blender_camera_matrix_from_pose(pose).tolist())
-    seed = panorama_seed(plan.seed, plan.index, k)
-    scene.cycles.seed = seed
-    out = scratch / f"render-{k}.exr"
-    blender.set_multilayer_exr_output(scene, out)
+
+
+def _light_ids(plan: HomePlan) -> np.ndarray:
+    return np.array([e["id"] for e in sc_mod.legend(plan) if e["kind"] == "light"], dtype=np.int32)
+
+
+def _render(scene, path: Path, light_ids: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+    """Render the scene to `path` (removed afterwards) and return (rgb (H, W, 3) float32 in
+    stored units, depth (H, W), mask (H, W) int32, render seconds). A fixture's emission has
+    no sampling noise and the denoiser only adds ringing there (up to +8 % at a panel's edge),
+    so the pixels that show a fixture keep the undenoised value."""
+    import bpy
+
+    blender.set_multilayer_exr_output(scene, path)
     t = time.perf_counter()
     bpy.ops.render.render(write_still=True)
     seconds = time.perf_counter() - t
-    rgb, depth, index = _parts(out)
-    out.unlink()
+    rgb, noisy, depth, index = _parts(path)
+    path.unlink()
+    if noisy is not None:
+        fixture = np.isin(index, light_ids)
+        rgb[fixture] = noisy[fixture]
     rgb *= np.float32(HDR_SCALE)
+    return rgb, depth, index, seconds
+
+
+def render_panorama(scene, plan: HomePlan, k: int, pano_dir: Path, settings: dict, scratch: Path) -> dict:
+    """Render camera k of `plan` into pano_dir; returns {"seconds", "stats"}."""
+    pose = plan.cameras[k].camera_to_world
+    _point_camera(scene, pose)
+    seed = panorama_seed(plan.seed, plan.index, k)
+    scene.cycles.seed = seed
+    rgb, depth, index, seconds = _render(scene, scratch / f"render-{k}.exr", _light_ids(plan))
     pano_dir.mkdir(parents=True, exist_ok=True)
     hdrio.write_rgb(pano_dir / schema.RGB_EXR, rgb)
     hdrio.write_depth(pano_dir / schema.DEPTH_EXR, depth)
@@ -267,3 +290,33 @@ def render_home(dataset: str, index: int, seed: int, plan_config: dict, resoluti
             "build_seconds": round(build, 4), "total_seconds": round(time.perf_counter() - t0, 4),
             "pixels": resolution * (resolution // 2), "samples": samples}
 
+
+
+# ---------------------------------------------------------------- bench jobs (cuboidmaps bench synth)
+def render_variants(index: int, seed: int, plan_config: dict, camera: int, resolution: int, variants: list[dict],
+                    out_dir: str) -> dict:
+    """Bench job: build home `index` once and render camera `camera` under each variant
+    {"name", "settings" (settings.select / reference / with_effect output), "resolution"
+    (optional, default `resolution`), "seed" (optional)}, writing out_dir/<name>.exr (stored
+    units; fixture pixels undenoised as in the dataset) and out_dir/<name>.faces.exr. A warm-up
+    render first loads the kernels. Returns {"seconds": {name: render seconds}}."""
+    plan = generate_home(seed, index, PlanConfig.from_json(plan_config))
+    scene = build_scene(plan, resolution, variants[0]["settings"])
+    _point_camera(scene, plan.cameras[camera].camera_to_world)
+    ids = _light_ids(plan)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    scratch = out / f"render-{os.getpid()}.exr"
+    scene.render.resolution_x, scene.render.resolution_y = 32, 16
+    scene.cycles.samples = 1
+    _render(scene, scratch, ids)  # warm-up: kernels, BVH
+    seconds = {}
+    for v in variants:
+        settings_mod.apply(scene, v["settings"])
+        w = int(v.get("resolution", resolution))
+        scene.render.resolution_x, scene.render.resolution_y = w, w // 2
+        scene.cycles.seed = int(v.get("seed", panorama_seed(seed, index, camera)))
+        rgb, _, idx, seconds[v["name"]] = _render(scene, scratch, ids)
+        hdrio.write_rgb(out / f"{v['name']}.exr", rgb)
+        hdrio.write_exr(out / f"{v['name']}.{FACES_EXR}", {FACES_CHANNEL: idx.astype(np.float32)})
+    return {"seconds": seconds}

@@ -187,12 +187,12 @@ class Caster:
                 if not len(sel):
                     continue
                 a, b = [k for k in range(3) if k != ax]
-                with np.errstate(divide="ignore", invalid="ignore"):
+                with np.errstate(divide="ignore", invalid="ignore"):  # rays parallel to a plane: NaN, no hit
                     t = (self.c[sel][None, :] - oo[:, ax, None]) / dd[:, ax, None]  # (n, K)
-                pa = oo[:, a, None] + t * dd[:, a, None]
-                pb = oo[:, b, None] + t * dd[:, b, None]
-                ok = ((t > 1e-9) & (pa >= self.lo[sel, 0]) & (pa <= self.hi[sel, 0])
-                      & (pb >= self.lo[sel, 1]) & (pb <= self.hi[sel, 1]))
+                    pa = oo[:, a, None] + t * dd[:, a, None]
+                    pb = oo[:, b, None] + t * dd[:, b, None]
+                    ok = ((t > 1e-9) & (pa >= self.lo[sel, 0]) & (pa <= self.hi[sel, 0])
+                          & (pb >= self.lo[sel, 1]) & (pb <= self.hi[sel, 1]))
                 t = np.where(ok, t, np.inf)
                 k = np.argmin(t, axis=1)
                 tk = t[np.arange(len(t)), k]

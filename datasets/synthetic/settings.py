@@ -19,7 +19,9 @@ Rules (each a property of the plan, not of the panorama):
 - volume bounces 0: no volumes;
 - passes: Combined, Depth (Z) and Object Index only (what rgb.exr, depth.exr, faces.exr use);
 - per pass: Combined uses adaptive sampling (with >= 16 samples) and OpenImageDenoise with
-  albedo and normal guides (below 512 samples); Depth and Object Index are data passes that
+  albedo and normal guides (below 512 samples), except on the pixels that show a fixture,
+  which keep the undenoised value (emission is noise-free there; the denoiser only adds
+  ringing, up to +8 % at a panel's edge); Depth and Object Index are data passes that
   Cycles writes from each pixel's first sample, so neither adaptive sampling nor denoising
   applies to them; pass_alpha_threshold 0 makes the panes write their depth and index;
 - indirect sample clamp at 100 renderer units (100000 stored, twice the brightest fixture):
@@ -102,7 +104,8 @@ def select(plan: HomePlan, samples: int) -> dict:
         "view_layer": {"use_pass_combined": True, "use_pass_z": True, "use_pass_object_index": True,
                        "pass_alpha_threshold": 0.0},
         "passes": {
-            "Combined": {"adaptive_sampling": adaptive, "denoised": denoise},
+            "Combined": {"adaptive_sampling": adaptive, "denoised": denoise,
+                         **({"fixture_pixels": "undenoised (emission has no sampling noise)"} if denoise else {})},
             "Depth": {"source": "first sample of each pixel", "adaptive_sampling": False, "denoised": False},
             "IndexOB": {"source": "first sample of each pixel", "adaptive_sampling": False, "denoised": False},
         },
@@ -126,27 +129,43 @@ def reference(samples: int) -> dict:
             "passes": {}, "reasons": {"all": "reference: every effect on"}, "effects_off": []}
 
 
+#: The Cycles properties each effect is made of.
+EFFECT_KEYS = {
+    "glossy": ("glossy_bounces",),
+    "transmission": ("transmission_bounces",),
+    "transparent": ("transparent_max_bounces",),
+    "caustics": ("caustics_reflective", "caustics_refractive", "blur_glossy"),
+    "volume": ("volume_bounces",),
+}
+
+
+def _copy_effect(settings: dict, effect: str, source: dict) -> dict:
+    s = copy.deepcopy(settings)
+    c = s["cycles"]
+    for k in EFFECT_KEYS[effect]:
+        c[k] = source["cycles"][k]
+    c["max_bounces"] = c["diffuse_bounces"] + c["glossy_bounces"] + c["transmission_bounces"]
+    return s
+
+
 def with_effect(settings: dict, effect: str) -> dict:
     """A copy of `settings` with one effect of EFFECTS turned (back) on as in the reference;
     "denoising_off" turns the denoiser off instead (to measure what denoising buys)."""
     if effect not in EFFECTS:
         raise ValueError(f"unknown effect {effect!r}; expected one of {EFFECTS}")
-    s = copy.deepcopy(settings)
-    c = s["cycles"]
-    if effect == "glossy":
-        c["glossy_bounces"] = 8
-    elif effect == "transmission":
-        c["transmission_bounces"] = 8
-    elif effect == "transparent":
-        c["transparent_max_bounces"] = 16
-    elif effect == "caustics":
-        c.update(caustics_reflective=True, caustics_refractive=True, blur_glossy=0.0)
-    elif effect == "volume":
-        c["volume_bounces"] = 2
-    elif effect == "denoising_off":
-        c["use_denoising"] = False
-    c["max_bounces"] = c["diffuse_bounces"] + c["glossy_bounces"] + c["transmission_bounces"]
-    return s
+    if effect == "denoising_off":
+        s = copy.deepcopy(settings)
+        s["cycles"]["use_denoising"] = False
+        return s
+    return _copy_effect(settings, effect, reference(settings["cycles"]["samples"]))
+
+
+def without_effect(settings: dict, effect: str, like: dict) -> dict:
+    """A copy of `settings` (e.g. the reference) with one effect set as in `like` (e.g. the
+    selection): the reference minus one effect, to measure that effect's bias alone."""
+    if effect not in EFFECT_KEYS:
+        raise ValueError(f"unknown effect {effect!r}; expected one of {tuple(EFFECT_KEYS)}")
+    return _copy_effect(settings, effect, like)
 
 
 def apply(scene, settings: dict) -> None:
