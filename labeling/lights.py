@@ -164,6 +164,7 @@ class Prepared:
     stray: StrayReport
     scalar_mode: str = "luminance"
     path: str = ""
+    rgb_sum: np.ndarray | None = None
     _reference_level: float | None = field(default=None, repr=False)
     _reference_done: bool = field(default=False, repr=False)
     _bright: dict = field(default_factory=dict, repr=False)
@@ -199,20 +200,28 @@ _FROM_DIFF = np.array([[LUMINANCE_WEIGHTS[0], 1.0, LUMINANCE_WEIGHTS[2]]], np.fl
 _CHUNK_ROWS = 32
 
 
-def _scalar(rgb: np.ndarray, mode: str) -> np.ndarray:
-    """(H, W) float32 scalar test values of clean (H, W, 3) float32 RGB.
+def _scalar(rgb: np.ndarray, mode: str) -> tuple[np.ndarray, float, np.ndarray]:
+    """One pass over (H, W, 3) float32 RGB, by row chunks that stay in cache: (scalar (H, W)
+    float32, the smallest channel value (NaN if any value is NaN), the per-channel sums (3,)
+    float64 (non-finite if any value is)).
 
     Luminance is evaluated as g + wr (r - g) + wb (b - g) (the same linear map, since the
     weights sum to 1), so that a grey pixel r = g = b = v gives exactly v in float32 and the
-    thesis's grey thresholds apply unchanged; two cv2.transform passes over row chunks."""
-    if mode == "max":
-        return np.maximum(np.maximum(rgb[..., 0], rgb[..., 1]), rgb[..., 2])
+    thesis's grey thresholds apply unchanged (two cv2.transform passes per chunk)."""
     h = rgb.shape[0]
     out = np.empty(rgb.shape[:2], np.float32)
+    lo = np.float32(np.inf)
+    tot = np.zeros(3)
     for i in range(0, h, _CHUNK_ROWS):
-        d = cv2.transform(rgb[i:i + _CHUNK_ROWS], _TO_DIFF)
-        out[i:i + _CHUNK_ROWS] = cv2.transform(d, _FROM_DIFF).reshape(out[i:i + _CHUNK_ROWS].shape)
-    return out
+        chunk = rgb[i:i + _CHUNK_ROWS]
+        if mode == "max":
+            np.maximum(np.maximum(chunk[..., 0], chunk[..., 1]), chunk[..., 2], out=out[i:i + _CHUNK_ROWS])
+        else:
+            d = cv2.transform(chunk, _TO_DIFF)
+            out[i:i + _CHUNK_ROWS] = cv2.transform(d, _FROM_DIFF).reshape(out[i:i + _CHUNK_ROWS].shape)
+        lo = np.minimum(lo, chunk.min())
+        tot += cv2.sumElems(chunk)[:3]
+    return out, float(lo), tot
 
 
 def prepare(rgb, *, scalar: str = "luminance", path: str | None = None) -> Prepared:
@@ -231,11 +240,11 @@ def prepare(rgb, *, scalar: str = "luminance", path: str | None = None) -> Prepa
     if not np.issubdtype(a.dtype, np.floating):
         raise CuboidmapsError(where, "rgb", f"expected floating-point HDR values, got dtype {a.dtype}")
     a = np.ascontiguousarray(a, dtype=np.float32)
-    s = _scalar(a, scalar)
-    lo = float(np.min(a))  # NaN if any NaN
+    s, lo, tot = _scalar(a, scalar)
     hi = float(np.max(s))  # +inf if any channel is +inf (weights are positive)
-    if lo >= 0 and math.isfinite(hi):
-        return Prepared(rgb=a, scalar=s, valid=None, stray=StrayReport(), scalar_mode=scalar, path=where)
+    if lo >= 0 and math.isfinite(hi) and np.isfinite(tot).all():
+        return Prepared(rgb=a, scalar=s, valid=None, stray=StrayReport(), scalar_mode=scalar, path=where,
+                        rgb_sum=tot)
     # the slow path, only for panoramas that hold stray values
     kinds: dict[str, StrayKind] = {}
     finite = np.isfinite(a)
@@ -252,9 +261,9 @@ def prepare(rgb, *, scalar: str = "luminance", path: str | None = None) -> Prepa
     np.maximum(a, np.float32(0), where=finite, out=clean)
     del finite
     clean[~valid] = 0  # a left-out pixel is 0 in every channel, so its scalar is 0 too
-    s = _scalar(clean, scalar)
+    s, _, tot = _scalar(clean, scalar)
     return Prepared(rgb=clean, scalar=s, valid=valid if n_bad else None, stray=StrayReport(kinds, excluded),
-                    scalar_mode=scalar, path=where)
+                    scalar_mode=scalar, path=where, rgb_sum=tot)
 
 
 # ---------------------------------------------------------------- thresholds resolution
@@ -690,7 +699,8 @@ def _ambient(prep: Prepared, allowed: np.ndarray | None, n_region: int, amax: fl
     s = prep.scalar
     w = s.shape[1]
     if allowed is None:
-        tot = np.array(cv2.sumElems(prep.rgb)[:3], dtype=np.float64)
+        tot = prep.rgb_sum.copy() if prep.rgb_sum is not None else \
+            np.array(cv2.sumElems(prep.rgb)[:3], dtype=np.float64)
         tot_s = float(cv2.sumElems(s)[0])
     else:
         m8 = allowed.view(np.uint8)
