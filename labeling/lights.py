@@ -25,12 +25,12 @@ Two implementations return identical candidates, pixel for pixel:
   lowest t any seed can have, and works on that sparse "bright set" only: pixels below it can
   never be above a seed's t, so they never join a light, never keep a patch growing and never
   seed. The next seed is an argmax over the live seed values (ties: the smaller flat index, as
-  numpy's argmax on the whole image). A patch's growth is decided in one step per window: each
-  bright pixel in the rows of the window gets its ring index (the patch size at which it first
-  enters the patch), a bincount of the live above-t pixels' rings gives the first empty ring,
-  and that is exactly where the step-by-step growth stops, because the patch's earlier rings are
-  zero when a ring is checked. The window doubles until the first empty ring lies inside it.
-  Zeroing a patch marks its bright pixels dead.
+  numpy's argmax on the whole image). A patch's growth is decided in one step per band of rows
+  around the seed: each bright pixel of the band gets its ring index (the patch size at which it
+  first enters the patch), a bincount of the live above-t pixels' rings gives the first empty
+  ring, and that is exactly where the step-by-step growth stops, because the patch's earlier
+  rings are zero when a ring is checked. The band doubles until every pixel that could lie in
+  that ring has been seen. Zeroing a patch marks its bright pixels dead.
 
 Inputs are (H, W, 3) scene-linear RGB in the dataset's HDR units. Non-finite pixels (NaN or inf
 in any channel) are left out of everything (not light, not ambient, not counted in the face);
@@ -814,14 +814,15 @@ def detect_lights(image, region=None, thresholds: Thresholds = THESIS_THRESHOLDS
                 notes.append(f"the maximum {peak:g} does not exceed light_min {th_search.light_min:g} "
                              f"(profile {thresholds.name}): no light searched; for a panorama in "
                              f"another HDR scale try the relative profile")
-            elif method == "fast":
-                cands = _detect_fast(s, allowed, th_search, growth, bright=bright)
             else:
-                cands = _detect_reference(s, allowed, th_search, growth)
-            for seed, m, t, flat, vals in (cands if peak > th_search.light_min else ()):
-                lt = _measure(prep, flat, vals, seed, m, t, n_region, rbox)
-                (lights if _is_light(flat.size, n_region, th_search.min_light_fraction)
-                 else rejected).append(lt)
+                if method == "fast":
+                    cands = _detect_fast(s, allowed, th_search, growth, bright=bright)
+                else:
+                    cands = _detect_reference(s, allowed, th_search, growth)
+                for seed, m, t, flat, vals in cands:
+                    lt = _measure(prep, flat, vals, seed, m, t, n_region, rbox)
+                    (lights if _is_light(flat.size, n_region, th_search.min_light_fraction)
+                     else rejected).append(lt)
         amb = _ambient(prep, allowed, n_region, th.ambient_max if th is not None else math.inf, lights,
                        bright=bright, floor=floor)
         if amb is None:
