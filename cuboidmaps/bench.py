@@ -15,6 +15,7 @@ from .errors import UsageError
 
 BENCHES = {
     "io": "cuboidmaps.io_bench:run",
+    "synth": "cuboidmaps.datasets.synthetic.bench:run",
     "envmap": "cuboidmaps.envmap_bench:run",
     "label": "cuboidmaps.labeling.label_bench:run",
 }

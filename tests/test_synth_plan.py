@@ -229,6 +229,9 @@ def test_settings_follow_the_scene():
     assert a["cycles"]["transmission_bounces"] == 0 == b["cycles"]["transmission_bounces"]
     assert a["cycles"]["transparent_max_bounces"] > 0  # windows
     assert not a["cycles"]["caustics_reflective"] and not a["cycles"]["caustics_refractive"]
+    assert b["cycles"]["caustics_reflective"] and not b["cycles"]["caustics_refractive"]
+    assert "reflective_caustics" in a["effects_off"] and "reflective_caustics" not in b["effects_off"]
+    assert "unfiltered_glossy" in b["approximations"] and "deep_diffuse" in a["approximations"]
     assert "glossy" in a["effects_off"] and "glossy" not in b["effects_off"]
     assert a["cycles"]["use_denoising"] and not ST.select(plain, 1024)["cycles"]["use_denoising"]
     assert not ST.select(plain, 8)["cycles"]["use_adaptive_sampling"]
@@ -236,7 +239,7 @@ def test_settings_follow_the_scene():
     on = ST.with_effect(a, "glossy")
     assert on["cycles"]["glossy_bounces"] == 8 and a["cycles"]["glossy_bounces"] == 0
     ref = ST.reference(64)
-    off = ST.without_effect(ref, "caustics", a)
+    off = ST.without_effect(ref, "reflective_caustics", a)
     assert not off["cycles"]["caustics_reflective"] and ref["cycles"]["caustics_reflective"]
     assert off["cycles"]["max_bounces"] >= off["cycles"]["diffuse_bounces"] + off["cycles"]["glossy_bounces"]
 

@@ -37,8 +37,8 @@ from cuboidmaps import conventions as cv
 
 from .colour import blackbody_rgb
 
-#: Bumped whenever the same (seed, config) would give a different home.
-GENERATOR_VERSION = 2
+#: Bumped whenever the same (seed, config) would give different files (plan or render settings).
+GENERATOR_VERSION = 3
 #: Renderer radiance -> stored value: stored = HDR_SCALE * Cycles radiance. A round number that
 #: keeps the renderer's values at 0.1..50 (lights 14..42.5) and the stored ones in the thesis's
 #: units; the ranges the stored values fall in are measured by `cuboidmaps bench synth`.

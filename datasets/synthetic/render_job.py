@@ -248,6 +248,7 @@ def render_panorama(scene, plan: HomePlan, k: int, pano_dir: Path, settings: dic
         "engine": "CYCLES", "device": "CPU", "resolution": [w, h], "seed": seed, "hdr_scale": HDR_SCALE,
         "cycles": settings["cycles"], "view_layer": settings["view_layer"], "passes": settings["passes"],
         "reasons": settings["reasons"], "effects_off": settings["effects_off"],
+        "approximations": settings["approximations"],
         "files": {"rgb.exr": "Combined x hdr_scale", "depth.exr": "Depth", FACES_EXR: "Object Index"},
     })
     return {"seconds": seconds, "stats": mask_stats(rgb, index, schema.THESIS_THRESHOLDS.ambient_max)}

@@ -2,7 +2,8 @@
 
 `select(plan, samples)` returns the settings one render gets and, for every choice, the reason
 (recorded per panorama in render.json). `reference(samples)` is the full-effects configuration
-the bench compares against; `with_effect(settings, name)` turns one effect back on. Pure
+the bench compares against; `with_effect(settings, name)` turns one effect back on and
+`without_effect(reference, name, selected)` takes one out of the reference. Pure
 Python: the Blender job applies the dict with `apply` (the only function here that touches bpy,
 and only the scene object it is handed).
 
@@ -13,10 +14,13 @@ Rules (each a property of the plan, not of the panorama):
   glass: straight transmission plus a mirror lobe), so they are always 0;
 - transparent bounces only with windows (their panes, glazed or open, are transparent surfaces
   the camera and shadow rays cross; at most 2 on any path here, 4 allowed);
-- caustics off: no mirror-like (roughness < 0.05) surface exists; glossy highlights still show
-  (they are direct light), only light carried diffuse -> glossy -> light paths is dropped, and
-  glossy filtering (blur_glossy) trades their rare fireflies for a small blur;
+- reflective caustics (light reaching a diffuse surface by a glossy reflection: off a glossy
+  floor onto the walls) only with glossy materials: `cuboidmaps bench synth` measured a 4 %
+  bias in the faces' ambient of a glossy home without them, at no measurable cost; refractive
+  caustics never (nothing refracts);
 - volume bounces 0: no volumes;
+- kept approximations, measured by the bench against the reference: 8 diffuse bounces (the
+  reference has 16), glossy filtering (blur_glossy 1, against fireflies) and the indirect clamp;
 - passes: Combined, Depth (Z) and Object Index only (what rgb.exr, depth.exr, faces.exr use);
 - per pass: Combined uses adaptive sampling (with >= 16 samples) and OpenImageDenoise with
   albedo and normal guides (below 512 samples), except on the pixels that show a fixture,
@@ -33,17 +37,31 @@ import copy
 
 from .plan import HDR_SCALE, LIGHT_STRENGTH, HomePlan
 
-#: Diffuse bounces: light reaching a space through a passageway from a lit neighbour is at
-#: least 2 bounces; 4 keeps the ambient of unlit spaces within a few per cent (bench synth).
-DIFFUSE_BOUNCES = 4
+#: Diffuse bounces: light reaching a space through a passageway from a lit neighbour takes at
+#: least 2. With 4 the faces' ambient came out 4.6 % dark against 8 (bench synth, plain home)
+#: for 8 % less render time (256x128, 16 spp); 8 it is, and the bench measures 8 against 16.
+DIFFUSE_BOUNCES = 8
 GLOSSY_BOUNCES = 2
 TRANSPARENT_BOUNCES = 4
 DENOISE_BELOW_SAMPLES = 512
 ADAPTIVE_FROM_SAMPLES = 16
 ADAPTIVE_THRESHOLD = 0.01
 CLAMP_INDIRECT = 2.0 * LIGHT_STRENGTH[1] / HDR_SCALE
-#: Effects the selection may turn off, for `with_effect` and the bench.
-EFFECTS = ("glossy", "transmission", "transparent", "caustics", "volume", "denoising_off")
+#: The Cycles properties each effect is made of. The first six are turned off when a scene does
+#: not call for them; the last three are approximations every render keeps.
+EFFECT_KEYS = {
+    "glossy": ("glossy_bounces",),
+    "transmission": ("transmission_bounces",),
+    "transparent": ("transparent_max_bounces",),
+    "reflective_caustics": ("caustics_reflective",),
+    "refractive_caustics": ("caustics_refractive",),
+    "volume": ("volume_bounces",),
+    "deep_diffuse": ("diffuse_bounces",),
+    "unfiltered_glossy": ("blur_glossy",),
+    "unclamped": ("sample_clamp_indirect",),
+}
+#: What `with_effect` accepts: an effect, or "denoising_off".
+EFFECTS = (*EFFECT_KEYS, "denoising_off")
 
 
 def select(plan: HomePlan, samples: int) -> dict:
@@ -78,8 +96,8 @@ def select(plan: HomePlan, samples: int) -> dict:
         "transparent_max_bounces": TRANSPARENT_BOUNCES if windows else 0,
         "volume_bounces": 0,
         "max_bounces": DIFFUSE_BOUNCES + gb + tb,
-        "caustics_reflective": False,
-        "caustics_refractive": False,
+        "caustics_reflective": glossy,
+        "caustics_refractive": refractive,
         "blur_glossy": 1.0,
         "sample_clamp_direct": 0.0,
         "sample_clamp_indirect": CLAMP_INDIRECT,
@@ -91,14 +109,19 @@ def select(plan: HomePlan, samples: int) -> dict:
         if glossy else "no material has a glossy lobe",
         "transmission_bounces": "no refractive material (panes are thin glass)" if not refractive else "refractive material",
         "transparent_max_bounces": f"{len(plan.windows)} window pane(s)" if windows else "no windows",
-        "caustics": "no mirror-like surface; diffuse-glossy-light paths dropped, glossy filtered",
+        "caustics_reflective": "glossy materials reflect light onto diffuse faces" if glossy
+        else "no glossy lobe: no reflective caustic path exists",
+        "caustics_refractive": "no refractive material" if not refractive else "refractive material",
+        "blur_glossy": "filter glossy: fewer fireflies for a slight blur (bench synth measures it)",
+        "diffuse_bounces": f"{DIFFUSE_BOUNCES}: the reference has 16 (bench synth measures the difference)",
         "volume_bounces": "no volumes",
         "use_adaptive_sampling": f"samples {'>=' if adaptive else '<'} {ADAPTIVE_FROM_SAMPLES}",
         "use_denoising": f"samples {'<' if denoise else '>='} {DENOISE_BELOW_SAMPLES}",
         "sample_clamp_indirect": "twice the brightest fixture: clamps fireflies only",
     }
     off = [e for e, on in (("glossy", glossy), ("transmission", refractive), ("transparent", windows),
-                           ("caustics", False), ("volume", False)) if not on]
+                           ("reflective_caustics", glossy), ("refractive_caustics", refractive),
+                           ("volume", False)) if not on]
     return {
         "cycles": cyc,
         "view_layer": {"use_pass_combined": True, "use_pass_z": True, "use_pass_object_index": True,
@@ -111,6 +134,7 @@ def select(plan: HomePlan, samples: int) -> dict:
         },
         "reasons": reasons,
         "effects_off": off,
+        "approximations": ["deep_diffuse", "unclamped"] + (["unfiltered_glossy"] if glossy else []),
     }
 
 
@@ -120,23 +144,13 @@ def reference(samples: int) -> dict:
         "samples": int(samples), "use_adaptive_sampling": False, "adaptive_threshold": ADAPTIVE_THRESHOLD,
         "adaptive_min_samples": 0, "use_denoising": False, "denoiser": "OPENIMAGEDENOISE",
         "denoising_input_passes": "RGB_ALBEDO_NORMAL", "denoising_prefilter": "ACCURATE", "denoising_quality": "HIGH",
-        "diffuse_bounces": 8, "glossy_bounces": 8, "transmission_bounces": 8, "transparent_max_bounces": 16,
-        "volume_bounces": 2, "max_bounces": 24, "caustics_reflective": True, "caustics_refractive": True,
+        "diffuse_bounces": 16, "glossy_bounces": 8, "transmission_bounces": 8, "transparent_max_bounces": 16,
+        "volume_bounces": 2, "max_bounces": 32, "caustics_reflective": True, "caustics_refractive": True,
         "blur_glossy": 0.0, "sample_clamp_direct": 0.0, "sample_clamp_indirect": 0.0, "use_light_tree": True,
     }
     return {"cycles": cyc, "view_layer": {"use_pass_combined": True, "use_pass_z": True,
                                           "use_pass_object_index": True, "pass_alpha_threshold": 0.0},
-            "passes": {}, "reasons": {"all": "reference: every effect on"}, "effects_off": []}
-
-
-#: The Cycles properties each effect is made of.
-EFFECT_KEYS = {
-    "glossy": ("glossy_bounces",),
-    "transmission": ("transmission_bounces",),
-    "transparent": ("transparent_max_bounces",),
-    "caustics": ("caustics_reflective", "caustics_refractive", "blur_glossy"),
-    "volume": ("volume_bounces",),
-}
+            "passes": {}, "reasons": {"all": "reference: every effect on"}, "effects_off": [], "approximations": []}
 
 
 def _copy_effect(settings: dict, effect: str, source: dict) -> dict:
@@ -149,7 +163,7 @@ def _copy_effect(settings: dict, effect: str, source: dict) -> dict:
 
 
 def with_effect(settings: dict, effect: str) -> dict:
-    """A copy of `settings` with one effect of EFFECTS turned (back) on as in the reference;
+    """A copy of `settings` with one effect of EFFECT_KEYS set as in the reference;
     "denoising_off" turns the denoiser off instead (to measure what denoising buys)."""
     if effect not in EFFECTS:
         raise ValueError(f"unknown effect {effect!r}; expected one of {EFFECTS}")

@@ -1,0 +1,220 @@
+"""`cuboidmaps bench synth`: what a synthetic panorama costs, what the scene-driven settings buy
+and lose, and how the generator scales.
+
+Four measurements, each in Blender children (the bench process never imports bpy):
+- cost: render seconds of one panorama (one thread, scene built, kernels warm) on a grid of
+  resolutions x samples; a least-squares fit t = a + b * pixels * samples projects the paper
+  preset (8192 x 4096) per panorama and for the thesis's 16000 panoramas;
+- effects: on a plain home (no glossy material) and a glossy, glazed one, for every effect the
+  selection turned off and every approximation it keeps (8 diffuse bounces, the indirect clamp,
+  glossy filtering): its bias (a high-sample render with the effect off against one with it
+  on, everything else as in the reference, both unclamped and undenoised; the noise floor is
+  the same reference with another seed), the time it saves at the dataset's samples, and the
+  error of a dataset-samples render with it on; plus the total error of the dataset's own render
+  (selected settings at the preset's samples) against the reference, with and without
+  denoising. These renders use 2 threads; the cost grid uses 1. Errors: relative mean absolute error over the image,
+  and the mean relative error of the per-face ambient (the thesis's rule) that labelling uses;
+- homes: one serial run of several small homes, the time at which each home completes, and a
+  linear fit against homes and against panoramas;
+- executors: the same homes with Ray (2 workers) and serially, wall times, speed-up, and
+  whether the files are bit-identical.
+"""
+from __future__ import annotations
+
+import hashlib
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from cuboidmaps import blender, hdrio
+from cuboidmaps import schema
+
+from . import settings as settings_mod
+from .generate import generate, resolve_config
+from .plan import STANDARD, generate_home
+from .render_job import FACES_CHANNEL, FACES_EXR
+from .scene import legend
+
+JOB = "cuboidmaps.datasets.synthetic.render_job:render_variants"
+THESIS_PANORAMAS = 16000
+
+
+def _find_home(want_glossy: bool, seed: int = 0) -> tuple[int, int]:
+    """(home index, camera index) of the first STANDARD home whose glossiness is `want_glossy`
+    (glossy homes also glazed) with windows, and of its first camera facing a passageway."""
+    for i in range(200):
+        p = generate_home(seed, i, STANDARD)
+        if p.has_glossy != want_glossy or not p.windows or (want_glossy and not p.has_glass):
+            continue
+        if any(m.kind == "glossy" for m in p.materials.values()) != want_glossy:
+            continue
+        for k, c in enumerate(p.cameras):
+            if c.facing is not None and p.space(c.space).kind == "room" and any(
+                    li.space == c.space for li in p.lights):
+                return i, k
+    raise RuntimeError("no suitable home in the first 200")
+
+
+def _variants(index, camera, resolution, variants, out, threads=1) -> dict:
+    return blender.run_job(JOB, {"index": index, "seed": 0, "plan_config": STANDARD.to_json(), "camera": camera,
+                                 "resolution": resolution, "variants": variants, "out_dir": str(out)},
+                           threads=threads)["seconds"]
+
+
+def _errors(out: Path, name: str, ref: str, leg: dict) -> dict:
+    """Relative MAE over the image and mean relative per-face ambient error of out/name
+    against out/ref (channel means; faces of spaces with >= 20 pixels and a non-zero ambient)."""
+    a = hdrio.read_rgb(out / f"{name}.exr").mean(axis=2, dtype=np.float64)
+    r = hdrio.read_rgb(out / f"{ref}.exr").mean(axis=2, dtype=np.float64)
+    m = hdrio.read_channel(out / f"{ref}.{FACES_EXR}", FACES_CHANNEL).astype(np.int64)
+    rel = []
+    for i in np.unique(m):
+        e = leg.get(int(i))
+        sel = m == i
+        if e is None or e["kind"] != "space_face" or sel.sum() < 20:
+            continue
+        va, vr = a[sel], r[sel]
+        keep = vr <= schema.THESIS_THRESHOLDS.ambient_max
+        if keep.sum() < 20 or vr[keep].mean() <= 0:
+            continue
+        rel.append(abs(va[keep].mean() - vr[keep].mean()) / vr[keep].mean())
+    return {"image_rel_mae": round(float(np.abs(a - r).mean() / r.mean()), 5),
+            "face_ambient_rel_err": round(float(np.mean(rel)), 5) if rel else None}
+
+
+def _cost(tmp: Path, quick: bool) -> dict:
+    index, camera = _find_home(False)
+    plan = generate_home(0, index, STANDARD)
+    grid = [(128, 8), (128, 32), (256, 8), (256, 32)] if quick else \
+        [(128, 16), (128, 64), (256, 16), (256, 64), (512, 16), (512, 32)]
+    variants = [{"name": f"w{w}_s{s}", "resolution": w, "settings": settings_mod.select(plan, s)} for w, s in grid]
+    secs = _variants(index, camera, grid[0][0], variants, tmp / "cost")
+    rows = [{"section": "cost", "resolution": f"{w}x{w // 2}", "samples": s,
+             "seconds": round(secs[f"w{w}_s{s}"], 3)} for w, s in grid]
+    x = np.array([w * (w // 2) * s for w, s in grid], dtype=np.float64)
+    y = np.array([secs[f"w{w}_s{s}"] for w, s in grid])
+    b, a = np.polyfit(x, y, 1)
+    def proj(w, s):
+        return float(a + b * w * (w // 2) * s)
+    paper = resolve_config("paper")
+    per = proj(paper.resolution, paper.samples)
+    per128 = proj(paper.resolution, 128)
+    return {"rows": rows, "fit_seconds": {"a": round(float(a), 4), "b_per_pixel_sample": float(f"{b:.4g}")},
+            "home": plan.id, "camera": plan.cameras[camera].id,
+            "paper_projection": {
+                "resolution": [paper.resolution, paper.resolution // 2], "samples": paper.samples,
+                "core_seconds_per_panorama": round(per, 1),
+                "core_hours_for_16000_panoramas": round(per * THESIS_PANORAMAS / 3600, 0),
+                "days_on_1000_cores": round(per * THESIS_PANORAMAS / 1000 / 86400, 2),
+                "at_128_samples_core_hours": round(per128 * THESIS_PANORAMAS / 3600, 0),
+                "note": "one CPU thread per panorama, this machine's cores; linear in pixels x samples"}}
+
+
+def _effects(tmp: Path, quick: bool, samples: int) -> dict:
+    width = 64 if quick else 128
+    high = 256 if quick else 512
+    out_rows, detail = [], {}
+    for label, glossy in (("plain", False), ("glossy_glazed", True)):
+        index, camera = _find_home(glossy)
+        plan = generate_home(0, index, STANDARD)
+        leg = {e["id"]: e for e in legend(plan)}
+        sel_hi = settings_mod.select(plan, high)
+        sel_hi["cycles"].update(use_denoising=False, use_adaptive_sampling=False, sample_clamp_indirect=0.0)
+        ref = settings_mod.reference(high)
+        off = sel_hi["effects_off"] + sel_hi["approximations"]
+        variants = [{"name": "ref", "settings": ref}, {"name": "ref_seed2", "settings": ref, "seed": 12345}]
+        for e in off:  # the reference with only this effect turned off
+            variants.append({"name": f"off_{e}", "settings": settings_mod.without_effect(ref, e, sel_hi)})
+        sel = settings_mod.select(plan, samples)
+        variants.append({"name": "selected", "settings": sel})
+        for e in off + ["denoising_off"]:
+            variants.append({"name": f"selected_with_{e}", "settings": settings_mod.with_effect(sel, e)})
+        secs = _variants(index, camera, width, variants, tmp / f"effects_{label}", threads=2)
+        d = tmp / f"effects_{label}"
+        noise = _errors(d, "ref_seed2", "ref", leg)
+        for e in off:
+            err = _errors(d, f"off_{e}", "ref", leg)
+            on = _errors(d, f"selected_with_{e}", "ref", leg)
+            kind = "effect_off" if e in sel_hi["effects_off"] else "approximation"
+            out_rows.append({"section": kind, "home": label, "effect": e, **err,
+                             "dataset_spp_with_effect_image": on["image_rel_mae"],
+                             "dataset_spp_with_effect_face": on["face_ambient_rel_err"],
+                             "noise_floor_image": noise["image_rel_mae"],
+                             "noise_floor_face": noise["face_ambient_rel_err"],
+                             "seconds_saved": round(secs[f"selected_with_{e}"] - secs["selected"], 3),
+                             "seconds_selected": round(secs["selected"], 3)})
+        tot = _errors(d, "selected", "ref", leg)
+        nodn = _errors(d, "selected_with_denoising_off", "ref", leg)
+        out_rows.append({"section": "selected_vs_reference", "home": label, "effect": f"all, {samples} spp", **tot,
+                         "noise_floor_image": noise["image_rel_mae"], "noise_floor_face": noise["face_ambient_rel_err"],
+                         "seconds_selected": round(secs["selected"], 3),
+                         "reference_seconds": round(secs["ref"], 3)})
+        out_rows.append({"section": "selected_vs_reference", "home": label, "effect": "same, not denoised", **nodn,
+                         "seconds_denoising_costs": round(secs["selected"] - secs["selected_with_denoising_off"], 3)})
+        detail[label] = {"home": plan.id, "camera": plan.cameras[camera].id, "effects_off": sel_hi["effects_off"],
+                         "approximations": sel_hi["approximations"],
+                         "reference_samples": high, "resolution": [width, width // 2]}
+    return {"rows": out_rows, "homes": detail}
+
+
+def _tree_hash(root: Path) -> dict:
+    return {str(p.relative_to(root)): hashlib.sha256(p.read_bytes()).hexdigest()
+            for p in sorted((root / schema.HOMES_DIR).rglob("*")) if p.is_file()}
+
+
+def _scaling(tmp: Path, quick: bool) -> dict:
+    n = 3 if quick else 4
+    cfg = resolve_config("tiny", homes=n, resolution=128, samples=8)
+    done_at = []
+    t0 = time.perf_counter()
+    out_serial = tmp / "serial"
+    s = generate(out_serial, cfg, executor="serial", workers=2, progress=False,
+                 on_result=lambda r: done_at.append((time.perf_counter() - t0, r.result["panoramas"])))
+    t = np.array([a for a, _ in done_at])
+    homes = np.arange(1, len(t) + 1)
+    panos = np.cumsum([p for _, p in done_at])
+    slope, icpt = np.polyfit(homes, t, 1)
+    r2 = float(np.corrcoef(homes, t)[0, 1] ** 2) if len(t) > 2 else 1.0
+    slope_p, icpt_p = np.polyfit(panos, t, 1)
+    r2_p = float(np.corrcoef(panos, t)[0, 1] ** 2) if len(t) > 2 else 1.0
+    rows = [{"section": "homes", "homes": int(h), "panoramas": int(p), "seconds": round(float(x), 2)}
+            for h, p, x in zip(homes, panos, t)]
+    t1 = time.perf_counter()
+    r = generate(tmp / "ray", cfg, executor="ray", workers=2, progress=False)
+    ray_wall = time.perf_counter() - t1
+    ident = _tree_hash(out_serial) == _tree_hash(tmp / "ray")
+    rows.append({"section": "executors", "executor": "serial (2 threads)", "homes": n, "seconds": s["seconds"]})
+    rows.append({"section": "executors", "executor": "ray (2 workers x 1 thread)", "homes": n,
+                 "seconds": round(ray_wall, 2)})
+    res = {"rows": rows,
+           "seconds_per_home": round(float(slope), 3), "intercept_seconds": round(float(icpt), 3), "r2_homes": round(r2, 4),
+           "seconds_per_panorama": round(float(slope_p), 3), "r2_panoramas": round(r2_p, 4),
+           "serial_seconds": s["seconds"], "ray_seconds_including_init": round(ray_wall, 2),
+           "ray_seconds_in_jobs": r["seconds"], "ray_speedup_vs_serial": round(s["seconds"] / ray_wall, 3),
+           "ray_identical_to_serial": ident}
+    if not quick:
+        t2 = time.perf_counter()
+        generate(tmp / "local", cfg, executor="local", workers=2, progress=False)
+        local_wall = time.perf_counter() - t2
+        rows.append({"section": "executors", "executor": "local (2 workers x 1 thread)", "homes": n,
+                     "seconds": round(local_wall, 2)})
+        res["local_seconds"] = round(local_wall, 2)
+        res["local_identical_to_serial"] = _tree_hash(out_serial) == _tree_hash(tmp / "local")
+    return res
+
+
+def run(args) -> dict:
+    """The bench (see the module docstring); --quick shrinks every grid (a smoke run)."""
+    quick = bool(getattr(args, "quick", False))
+    demo = resolve_config("demo")
+    t0 = time.perf_counter()
+    with tempfile.TemporaryDirectory(prefix="cuboidmaps-bench-synth-") as tmp:
+        tmp = Path(tmp)
+        cost = _cost(tmp, quick)
+        effects = _effects(tmp, quick, demo.samples)
+        scaling = _scaling(tmp, quick)
+    table = cost.pop("rows") + effects.pop("rows") + scaling.pop("rows")
+    return {"quick": quick, "cost": cost, "effects": effects, "scaling": scaling,
+            "bench_seconds": round(time.perf_counter() - t0, 1), "table": table}
