@@ -51,18 +51,25 @@ HOME_LABELS = "labels.json"
 
 # ---------------------------------------------------------------- per panorama
 def face_masks(seg: sg.Segmentation, room, cuboid: cb.RoomCuboid) -> dict[str, np.ndarray]:
-    """{face name: (H, W) bool} for FACES (windows joined to their wall)."""
-    m = seg.mask
-    faces = {"floor": m == sg.FLOOR, "ceiling": m == sg.CEILING}
-    for f in cb.WALL_FACES:
-        faces[f] = np.zeros(m.shape, bool)
+    """{face name: (H, W) bool} for FACES (windows joined to their wall), through one lookup
+    table from mask values to faces (one pass over the mask, then one comparison per face)."""
     names = cb.edge_faces(room, cuboid)
+    lut = np.full(int(seg.mask.max()) + 1, -1, np.int8)
+    code = {f: i for i, f in enumerate(FACES)}
+    lut[sg.FLOOR] = code["floor"]
+    lut[sg.CEILING] = code["ceiling"]
     for k, name in enumerate(names):
-        faces[name] |= m == sg.WALL_BASE + k
+        if sg.WALL_BASE + k < len(lut):
+            lut[sg.WALL_BASE + k] = code[name]
     for e in seg.legend:
         if e["kind"] == "window":
-            faces[names[e["edge"]]] |= m == e["index"]
-    return faces
+            lut[e["index"]] = code[names[e["edge"]]]
+    h, w = seg.mask.shape
+    faces = np.empty((h, w), np.int8)
+    step = max(1, (1 << 21) // w)  # bands: the index conversion to intp is 8 bytes a pixel
+    for r0 in range(0, h, step):
+        np.take(lut, seg.mask[r0:r0 + step], out=faces[r0:r0 + step])
+    return {f: faces == i for f, i in code.items()}
 
 
 def _face_frame(cuboid: cb.RoomCuboid, face: str):

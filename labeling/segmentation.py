@@ -148,6 +148,82 @@ class _ConvexBands:
         return t_best, surface
 
 
+class _UprightBands:
+    """Exit distances from inside a convex room seen by an upright camera (its pose maps up to
+    up: every real panorama rig, and pose_from_position_yaw), in separable form.
+
+    A wall is vertical, so a ray's distance to it is its horizontal distance along the ray's
+    azimuth, hdist(column), over cos(latitude(row)); the ceiling and floor are at a distance that
+    depends on the row only. So the exit distance is min(hdist[j] / cos(theta_i), v[i]) and the
+    face is the column's wall or the row's ceiling / floor: one broadcast operation per pixel,
+    and an opening's pixels are found within its own columns (its wall coordinate depends on the
+    column only, its height on the row and column through hdist[j] tan(theta_i))."""
+
+    def __init__(self, room: Room, pose: np.ndarray, h: int, w: int):
+        R, o = pose[:3, :3], pose[:3, 3]
+        self.o = o
+        phi = (0.5 - (np.arange(w) + 0.5) / w) * 2 * np.pi
+        # world azimuth directions of the columns (the camera's yaw folded in)
+        dirs = np.stack([np.cos(phi), np.sin(phi), np.zeros(w)], axis=1) @ R.T
+        self.dx, self.dy = dirs[:, 0], dirs[:, 1]
+        theta = (0.5 - (np.arange(h) + 0.5) / h) * np.pi
+        self.tan = np.tan(theta)
+        self.inv_ct = (1.0 / np.cos(theta)).astype(np.float32)
+        st = np.sin(theta)
+        with np.errstate(divide="ignore"):
+            up = np.where(st > 1e-12, (room.ceiling_z - o[2]) / st, np.inf)
+            down = np.where(st < -1e-12, (o[2] - room.floor_z) / -st, np.inf)
+        self.vdist = np.minimum(up, down).astype(np.float32)
+        self.vface = np.where(st > 0, CEILING, FLOOR).astype(np.int16)
+        v = room.vertices
+        hd = np.full(w, np.inf)
+        wall = np.full(w, UNKNOWN, np.int16)
+        for k in range(len(v)):
+            a, b = v[k], v[(k + 1) % len(v)]
+            e = b - a
+            n = np.array([e[1], -e[0]])
+            n /= np.linalg.norm(n)
+            if n @ (v.mean(axis=0) - a) > 0:  # outward, whatever the polygon's orientation
+                n = -n
+            num = float(n @ (a - o[:2]))
+            den = n[0] * self.dx + n[1] * self.dy
+            with np.errstate(divide="ignore", invalid="ignore"):
+                t = np.where(den > 1e-12, num / den, np.inf)
+            closer = t < hd
+            hd[closer] = t[closer]
+            wall[closer] = WALL_BASE + k
+        self.hdist = hd.astype(np.float32)
+        self.hdist64 = hd
+        self.wall = wall
+
+    def exit(self, r0: int, r1: int, out=None):
+        """(t (n, W) float32, surface (n, W) int16) for rows r0..r1; `out` = (t, surface, bool
+        scratch) buffers of that shape to fill (no fresh memory per band: page faults on new
+        arrays cost more than the arithmetic here)."""
+        n = r1 - r0
+        if out is None:
+            out = (np.empty((n, len(self.hdist)), np.float32), np.empty((n, len(self.hdist)), np.int16),
+                   np.empty((n, len(self.hdist)), bool))
+        t, surface, wall_wins = out
+        np.multiply(self.hdist[None, :], self.inv_ct[r0:r1, None], out=t)
+        tv = self.vdist[r0:r1, None]
+        np.less(t, tv, out=wall_wins)
+        np.minimum(t, tv, out=t)
+        surface[...] = self.vface[r0:r1, None]
+        np.copyto(surface, self.wall[None, :], where=wall_wins)
+        return t, surface
+
+    def opening(self, k: int, a, e, s_range, z_range, r0: int, r1: int, t_shape):
+        """(rows, cols) index arrays of the band's pixels on wall edge k inside the opening."""
+        s = float(e[:2] @ (self.o[:2] - a)) + self.hdist64 * (e[0] * self.dx + e[1] * self.dy)
+        cols = np.flatnonzero((self.wall == WALL_BASE + k) & (s >= s_range[0]) & (s <= s_range[1]))
+        if cols.size == 0:
+            return None
+        z = self.o[2] + self.tan[r0:r1, None] * self.hdist64[None, cols]
+        inside = (z >= z_range[0]) & (z <= z_range[1])
+        return inside, cols
+
+
 def _openings_on_wall(home: Home, room: Room):
     """[(edge k, kind "passageway"|"window", index value, id, (s0, s1) metres along the edge,
     (z0, z1))] for every opening of `room` lying on one of its edges."""
@@ -200,29 +276,64 @@ def segment_panorama(home: Home, room_id: str, depth: np.ndarray, camera_to_worl
     model = np.empty((h, w), np.float32)
     # row bands bound the memory: an 8K panorama's float64 rays alone would take 800 MB
     band = max(1, (1 << 21) // w)
-    convex = _ConvexBands(room, pose, h, w) if _is_convex(v) else None
+    convex = upright = None
+    if _is_convex(v):
+        if abs(pose[2, 2] - 1.0) < 1e-9:
+            upright = _UprightBands(room, pose, h, w)
+            band = max(1, (1 << 23) // w)  # the separable path holds little per pixel
+        else:
+            convex = _ConvexBands(room, pose, h, w)
     xs = np.arange(w) + 0.5
+    bufs = None
     for r0 in range(0, h, band):
         r1 = min(h, r0 + band)
-        if convex is not None:
+        n = r1 - r0
+        hit = None
+        if bufs is None or bufs[0].shape[0] != n:
+            bufs = [None, np.empty((n, w), np.int16), np.empty((n, w), bool),
+                    np.empty((n, w), np.float32), np.empty((n, w), np.float32), np.empty((n, w), bool), None]
+        # the band's distances and labels are written straight into the outputs
+        bufs[0], bufs[6] = model[r0:r1], mask[r0:r1]
+        if upright is not None:
+            t, surface = upright.exit(r0, r1, out=bufs[:3])
+        elif convex is not None:
             t, surface = convex.exit(r0, r1)
-            hit = None
         else:  # the general path: each ray against each wall segment and the plan polygon
             gx, gy = np.meshgrid(xs, np.arange(r0, r1) + 0.5)
             dirs = cv.pixel_to_direction(gx, gy, h, w) @ pose[:3, :3].T
             t, surface, hit = room_surface_distance(room, origin, dirs)
-        tol = np.maximum(np.float32(tol_abs), np.float32(tol_rel) * np.where(np.isfinite(t), t, np.float32(0)))
+            t = t.astype(np.float32)
         db = depth[r0:r1]
-        agree = np.abs(db - t) <= tol  # inf - inf is NaN: never agrees, as it must not
-        shorter = db < t - tol
-        mb = np.where(agree, surface, np.int16(MISMATCH)).astype(np.int16)
-        mb[shorter] = OCCLUDED
+        tol, diff, agree, mb = bufs[3], bufs[4], bufs[5], bufs[6]
+        # tol = max(tol_abs, tol_rel * t); t is finite for a camera inside its room
+        np.multiply(t, np.float32(tol_rel), out=tol)
+        np.maximum(tol, np.float32(tol_abs), out=tol)
+        np.subtract(db, t, out=diff)  # inf - inf is NaN: never agrees, as it must not
+        np.abs(diff, out=diff)
+        np.less_equal(diff, tol, out=agree)
+        mb[...] = MISMATCH
+        np.copyto(mb, surface, where=agree)
+        np.subtract(t, tol, out=diff)
+        np.less(db, diff, out=agree)  # shorter than the surface: something stands in front
+        mb[agree] = OCCLUDED
         for k, kind, value, oid, (s0, s1), (z0, z1) in openings:
+            a_, b_ = v[k], v[(k + 1) % len(v)]
+            e = np.array([*(b_ - a_) / np.linalg.norm(b_ - a_), 0.0])
+            if upright is not None:
+                got = upright.opening(k, a_, e, (s0, s1), (z0, z1), r0, r1, t.shape)
+                if got is None:
+                    continue
+                inside, cols = got
+                sub = mb[:, cols]
+                # an opening shows whatever is behind it: longer depth, or the same depth where
+                # a door leaf or window pane closes it, so both count (not an occluder in front)
+                inside &= (surface[:, cols] == WALL_BASE + k) & (sub != OCCLUDED)
+                sub[inside] = value
+                mb[:, cols] = sub
+                continue
             on = surface == WALL_BASE + k
             if not on.any():
                 continue
-            a_, b_ = v[k], v[(k + 1) % len(v)]
-            e = np.array([*(b_ - a_) / np.linalg.norm(b_ - a_), 0.0])
             if hit is None:
                 tk = t[on]
                 sa = float(e[:2] @ (origin[:2] - a_)) + tk * convex.dot(e, r0, r1)[on]
@@ -232,13 +343,14 @@ def segment_panorama(home: Home, room_id: str, depth: np.ndarray, camera_to_worl
                 sa = (hk[:, 0] - a_[0]) * e[0] + (hk[:, 1] - a_[1]) * e[1]
                 za = hk[:, 2]
             inside = (sa >= s0) & (sa <= s1) & (za >= z0) & (za <= z1)
-            # an opening shows whatever is behind it: longer depth, or the same depth where a
-            # door leaf or window pane closes it, so both count (not an occluder in front)
             sel = np.flatnonzero(on)[inside]
             keep = mb.reshape(-1)[sel] != OCCLUDED
             mb.reshape(-1)[sel[keep]] = value
-        mask[r0:r1] = mb
-        model[r0:r1] = t
+        if mb is not bufs[6]:
+            mask[r0:r1] = mb
+        if t is not bufs[0]:
+            model[r0:r1] = t
+    counts = np.bincount(mask.ravel().astype(np.intp), minlength=1)
     legend = {FLOOR: {"index": FLOOR, "kind": "floor", "room": room_id},
               CEILING: {"index": CEILING, "kind": "ceiling", "room": room_id},
               OCCLUDED: {"index": OCCLUDED, "kind": "occluded", "room": room_id},
@@ -247,5 +359,5 @@ def segment_panorama(home: Home, room_id: str, depth: np.ndarray, camera_to_worl
         legend[WALL_BASE + k] = {"index": WALL_BASE + k, "kind": "wall", "room": room_id, "edge": k}
     for k, kind, value, oid, _, _ in openings:
         legend[value] = {"index": value, "kind": kind, "room": room_id, "id": oid, "edge": k}
-    used = set(np.unique(mask).tolist())
+    used = set(np.flatnonzero(counts).tolist())
     return Segmentation(mask=mask, legend=[legend[i] for i in sorted(legend) if i in used], model_distance=model)

@@ -155,3 +155,14 @@ def test_convex_fast_path_equals_general_path(tiny, monkeypatch):
 def test_l_shaped_room_is_not_convex():
     assert not sg._is_convex(np.array([[0, 0], [4, 0], [4, 2], [2, 2], [2, 4], [0, 4]], float))
     assert sg._is_convex(np.array([[0, 0], [4, 0], [4, 3], [0, 3]], float))
+
+
+def test_upright_separable_path_equals_plane_path(tiny):
+    """For an upright camera the separable exit distances equal the plane path's."""
+    _, home, panos = tiny
+    room = home.rooms()["r0"]
+    depth, pose = panos["k0"]
+    h, w = depth.shape
+    t1, s1 = sg._UprightBands(room, pose, h, w).exit(0, h)
+    t2, s2 = sg._ConvexBands(room, pose, h, w).exit(0, h)
+    assert np.allclose(t1, t2, rtol=1e-4) and np.mean(s1 == s2) > 0.999
