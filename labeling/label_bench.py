@@ -7,8 +7,8 @@ pixel for pixel), and peak_rss_gb (target <= 3): the peak resident memory of a c
 that reads the panorama from an EXR with hdrio.read_rgb and runs the fast detection, as
 `cuboidmaps lights` does (the parent's own peak holds the generator and both detections).
 
-The whole-label figures of issue 4 (label_8k_s, throughput vs homes) need the face
-segmentation and are not measured here.
+The whole-label figures (label_8k_s, its peak RSS, throughput against the number of homes) are
+measured by labeling/label_pipeline_bench.py in the same run.
 """
 from __future__ import annotations
 
@@ -151,7 +151,17 @@ def run(args) -> dict:
          "lights": child["lights"], "rejected": ""},
     ]
     key = "light_detection_8k_s" if not quick else "light_detection_s"
+    from .label_pipeline_bench import throughput, whole_label
+
+    whole = whole_label(quick)
+    thr = throughput(quick)
+    table.append({"case": f"label {whole['label_size']}", "impl": "segment + faces + lights + geometry",
+                  "s": whole["label_8k_s" if not quick else "label_s"], "lights": "", "rejected": ""})
+    for r in thr["label_throughput"]:
+        table.append({"case": f"label_dataset {r['homes']} homes {thr['label_throughput_size']}",
+                      "impl": "serial", "s": r["s"], "lights": "", "rejected": ""})
     return {
+        **whole, **thr,
         "panorama": f"synthetic {size} RGB float32 (labeling/label_bench.py, seed 0)",
         "quick": bool(quick),
         key: t_fast,
