@@ -196,7 +196,13 @@ def label_home(dataset: str, home_id: str, out: str, write_masks: bool = True) -
     odir = Path(out) / "homes" / home_id
     meta = schema.load_dataset_meta(root)
     th = meta.thresholds
-    home = schema.load_home(hdir)
+    try:
+        home = schema.load_home(hdir)
+    except CuboidmapsError as e:  # a broken home.json: reported, and the other homes go on
+        result = {"format_version": LABELS_FORMAT_VERSION, "home": home_id, "rooms": {}, "alignment": {},
+                  "problems": [p.to_json() for p in e.problems]}
+        schema.write_json(odir / HOME_LABELS, result)
+        return result
     problems: list[Problem] = []
     views = {}
     for ref in home.panoramas:

@@ -82,6 +82,8 @@ def label_dataset(dataset: str | Path, out: str | Path | None = None, *, seed: i
     which = splits.split_of(split)
     rows = []
     for h in homes:
+        if not results[h]["rooms"]:
+            continue  # nothing labelled (its problems are in the report)
         home = schema.load_home(root / schema.HOMES_DIR / h)
         rows.extend(lb.label_rows(h, results[h], home, which[h], bset))
     table = pd.DataFrame(rows)

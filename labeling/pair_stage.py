@@ -115,7 +115,11 @@ def pair_dataset(dataset: str | Path, labels: str | Path | None = None, out: str
     rows, problems, sheet = [], [], []
     homes = schema.home_dirs(root)
     for hdir in tqdm(homes, desc="pair", unit="home", disable=not progress, file=sys.stderr):
-        home = schema.load_home(hdir)
+        try:
+            home = schema.load_home(hdir)
+        except CuboidmapsError as e:  # e.g. a passageway not on a shared wall: reported, rest goes on
+            problems.extend(e.problems)
+            continue
         hl, pr = schema.read_json(labels / "homes" / home.id / lb.HOME_LABELS)
         if pr:
             problems.extend(pr)

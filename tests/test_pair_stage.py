@@ -52,3 +52,17 @@ def test_pair_needs_labels(tmp_path):
     root = make_tiny_dataset(tmp_path / "ds")
     with pytest.raises(UsageError, match="run `cuboidmaps label"):
         pair_dataset(root, progress=False)
+
+
+def test_bad_home_reported_rest_processed(tmp_path):
+    root = make_tiny_dataset(tmp_path / "ds", homes=2)
+    hj = root / "homes/h0001/home.json"
+    v = json.loads(hj.read_text())
+    v["floors"][0]["passageways"][0]["segment"] = [[2, 1], [2, 2]]  # not on a shared wall
+    hj.write_text(json.dumps(v))
+    lrep = label_dataset(root, progress=False)
+    assert any("wall shared" in p["message"] for p in lrep["problems"])
+    prep = pair_dataset(root, progress=False, size=16)
+    assert any("wall shared" in p["message"] for p in prep["problems"])
+    df = pd.read_parquet(root / "derived/pairs/pairs.parquet")
+    assert set(df["home"]) == {"h0000"} and len(df) == 2
