@@ -8,6 +8,8 @@ imported only inside the functions, in the child process).
 """
 from __future__ import annotations
 
+import os
+
 import numpy as np
 
 from . import blender, hdrio
@@ -31,13 +33,7 @@ def render_markers(out: str, width: int, height: int, camera_to_world: list, mar
                                              location=tuple(origin + distance * d))
         obj = bpy.context.active_object
         obj.data.materials.append(blender.emission_material(f"m{i}", mk["color"]))
-    tmp = out + ".blender.exr"
-    blender.set_multilayer_exr_output(sc, tmp)
-    bpy.ops.render.render(write_still=True)
-    rgb = hdrio.read_rgb(tmp)
-    hdrio.write_rgb(out, rgb)
-    import os
-    os.unlink(tmp)
+    rgb = _render_rgb(sc, out)
     return {"camera": cam.name, "shape": list(rgb.shape)}
 
 
@@ -58,11 +54,18 @@ def render_world_map(out: str, world_exr: str, width: int, height: int) -> dict:
     nt.links.new(tex.outputs["Color"], bg.inputs["Color"])
     nt.links.new(bg.outputs["Background"], wo.inputs["Surface"])
     blender.add_equirect_camera(sc, np.eye(4).tolist())
+    rgb = _render_rgb(sc, out)
+    return {"shape": list(rgb.shape)}
+
+
+def _render_rgb(scene, out: str) -> np.ndarray:
+    """Render the scene, keep its Combined pass as our one-part RGB EXR at `out`."""
+    import bpy
+
     tmp = out + ".blender.exr"
-    blender.set_multilayer_exr_output(sc, tmp)
+    blender.set_multilayer_exr_output(scene, tmp)
     bpy.ops.render.render(write_still=True)
     rgb = hdrio.read_rgb(tmp)
     hdrio.write_rgb(out, rgb)
-    import os
     os.unlink(tmp)
-    return {"shape": list(rgb.shape)}
+    return rgb

@@ -564,27 +564,28 @@ def _segments_intersect(a, b, c, d) -> bool:
             or (o3 == 0 and on(c, d, a)) or (o4 == 0 and on(c, d, b)))
 
 
-def _on_wall(seg, room: Room, thickness: float) -> bool:
-    """Does the segment lie along one edge of the room's polygon (within half the wall
-    thickness plus WALL_TOLERANCE_M, and inside the edge's extent)?"""
+def wall_edge(seg, room: Room, thickness: float):
+    """The polygon edge a segment lies along: (edge index k, (s0, s1) metres along the edge from
+    its first vertex), or None. On the edge means within half the wall thickness plus
+    WALL_TOLERANCE_M of its line and inside its extent (the same tolerance)."""
     tol = thickness / 2 + WALL_TOLERANCE_M
-    p0, p1 = np.asarray(seg[0]), np.asarray(seg[1])
+    p0, p1 = np.asarray(seg[0], dtype=np.float64), np.asarray(seg[1], dtype=np.float64)
     v = room.vertices
-    for i in range(len(v)):
-        a, b = v[i], v[(i + 1) % len(v)]
+    for k in range(len(v)):
+        a, b = v[k], v[(k + 1) % len(v)]
         e = b - a
         L = float(np.linalg.norm(e))
         t = e / L
         nrm = np.array([-t[1], t[0]])
-        ok = True
-        for p in (p0, p1):
-            s = float((p - a) @ t)
-            if abs(float((p - a) @ nrm)) > tol or s < -WALL_TOLERANCE_M or s > L + WALL_TOLERANCE_M:
-                ok = False
-                break
-        if ok:
-            return True
-    return False
+        s = sorted((float((p0 - a) @ t), float((p1 - a) @ t)))
+        off = max(abs(float((p0 - a) @ nrm)), abs(float((p1 - a) @ nrm)))
+        if off <= tol and s[0] >= -WALL_TOLERANCE_M and s[1] <= L + WALL_TOLERANCE_M:
+            return k, (s[0], s[1])
+    return None
+
+
+def _on_wall(seg, room: Room, thickness: float) -> bool:
+    return wall_edge(seg, room, thickness) is not None
 
 
 def _parse_passageway(v: Any, r: _Reader, fld: str) -> Passageway | None:

@@ -22,7 +22,7 @@ from matplotlib.path import Path as MplPath
 
 from cuboidmaps import conventions as cv
 from cuboidmaps.errors import CuboidmapsError
-from cuboidmaps.schema import Home, Room
+from cuboidmaps.schema import Home, Room, wall_edge
 
 UNKNOWN, FLOOR, CEILING, OCCLUDED, MISMATCH = 0, 1, 2, 3, 4
 WALL_BASE = 10  # wall edge k -> 10 + k
@@ -228,7 +228,6 @@ def _openings_on_wall(home: Home, room: Room):
     """[(edge k, kind "passageway"|"window", index value, id, (s0, s1) metres along the edge,
     (z0, z1))] for every opening of `room` lying on one of its edges."""
     out = []
-    v = room.vertices
     for floor in home.floors:
         if room not in floor.rooms:
             continue
@@ -237,19 +236,9 @@ def _openings_on_wall(home: Home, room: Room):
         items += [(WINDOW_BASE + j, "window", w.id, w.segment, w.sill_z, w.head_z, w.thickness)
                   for j, w in enumerate(floor.windows) if w.room == room.id]
         for value, kind, oid, seg, z0, z1, thick in items:
-            p0, p1 = np.asarray(seg[0]), np.asarray(seg[1])
-            for k in range(len(v)):
-                a, b = v[k], v[(k + 1) % len(v)]
-                e = b - a
-                L = float(np.linalg.norm(e))
-                t = e / L
-                nrm = np.array([-t[1], t[0]])
-                off = max(abs(float((p0 - a) @ nrm)), abs(float((p1 - a) @ nrm)))
-                if off <= thick / 2 + 0.02:
-                    s = sorted([float((p0 - a) @ t), float((p1 - a) @ t)])
-                    if s[1] >= -0.02 and s[0] <= L + 0.02:
-                        out.append((k, kind, value, oid, (s[0], s[1]), (z0, z1)))
-                        break
+            found = wall_edge(seg, room, thick)
+            if found is not None:
+                out.append((found[0], kind, value, oid, found[1], (z0, z1)))
     return out
 
 
