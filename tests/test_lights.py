@@ -404,12 +404,18 @@ def test_cli_exit_codes(pano, tmp_path):
     bad.write_bytes(b"not an exr at all")
     r = run(str(bad))
     assert r.returncode == 1 and "not an OpenEXR file" in r.stderr and "Traceback" not in r.stderr
-    r = run(str(tmp_path / "missing.exr"))
-    assert r.returncode == 1 and "file not found" in r.stderr
     r = run(str(pano), "--profile", "nope")
     assert r.returncode == 2 and "expected one of relative, thesis" in r.stderr
-    r = run(str(pano), "--min-fraction", "2")
-    assert r.returncode == 2 and "--min-fraction" in r.stderr
+
+
+def test_cli_errors_in_process(pano, tmp_path, capsys):
+    assert main(["lights", str(tmp_path / "missing.exr")]) == 1
+    assert "file not found" in capsys.readouterr().err
+    assert main(["lights", str(pano), "--min-fraction", "2"]) == 2
+    assert "--min-fraction" in capsys.readouterr().err
+    assert main(["lights", str(pano), "--growth", "sideways"]) == 2
+    assert main(["lights", str(pano), "--dataset", str(tmp_path / "nowhere")]) == 1
+    assert "dataset.json: file not found" in capsys.readouterr().err
 
 
 def test_label_bench_quick():
