@@ -231,7 +231,7 @@ def test_settings_follow_the_scene():
     assert not a["cycles"]["caustics_reflective"] and not a["cycles"]["caustics_refractive"]
     assert b["cycles"]["caustics_reflective"] and not b["cycles"]["caustics_refractive"]
     assert "reflective_caustics" in a["effects_off"] and "reflective_caustics" not in b["effects_off"]
-    assert "unfiltered_glossy" in b["approximations"] and "deep_diffuse" in a["approximations"]
+    assert a["approximations"] == ["deep_diffuse", "unclamped"] and b["cycles"]["blur_glossy"] == 0.0
     assert "glossy" in a["effects_off"] and "glossy" not in b["effects_off"]
     assert a["cycles"]["use_denoising"] and not ST.select(plain, 1024)["cycles"]["use_denoising"]
     assert not ST.select(plain, 8)["cycles"]["use_adaptive_sampling"]

@@ -6,10 +6,11 @@ Four measurements, each in Blender children (the bench process never imports bpy
   resolutions x samples; a least-squares fit t = a + b * pixels * samples projects the paper
   preset (8192 x 4096) per panorama and for the thesis's 16000 panoramas;
 - effects: on a plain home (no glossy material) and a glossy, glazed one, for every effect the
-  selection turned off and every approximation it keeps (8 diffuse bounces, the indirect clamp,
-  glossy filtering): its bias (a high-sample render with the effect off against one with it
-  on, everything else as in the reference, both unclamped and undenoised; the noise floor is
-  the same reference with another seed), the time it saves at the dataset's samples, and the
+  selection turned off and every approximation it keeps (8 diffuse bounces, the indirect
+  clamp): its bias (a high-sample render with the effect off against one with it on,
+  everything else as in the reference, both unclamped and undenoised, with the same seed so
+  that their difference is mostly the effect's; the noise floor is the reference with another
+  seed), the time it saves at the dataset's samples, and the
   error of a dataset-samples render with it on; plus the total error of the dataset's own render
   (selected settings at the preset's samples) against the reference, with and without
   denoising. These renders use 2 threads; the cost grid uses 1. Errors: relative mean absolute error over the image,
@@ -114,7 +115,7 @@ def _cost(tmp: Path, quick: bool) -> dict:
 
 def _effects(tmp: Path, quick: bool, samples: int) -> dict:
     width = 64 if quick else 128
-    high = 256 if quick else 512
+    high = 128 if quick else 256
     out_rows, detail = [], {}
     for label, glossy in (("plain", False), ("glossy_glazed", True)):
         index, camera = _find_home(glossy)

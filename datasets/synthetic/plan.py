@@ -38,7 +38,7 @@ from cuboidmaps import conventions as cv
 from .colour import blackbody_rgb
 
 #: Bumped whenever the same (seed, config) would give different files (plan or render settings).
-GENERATOR_VERSION = 3
+GENERATOR_VERSION = 4
 #: Renderer radiance -> stored value: stored = HDR_SCALE * Cycles radiance. A round number that
 #: keeps the renderer's values at 0.1..50 (lights 14..42.5) and the stored ones in the thesis's
 #: units; the ranges the stored values fall in are measured by `cuboidmaps bench synth`.
@@ -225,8 +225,8 @@ class Camera:
 @dataclass(frozen=True)
 class Sky:
     """Daylight behind the windows: a uniform sky of `radiance` (stored units, channel mean)
-    and `colour`, and a sun (irradiance on a surface facing it, stored units times m^2 ... i.e.
-    a white Lambertian surface facing it reads irradiance / pi) from unit `sun_direction`
+    and `colour`, and a sun of `sun_irradiance` on a surface facing it (a white Lambertian
+    surface facing it reads sun_irradiance / pi, stored units) from unit `sun_direction`
     (towards the sun), of angular diameter `sun_angle_deg`; sun_irradiance 0 when overcast."""
 
     radiance: float

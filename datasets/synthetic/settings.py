@@ -19,8 +19,11 @@ Rules (each a property of the plan, not of the panorama):
   bias in the faces' ambient of a glossy home without them, at no measurable cost; refractive
   caustics never (nothing refracts);
 - volume bounces 0: no volumes;
+- no glossy filtering (blur_glossy 0, as the reference): on 8 panoramas of 4 glossy homes
+  (128x64, 16 spp, against 256-spp references) filtering raised the faces' ambient error from
+  2.5 % to 4.2 % on average, worse on every one, and saved no time (docs/synthetic.md);
 - kept approximations, measured by the bench against the reference: 8 diffuse bounces (the
-  reference has 16), glossy filtering (blur_glossy 1, against fireflies) and the indirect clamp;
+  reference has 16) and the indirect clamp;
 - passes: Combined, Depth (Z) and Object Index only (what rgb.exr, depth.exr, faces.exr use);
 - per pass: Combined uses adaptive sampling (with >= 16 samples) and OpenImageDenoise with
   albedo and normal guides (below 512 samples), except on the pixels that show a fixture,
@@ -48,7 +51,7 @@ ADAPTIVE_FROM_SAMPLES = 16
 ADAPTIVE_THRESHOLD = 0.01
 CLAMP_INDIRECT = 2.0 * LIGHT_STRENGTH[1] / HDR_SCALE
 #: The Cycles properties each effect is made of. The first six are turned off when a scene does
-#: not call for them; the last three are approximations every render keeps.
+#: not call for them; the last two are approximations every render keeps.
 EFFECT_KEYS = {
     "glossy": ("glossy_bounces",),
     "transmission": ("transmission_bounces",),
@@ -57,7 +60,6 @@ EFFECT_KEYS = {
     "refractive_caustics": ("caustics_refractive",),
     "volume": ("volume_bounces",),
     "deep_diffuse": ("diffuse_bounces",),
-    "unfiltered_glossy": ("blur_glossy",),
     "unclamped": ("sample_clamp_indirect",),
 }
 #: What `with_effect` accepts: an effect, or "denoising_off".
@@ -98,7 +100,7 @@ def select(plan: HomePlan, samples: int) -> dict:
         "max_bounces": DIFFUSE_BOUNCES + gb + tb,
         "caustics_reflective": glossy,
         "caustics_refractive": refractive,
-        "blur_glossy": 1.0,
+        "blur_glossy": 0.0,
         "sample_clamp_direct": 0.0,
         "sample_clamp_indirect": CLAMP_INDIRECT,
         "use_light_tree": True,
@@ -112,7 +114,7 @@ def select(plan: HomePlan, samples: int) -> dict:
         "caustics_reflective": "glossy materials reflect light onto diffuse faces" if glossy
         else "no glossy lobe: no reflective caustic path exists",
         "caustics_refractive": "no refractive material" if not refractive else "refractive material",
-        "blur_glossy": "filter glossy: fewer fireflies for a slight blur (bench synth measures it)",
+        "blur_glossy": "no filtering: it raised the faces' ambient error at 16 spp (docs/synthetic.md)",
         "diffuse_bounces": f"{DIFFUSE_BOUNCES}: the reference has 16 (bench synth measures the difference)",
         "volume_bounces": "no volumes",
         "use_adaptive_sampling": f"samples {'>=' if adaptive else '<'} {ADAPTIVE_FROM_SAMPLES}",
@@ -134,7 +136,7 @@ def select(plan: HomePlan, samples: int) -> dict:
         },
         "reasons": reasons,
         "effects_off": off,
-        "approximations": ["deep_diffuse", "unclamped"] + (["unfiltered_glossy"] if glossy else []),
+        "approximations": ["deep_diffuse", "unclamped"],
     }
 
 
