@@ -11,9 +11,11 @@ Four measurements, each in Blender children (the bench process never imports bpy
   everything else as in the reference, both unclamped and undenoised, with the same seed so
   that their difference is mostly the effect's; the noise floor is the reference with another
   seed), the time it saves at the dataset's samples, and the
-  error of a dataset-samples render with it on; plus the total error of the dataset's own render
+  error of a dataset-samples render with it on; on the glossy home also what dropping the
+  effects it keeps on (glossy bounces, reflective caustics) would cost; plus the total error of the dataset's own render
   (selected settings at the preset's samples) against the reference, with and without
-  denoising. These renders use 2 threads; the cost grid uses 1. Errors: relative mean absolute error over the image,
+  denoising; and the panoramas on glossy floors of two glossy homes with and without Cycles'
+  glossy filter (the evidence for blur_glossy 0). These renders use 2 threads; the cost grid 1. Errors: relative mean absolute error over the image,
   and the mean relative error of the per-face ambient (the thesis's rule) that labelling uses;
 - homes: one serial run of several small homes, the time at which each home completes, and a
   linear fit against homes and against panoramas;
@@ -129,9 +131,16 @@ def _effects(tmp: Path, quick: bool, samples: int) -> dict:
         for e in off:  # the reference with only this effect turned off
             variants.append({"name": f"off_{e}", "settings": settings_mod.without_effect(ref, e, sel_hi)})
         sel = settings_mod.select(plan, samples)
+        # effects this home needs, which a plain home would drop: what dropping them would cost
+        kept_on = [e for e in ("glossy", "reflective_caustics") if e not in sel["effects_off"]]
+        dropped = {"cycles": {"glossy_bounces": 0, "caustics_reflective": False}}
+        for e in kept_on:
+            variants.append({"name": f"off_{e}", "settings": settings_mod.without_effect(ref, e, dropped)})
         variants.append({"name": "selected", "settings": sel})
         for e in off + ["denoising_off"]:
             variants.append({"name": f"selected_with_{e}", "settings": settings_mod.with_effect(sel, e)})
+        for e in kept_on:
+            variants.append({"name": f"selected_without_{e}", "settings": settings_mod.without_effect(sel, e, dropped)})
         secs = _variants(index, camera, width, variants, tmp / f"effects_{label}", threads=2)
         d = tmp / f"effects_{label}"
         noise = _errors(d, "ref_seed2", "ref", leg)
@@ -146,6 +155,13 @@ def _effects(tmp: Path, quick: bool, samples: int) -> dict:
                              "noise_floor_face": noise["face_ambient_rel_err"],
                              "seconds_saved": round(secs[f"selected_with_{e}"] - secs["selected"], 3),
                              "seconds_selected": round(secs["selected"], 3)})
+        for e in kept_on:
+            out_rows.append({"section": "effect_kept_on", "home": label, "effect": e,
+                             **_errors(d, f"off_{e}", "ref", leg),
+                             "noise_floor_image": noise["image_rel_mae"],
+                             "noise_floor_face": noise["face_ambient_rel_err"],
+                             "seconds_saved": round(secs["selected"] - secs[f"selected_without_{e}"], 3),
+                             "seconds_selected": round(secs["selected"], 3)})
         tot = _errors(d, "selected", "ref", leg)
         nodn = _errors(d, "selected_with_denoising_off", "ref", leg)
         out_rows.append({"section": "selected_vs_reference", "home": label, "effect": f"all, {samples} spp", **tot,
@@ -158,6 +174,37 @@ def _effects(tmp: Path, quick: bool, samples: int) -> dict:
                          "approximations": sel_hi["approximations"],
                          "reference_samples": high, "resolution": [width, width // 2]}
     return {"rows": out_rows, "homes": detail}
+
+
+def _glossy_filter(tmp: Path, quick: bool, samples: int) -> dict:
+    """The evidence for blur_glossy 0: panoramas on glossy floors of several glossy homes, the
+    dataset's settings with and without Cycles' glossy filter, against a reference."""
+    width, high = (64, 128) if quick else (128, 256)
+    n_homes, rows, seen = (1 if quick else 2), [], 0
+    for i in range(200):
+        plan = generate_home(0, i, STANDARD)
+        cams = [k for k, c in enumerate(plan.cameras) if plan.materials[f"{c.space}/floor"].kind == "glossy"][:2]
+        if not cams:
+            continue
+        leg = {e["id"]: e for e in legend(plan)}
+        sel = settings_mod.select(plan, samples)
+        filt = {**sel, "cycles": {**sel["cycles"], "blur_glossy": 1.0}}
+        for k in cams:
+            d = tmp / f"glossy_filter_{i}_{k}"
+            secs = _variants(i, k, width, [{"name": "ref", "settings": settings_mod.reference(high)},
+                                           {"name": "unfiltered", "settings": sel},
+                                           {"name": "filtered", "settings": filt}], d, threads=2)
+            a, b = _errors(d, "unfiltered", "ref", leg), _errors(d, "filtered", "ref", leg)
+            rows.append({"section": "glossy_filter", "home": plan.id, "camera": plan.cameras[k].id,
+                         "unfiltered_face": a["face_ambient_rel_err"], "filtered_face": b["face_ambient_rel_err"],
+                         "unfiltered_image": a["image_rel_mae"], "filtered_image": b["image_rel_mae"],
+                         "seconds_saved": round(secs["unfiltered"] - secs["filtered"], 3)})
+        seen += 1
+        if seen >= n_homes:
+            break
+    mean = {k: round(float(np.mean([r[k] for r in rows if r[k] is not None])), 5)
+            for k in ("unfiltered_face", "filtered_face", "unfiltered_image", "filtered_image")}
+    return {"rows": rows, "mean": mean, "panoramas": len(rows), "samples": samples, "reference_samples": high}
 
 
 def _tree_hash(root: Path) -> dict:
@@ -215,7 +262,8 @@ def run(args) -> dict:
         tmp = Path(tmp)
         cost = _cost(tmp, quick)
         effects = _effects(tmp, quick, demo.samples)
+        glossy_filter = _glossy_filter(tmp, quick, demo.samples)
         scaling = _scaling(tmp, quick)
-    table = cost.pop("rows") + effects.pop("rows") + scaling.pop("rows")
-    return {"quick": quick, "cost": cost, "effects": effects, "scaling": scaling,
+    table = cost.pop("rows") + effects.pop("rows") + glossy_filter.pop("rows") + scaling.pop("rows")
+    return {"quick": quick, "cost": cost, "effects": effects, "glossy_filter": glossy_filter, "scaling": scaling,
             "bench_seconds": round(time.perf_counter() - t0, 1), "table": table}

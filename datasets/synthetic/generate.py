@@ -202,8 +202,10 @@ def generate(out: str | os.PathLike, cfg: SynthConfig, *, executor: str = "local
     failed = [r for r in results if not r.ok]
     per_pano = [s for r in results if r.ok and r.result for s in r.result.get("render_seconds", [])]
     summary = {
-        "out": str(out), "homes": cfg.homes, "rendered": sum(1 for r in results if r.ok),
-        "skipped": len(skipped), "failed": [{"home": r.key, "error": r.error} for r in failed],
+        "out": str(out), "homes": cfg.homes,
+        "rendered": sum(1 for r in results if r.ok and r.result.get("status") == "rendered"),
+        # complete already, or finished meanwhile by another run into the same folder
+        "skipped": len(skipped) + sum(1 for r in results if r.ok and r.result.get("status") == "exists"), "failed": [{"home": r.key, "error": r.error} for r in failed],
         "retried": [{"home": r.key, "attempts": r.attempts} for r in results if r.attempts > 1],
         "panoramas_rendered": sum(r.result.get("panoramas", 0) for r in results if r.ok and r.result),
         "seconds": round(time.perf_counter() - t0, 2),

@@ -292,7 +292,6 @@ def render_home(dataset: str, index: int, seed: int, plan_config: dict, resoluti
             "pixels": resolution * (resolution // 2), "samples": samples}
 
 
-
 # ---------------------------------------------------------------- bench jobs (cuboidmaps bench synth)
 def render_variants(index: int, seed: int, plan_config: dict, camera: int, resolution: int, variants: list[dict],
                     out_dir: str) -> dict:
