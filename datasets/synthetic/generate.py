@@ -109,9 +109,13 @@ def check_output(out: Path, cfg: SynthConfig) -> bool:
     if not isinstance(v, dict) or v.get("source") != "synthetic" or have_gen != want["generator"]:
         diffs = []
         if isinstance(have_gen, dict):
-            for k in ("version", "seed", "resolution", "samples", "plan"):
+            for k in ("version", "seed", "resolution", "samples"):
                 if have_gen.get(k) != want["generator"][k]:
                     diffs.append(f"{k} {json.dumps(have_gen.get(k))} here, {json.dumps(want['generator'][k])} asked")
+            have_plan = have_gen.get("plan") if isinstance(have_gen.get("plan"), dict) else {}
+            for k, v in want["generator"]["plan"].items():
+                if have_plan.get(k) != v:
+                    diffs.append(f"plan.{k} {json.dumps(have_plan.get(k))} here, {json.dumps(v)} asked")
         else:
             diffs.append(f"source {v.get('source') if isinstance(v, dict) else None!r}, not a cuboidmaps synth dataset")
         raise UsageError(dj, "generator", "this folder holds a different dataset (" + "; ".join(diffs) +
