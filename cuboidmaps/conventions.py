@@ -107,6 +107,27 @@ def solid_angles(height: int, width: int) -> np.ndarray:
     return (np.sin(edges[:-1]) - np.sin(edges[1:])) * (2.0 * np.pi / width)
 
 
+# ---------------------------------------------------------------- deterministic small linear algebra
+def rotate(d, R) -> np.ndarray:
+    """R @ d for every vector of d (..., 3), as explicit products and sums.
+
+    `d @ R.T` goes through BLAS, whose kernels pick their path by the arrays' memory alignment
+    and threads, so the same inputs can differ in the last bit from run to run; labels must be
+    the same bytes for the same inputs, so geometry that reaches an output uses this instead."""
+    d = np.asarray(d, dtype=np.float64)
+    R = np.asarray(R, dtype=np.float64)
+    x, y, z = d[..., 0], d[..., 1], d[..., 2]
+    return np.stack([R[0, 0] * x + R[0, 1] * y + R[0, 2] * z,
+                     R[1, 0] * x + R[1, 1] * y + R[1, 2] * z,
+                     R[2, 0] * x + R[2, 1] * y + R[2, 2] * z], axis=-1)
+
+
+def dot3(d, v) -> np.ndarray:
+    """d . v for every vector of d (..., 3) and one vector v (3,), without BLAS (see `rotate`)."""
+    d = np.asarray(d, dtype=np.float64)
+    return d[..., 0] * float(v[0]) + d[..., 1] * float(v[1]) + d[..., 2] * float(v[2])
+
+
 # ---------------------------------------------------------------- poses
 def check_rigid(m, tol: float = 1e-5) -> str | None:
     """None if `m` is a 4x4 rigid transform (orthonormal rotation, det +1, last row 0 0 0 1);

@@ -28,7 +28,7 @@ def equirect_rays(height: int, width: int, camera_to_world=None, dtype=np.float3
     if camera_to_world is None:
         return np.zeros(3), d.astype(dtype)
     m = np.asarray(camera_to_world, dtype=np.float64)
-    return m[:3, 3].copy(), (d @ m[:3, :3].T).astype(dtype)
+    return m[:3, 3].copy(), cv.rotate(d, m[:3, :3]).astype(dtype)
 
 
 def lift_depth(depth: np.ndarray, camera_to_world=None) -> np.ndarray:

@@ -21,6 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 from matplotlib.path import Path as MplPath
 
+from cuboidmaps import conventions as cv
 from cuboidmaps import geometry
 from cuboidmaps.schema import Room
 
@@ -167,15 +168,19 @@ def ransac_plane(pts: np.ndarray, rng: np.random.Generator, *, threshold: float 
         return None, None
     n = n[ok] / norm[ok, None]
     d = -np.einsum("ij,ij->i", n, p0[ok])
-    counts = (np.abs(sample @ n.T + d) <= threshold).sum(axis=0)
+    # distances without BLAS (cuboidmaps.conventions.rotate says why): one column per plane
+    dist = (sample[:, 0:1] * n[:, 0] + sample[:, 1:2] * n[:, 1] + sample[:, 2:3] * n[:, 2]) + d
+    counts = (np.abs(dist) <= threshold).sum(axis=0)
     best = int(np.argmax(counts))  # ties: the first, so the result is a function of the seed
-    inl = np.abs(pts @ n[best] + d[best]) <= threshold
-    q = pts[inl]
-    c = q.mean(axis=0)
-    _, _, vt = np.linalg.svd(q - c, full_matrices=False)
-    normal = vt[-1] if vt[-1][2] >= 0 else -vt[-1]
+    inl = np.abs(cv.dot3(pts, n[best]) + d[best]) <= threshold
+    q = pts[inl] - pts[inl].mean(axis=0)
+    c = pts[inl].mean(axis=0)
+    # the normal is the covariance's least eigenvector; the 3x3 covariance by explicit sums
+    cov = np.array([[np.sum(q[:, i] * q[:, j]) for j in range(3)] for i in range(3)])
+    _, vecs = np.linalg.eigh(cov)
+    normal = vecs[:, 0] if vecs[2, 0] >= 0 else -vecs[:, 0]
     dd = -float(normal @ c)
-    inl = np.abs(pts @ normal + dd) <= threshold
+    inl = np.abs(cv.dot3(pts, normal) + dd) <= threshold
     return (float(normal[0]), float(normal[1]), float(normal[2]), dd), inl
 
 

@@ -103,12 +103,12 @@ def light_geometry(det: lt.Detection, cuboid: cb.RoomCuboid, face: str, camera_t
     cam = pose[:3, 3]
     def on_face(x, y):
         """(u, v) metres on the face of the rays through pixel coordinates x, y (NaN: misses)."""
-        dirs = cv.pixel_to_direction(x, y, h, w) @ pose[:3, :3].T
+        dirs = cv.rotate(cv.pixel_to_direction(x, y, h, w), pose[:3, :3])
         with np.errstate(divide="ignore", invalid="ignore"):
-            t = ((origin - cam) @ normal) / (dirs @ normal)
+            t = float(cv.dot3(origin - cam, normal)) / cv.dot3(dirs, normal)
         t = np.where(np.isfinite(t) & (t > 0), t, np.nan)
         p = cam + dirs * t[..., None] - origin
-        return p @ u, p @ v
+        return cv.dot3(p, u), cv.dot3(p, v)
 
     boxes = []
     for light in det.lights:
@@ -133,9 +133,11 @@ def light_geometry(det: lt.Detection, cuboid: cb.RoomCuboid, face: str, camera_t
     cu = ((b[:, 0] + b[:, 2]) / 2 / eu) @ (area / area.sum()) if area.sum() > 0 else float(((b[:, 0] + b[:, 2]) / 2 / eu).mean())
     cvv = ((b[:, 1] + b[:, 3]) / 2 / ev) @ (area / area.sum()) if area.sum() > 0 else float(((b[:, 1] + b[:, 3]) / 2 / ev).mean())
     bw, bh = b[big, 2] - b[big, 0], b[big, 3] - b[big, 1]
-    return {"size_pct": float(min(100.0, 100.0 * area.sum() / face_area)),
-            "position": [float(cu), float(cvv)],
-            "aspect": float(bw / bh) if bh > 0 else None,
+    # rounded (to far below what a label needs) so that the last-bit noise of numpy's SIMD
+    # transcendental functions never changes the bytes written for the same inputs
+    return {"size_pct": round(float(min(100.0, 100.0 * area.sum() / face_area)), 6),
+            "position": [round(float(cu), 6), round(float(cvv), 6)],
+            "aspect": round(float(bw / bh), 6) if bh > 0 else None,
             "boxes_m": [[round(float(x), 4) for x in row[:4]] for row in b]}
 
 
@@ -290,8 +292,9 @@ def _label_room(home, room, rviews, th, meta, odir, write_masks, problems) -> di
     if not rviews:
         problems.append(Problem(f"homes/{home.id}", f"rooms[{room.id}]", "room has no panoramas: only its plan "
                                                                         "cuboid is known, no face is labelled"))
-    return {"cuboid": {"centre": list(cuboid.centre), "yaw": cuboid.yaw, "width": cuboid.width,
-                       "depth": cuboid.depth, "height": cuboid.height, "floor_z": cuboid.floor_z,
+    r6 = (lambda x: round(float(x), 6))  # micrometres, microradians: see light_geometry
+    return {"cuboid": {"centre": [r6(c) for c in cuboid.centre], "yaw": r6(cuboid.yaw), "width": r6(cuboid.width),
+                       "depth": r6(cuboid.depth), "height": r6(cuboid.height), "floor_z": r6(cuboid.floor_z),
                        "height_source": cuboid.height_source},
             "kind": room.kind, "panoramas": [v[0].id for v in rviews], "faces": faces}
 

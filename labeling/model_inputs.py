@@ -83,5 +83,6 @@ def make_model_input(rgb: np.ndarray, depth: np.ndarray, camera_to_world, p: Pas
     yaw, pitch = view_angles(centre_dir, camera_to_world)
     hdr = geometry.perspective_crop(rgb, yaw, pitch, fov, size)
     anchor, src = passage_anchor(p, depth, camera_to_world)
-    return ModelInput(hdr=hdr, ldr=tone_map(hdr, white), yaw=yaw, pitch=pitch, fov=fov,
-                      anchor=tuple(float(v) for v in anchor), anchor_source=src)
+    # rounded so that the last-bit noise of transcendental functions never reaches the table
+    return ModelInput(hdr=hdr, ldr=tone_map(hdr, white), yaw=round(yaw, 10), pitch=round(pitch, 10), fov=fov,
+                      anchor=tuple(round(float(v), 7) for v in anchor), anchor_source=src)

@@ -68,14 +68,14 @@ def is_easy(points: np.ndarray, src: PanoView, yaw: float, pitch: float, fov: fl
     if len(points) == 0:
         return False
     pose = src.pose
-    rel = (points - pose[:3, 3]) @ pose[:3, :3]
+    rel = cv.rotate(points - pose[:3, 3], pose[:3, :3].T)
     dist = np.linalg.norm(rel, axis=1)
     d = rel / dist[:, None]
     fwd, right, up = _basis(yaw, pitch)
-    z = d @ fwd
+    z = cv.dot3(d, fwd)
     t = math.tan(fov / 2)
     with np.errstate(divide="ignore", invalid="ignore"):
-        a, b = (d @ right) / z, (d @ up) / z
+        a, b = cv.dot3(d, right) / z, cv.dot3(d, up) / z
     inside = (z > 0) & (np.abs(a) <= t) & (np.abs(b) <= t)
     if not inside.any():
         return False

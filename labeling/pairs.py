@@ -63,7 +63,7 @@ class Pair:
 
 def _project(points: np.ndarray, pose: np.ndarray, h: int, w: int):
     """World points (N, 3) -> (x, y pixels, distance, unit panorama-frame directions)."""
-    rel = (points - pose[:3, 3]) @ pose[:3, :3]  # R^T (p - c)
+    rel = cv.rotate(points - pose[:3, 3], pose[:3, :3].T)  # R^T (p - c)
     dist = np.linalg.norm(rel, axis=-1)
     x, y = cv.direction_to_pixel(rel, h, w)
     return x, y, dist, rel / dist[:, None]
@@ -118,8 +118,10 @@ def opening_view(src: PanoView, p: Passageway, tol_m: float = 0.05):
     gaps = np.diff(np.r_[xs, xs[0] + w])
     k = int(np.argmax(gaps))
     x0, x1 = xs[(k + 1) % len(xs)], xs[k]
-    bbox = (float(x0), float(cy.min()), float(x1), float(cy.max()))
-    return frac, bbox, tuple(float(v) for v in d)
+    # rounded: numpy's SIMD transcendental functions can differ in the last bit between calls on
+    # the same values (seen here for arctan2), and the same inputs must give the same bytes
+    bbox = tuple(round(float(v), 6) for v in (x0, cy.min(), x1, cy.max()))
+    return frac, bbox, tuple(round(float(v), 12) for v in d)
 
 
 def find_pairs(home: Home, panos: list[PanoView], *, tol_m: float = 0.05, min_open_fraction: float = 0.25

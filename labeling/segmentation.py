@@ -164,7 +164,7 @@ class _UprightBands:
         self.o = o
         phi = (0.5 - (np.arange(w) + 0.5) / w) * 2 * np.pi
         # world azimuth directions of the columns (the camera's yaw folded in)
-        dirs = np.stack([np.cos(phi), np.sin(phi), np.zeros(w)], axis=1) @ R.T
+        dirs = cv.rotate(np.stack([np.cos(phi), np.sin(phi), np.zeros(w)], axis=1), R)
         self.dx, self.dy = dirs[:, 0], dirs[:, 1]
         theta = (0.5 - (np.arange(h) + 0.5) / h) * np.pi
         self.tan = np.tan(theta)
@@ -289,7 +289,7 @@ def segment_panorama(home: Home, room_id: str, depth: np.ndarray, camera_to_worl
             t, surface = convex.exit(r0, r1)
         else:  # the general path: each ray against each wall segment and the plan polygon
             gx, gy = np.meshgrid(xs, np.arange(r0, r1) + 0.5)
-            dirs = cv.pixel_to_direction(gx, gy, h, w) @ pose[:3, :3].T
+            dirs = cv.rotate(cv.pixel_to_direction(gx, gy, h, w), pose[:3, :3])
             t, surface, hit = room_surface_distance(room, origin, dirs)
             t = t.astype(np.float32)
         db = depth[r0:r1]

@@ -47,7 +47,8 @@ def test_labels_and_pairs_without_truth_are_identical(synth, tmp_path):
     assert pd.read_parquet(lab_a / "labels.parquet").equals(pd.read_parquet(lab_b / "labels.parquet"))
     a = pd.read_parquet(pair_a / "pairs.parquet")
     b = pd.read_parquet(pair_b / "pairs.parquet")
-    assert a.equals(b)
+    differ = [c for c in a.columns if not a[c].equals(b[c])]
+    assert a.shape == b.shape and not differ, {c: (a[c].tolist()[:4], b[c].tolist()[:4]) for c in differ[:3]}
     # the scores on this tiny set (the demo set's are in the closing notes)
     c = rep["check"]
     assert c["segmentation_miou"] > 0.95 and c["dimension_error_median_m"] < 0.05
