@@ -635,7 +635,9 @@ def _parse_window(v: Any, r: _Reader, fld: str) -> Window | None:
 
 
 # ---------------------------------------------------------------- loaders that raise
-def _load(path, parser):
+def load_with(path, parser):
+    """Decode a JSON file and parse it with `parser(value, path) -> (object, problems)`;
+    CuboidmapsError with every problem (file, field, expectation) when either step finds any."""
     v, probs = read_json(path)
     if probs:
         raise CuboidmapsError.from_problems(probs)
@@ -646,15 +648,15 @@ def _load(path, parser):
 
 
 def load_dataset_meta(dataset_dir: str | os.PathLike) -> DatasetMeta:
-    return _load(Path(dataset_dir) / DATASET_JSON, parse_dataset_meta)
+    return load_with(Path(dataset_dir) / DATASET_JSON, parse_dataset_meta)
 
 
 def load_home(home_dir: str | os.PathLike) -> Home:
-    return _load(Path(home_dir) / HOME_JSON, parse_home)
+    return load_with(Path(home_dir) / HOME_JSON, parse_home)
 
 
 def load_pose(pano_dir: str | os.PathLike) -> np.ndarray:
-    return _load(Path(pano_dir) / POSE_JSON, parse_pose)
+    return load_with(Path(pano_dir) / POSE_JSON, parse_pose)
 
 
 def home_dirs(dataset_dir: str | os.PathLike) -> list[Path]:

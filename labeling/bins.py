@@ -37,7 +37,7 @@ from typing import Any
 import numpy as np
 
 from cuboidmaps.errors import CuboidmapsError, Problem
-from cuboidmaps.schema import read_json, write_json
+from cuboidmaps.schema import load_with, write_json
 
 BINS_JSON = "bins.json"
 BINS_FORMAT_VERSION = 1
@@ -379,13 +379,7 @@ def parse_bins(v: Any, path: str) -> tuple[BinSet | None, list[Problem]]:
 
 def load_bins(path: str | os.PathLike) -> BinSet:
     """Read and check bins.json; CuboidmapsError with every problem (file, field, expectation)."""
-    v, probs = read_json(path)
-    if probs:
-        raise CuboidmapsError.from_problems(probs)
-    b, probs = parse_bins(v, str(path))
-    if probs:
-        raise CuboidmapsError.from_problems(probs)
-    return b
+    return load_with(path, parse_bins)
 
 
 def get_bins_profile(name: str) -> BinSet:

@@ -175,7 +175,6 @@ def check_dataset(dataset: Path, out: Path, results: dict) -> dict:
             ious.append(f["floorplan_iou"])
         spaces = {s["id"]: s for s in truth["spaces"]}
         legend = truth["legend"]
-        by_id = {e["id"]: e for e in legend}
         home_miou = []
         for room_id, rl in hl["rooms"].items():
             s = spaces[room_id]

@@ -14,7 +14,6 @@ end, and throughput against the number of homes.
 from __future__ import annotations
 
 import json
-import math
 import os
 import subprocess
 import sys
