@@ -1,7 +1,6 @@
 """The labelling stage on the analytic tiny home: lights measured on the face, ambient, the
 table, resuming, and bad input that is reported while the rest is labelled."""
 import json
-import shutil
 
 import numpy as np
 import pandas as pd
@@ -115,6 +114,5 @@ def test_all_black_and_saturated_panoramas(tmp_path):
             if f["ambient"] is not None:
                 assert np.isfinite(f["ambient"]["scalar"])
     assert r["rooms"]["r0"]["faces"]["ceiling"]["light"]["present"] is False
-    said = {(p["path"].split("/")[-2], p["message"].split(" ")[-1]) for p in r["problems"]}
     msgs = " ".join(p["message"] for p in r["problems"])
     assert "all black" in msgs and ("saturated" in msgs or "same value" in msgs), msgs

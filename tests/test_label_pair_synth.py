@@ -2,7 +2,6 @@
 --check (labelling a copy with every truth file removed gives identical labels and pairs), and
 the scores stay near the demo's. Slow (Blender renders of 2 homes at 128 x 64)."""
 import hashlib
-import json
 import shutil
 from pathlib import Path
 
