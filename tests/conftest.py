@@ -1,4 +1,3 @@
-
 import pytest
 
 from cuboidmaps.testing import make_tiny_dataset
