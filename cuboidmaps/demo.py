@@ -24,6 +24,7 @@ STAGES: list[tuple[str, str]] = [
     ("validate", "cuboidmaps.validate:demo_stage"),
     ("label", "cuboidmaps.labeling.label_stage:demo_stage"),
     ("pair", "cuboidmaps.labeling.pair_stage:demo_stage"),
+    ("cuboidmap", "cuboidmaps.labeling.to_cuboidmap:demo_stage"),
     ("envmap", "cuboidmaps.envmap:demo_stage"),
 ]
 

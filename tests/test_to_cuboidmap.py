@@ -40,3 +40,15 @@ def test_row_without_any_ambient_refused(table):
             row[c] = None
     with pytest.raises(CuboidmapsError, match="no face of this room has an ambient label"):
         cuboidmap_from_row(row)
+
+
+def test_demo_stage_compares_label_maps_with_panoramas(tmp_path):
+    from cuboidmaps.demo import DemoContext
+    from cuboidmaps.labeling.to_cuboidmap import demo_stage
+
+    ctx = DemoContext(out=tmp_path)
+    make_tiny_dataset(ctx.dataset, height=128, width=256)
+    label_dataset(ctx.dataset, ctx.out / "labels", progress=False)
+    res = demo_stage(ctx)
+    assert res["panoramas"] == 2 and res["light_mask_iou_mean"] > 0.9
+    assert 0 < res["irradiance_rel_l1_median"] < 0.3
