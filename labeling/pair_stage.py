@@ -9,6 +9,8 @@ labels.parquet, split.json): finds every pair (pairs.py), cuts each pair's model
                            row of the destination room seen through this passageway)
     crops/H/S__P__R.png    the LDR input (tone-mapped, docs/labels.md); .exr beside it: HDR
     contact_sheet.png      every crop (up to 64) with its ids and Easy/Hard, to eyeball them
+    homes/H/pairs.json     the home's rows and problems with the digest of what they came from:
+                           a rerun skips a home whose digest (inputs, labels, crop size) holds
     report.json            counts, problems and, with --check, the scores against the truth
 Easy when a light of the destination room (from its labels: each light's box on its face) is
 visible in the input: a point of the light, seen from the source camera, falls inside the crop
@@ -112,67 +114,32 @@ def pair_dataset(dataset: str | Path, labels: str | Path | None = None, out: str
     which = splits.split_of(split)
     table = pd.read_parquet(labels / label_stage.LABELS_PARQUET)
     white = meta.thresholds.light_min
-    rows, problems, sheet = [], [], []
+    rows, problems = [], []
     homes = schema.home_dirs(root)
     for hdir in tqdm(homes, desc="pair", unit="home", disable=not progress, file=sys.stderr):
-        try:
-            home = schema.load_home(hdir)
-        except CuboidmapsError as e:  # e.g. a passageway not on a shared wall: reported, rest goes on
-            problems.extend(e.problems)
-            continue
-        hl, pr = schema.read_json(labels / "homes" / home.id / lb.HOME_LABELS)
-        if pr:
-            problems.extend(pr)
-            continue
-        views, rgbs = [], {}
-        for ref in home.panoramas:
-            pd_ = hdir / schema.PANOS_DIR / ref.id
-            try:
-                depth = hdrio.read_depth(pd_ / schema.DEPTH_EXR, allow_nonfinite=True)
-                views.append(PanoView(ref.id, ref.room, depth, schema.load_pose(pd_)))
-            except CuboidmapsError as e:
-                problems.extend(e.problems)
-        pairs, pprobs = find_pairs(home, views)
-        problems.extend(pprobs)
-        passes = {p.id: p for f in home.floors for p in f.passageways}
-        by_id = {v.id: v for v in views}
-        for pr_ in pairs:
-            src = by_id[pr_.source]
-            if pr_.source not in rgbs:
-                rgbs.clear()
-                rgbs[pr_.source] = hdrio.read_rgb(hdir / schema.PANOS_DIR / pr_.source / schema.RGB_EXR,
-                                                  allow_nonfinite=True)
-            m = mi.make_model_input(rgbs[pr_.source], src.depth, src.pose, passes[pr_.passageway], pr_.centre_dir,
-                                    fov=math.radians(fov_deg), size=size, white=white)
-            dest_labels = hl["rooms"].get(pr_.dest_room)
-            if dest_labels is None:
-                problems.append(Problem(f"homes/{home.id}", f"rooms[{pr_.dest_room}]",
-                                        "destination room has no labels (its floor did not align?): pair left out"))
-                continue
-            easy = is_easy(light_points(dest_labels), src, m.yaw, m.pitch, m.fov)
-            name = f"{pr_.source}__{pr_.passageway}__{pr_.dest_room}"
-            cdir = out / "crops" / home.id
-            cdir.mkdir(parents=True, exist_ok=True)
-            tmp = cdir / f".{name}.tmp.png"
-            cv2.imwrite(str(tmp), m.ldr[..., ::-1])
-            tmp.replace(cdir / f"{name}.png")
-            hdrio.write_rgb(cdir / f"{name}.exr", m.hdr)
-            lab = table[(table.home == home.id) & (table.room == pr_.dest_room) & (table.viewpoint == pr_.passageway)]
-            row = {"home": home.id, "split": which.get(home.id), "source": pr_.source, "source_room": pr_.source_room,
-                   "dest_pano": pr_.dest_pano, "dest_room": pr_.dest_room, "passageway": pr_.passageway,
-                   "tests": ",".join(pr_.tests), "open_fraction": pr_.open_fraction,
-                   "bbox_x0": pr_.bbox[0], "bbox_y0": pr_.bbox[1], "bbox_x1": pr_.bbox[2], "bbox_y1": pr_.bbox[3],
-                   "yaw": m.yaw, "pitch": m.pitch, "fov": m.fov, "crop_size": size,
-                   "anchor_x": m.anchor[0], "anchor_y": m.anchor[1], "anchor_z": m.anchor[2],
-                   "anchor_source": m.anchor_source, "difficulty": "easy" if easy else "hard",
-                   "crop_ldr": f"crops/{home.id}/{name}.png", "crop_hdr": f"crops/{home.id}/{name}.exr"}
+        hl_path = labels / "homes" / hdir.name / lb.HOME_LABELS
+        digest = _home_digest(root, hdir.name, hl_path, fov_deg, size, white)
+        done = out / "homes" / hdir.name / PAIRS_JSON
+        prev, pr = schema.read_json(done) if done.exists() else (None, ["missing"])
+        if not pr and prev.get("digest") == digest and _crops_present(out, prev["rows"]):
+            home_rows, home_probs = prev["rows"], [Problem(**p) for p in prev["problems"]]
+        else:
+            home_rows, home_probs = _pair_home(hdir, hl_path, out, fov_deg, size, white)
+            schema.write_json(done, {"digest": digest, "rows": home_rows, "problems": [p.to_json() for p in home_probs]})
+        problems.extend(home_probs)
+        for row in home_rows:
+            row = dict(row, split=which.get(row["home"]))
+            lab = table[(table.home == row["home"]) & (table.room == row["dest_room"])
+                        & (table.viewpoint == row["passageway"])]
             if len(lab):
                 for k, v in lab.iloc[0].items():
                     if k not in ("home", "split", "room", "viewpoint", "from_room"):
                         row[f"label_{k}"] = v
             rows.append(row)
-            if len(sheet) < 64:
-                sheet.append((m.ldr, f"{home.id} {pr_.source}>{pr_.dest_room} {'E' if easy else 'H'}"))
+    sheet = []
+    for row in rows[:64]:
+        ldr = cv2.imread(str(out / row["crop_ldr"]))[..., ::-1]
+        sheet.append((ldr, f"{row['home']} {row['source']}>{row['dest_room']} {'E' if row['difficulty'] == 'easy' else 'H'}"))
     df = pd.DataFrame(rows)
     tmp = out / f".{PAIRS_PARQUET}.tmp"
     df.to_parquet(tmp, index=False)
@@ -194,6 +161,82 @@ def pair_dataset(dataset: str | Path, labels: str | Path | None = None, out: str
         report.update(pair_check.check_pairs(root, df))
     schema.write_json(out / "report.json", report)
     return report
+
+
+PAIRS_JSON = "pairs.json"
+#: Bump when pairing changes what it writes, so finished homes are redone.
+PAIRS_CODE_VERSION = "pairs-1"
+
+
+def _home_digest(root: Path, home_id: str, labels_json: Path, fov_deg: float, size: int, white: float) -> str:
+    """What a home's pairs depend on: its inputs (label.inputs_digest), its labels.json, the
+    crop parameters and this code's version."""
+    import hashlib
+
+    h = hashlib.sha1(f"{PAIRS_CODE_VERSION}|{fov_deg!r}|{size}|{white!r}|".encode())
+    h.update(lb.inputs_digest(root, home_id).encode())
+    h.update(labels_json.read_bytes() if labels_json.exists() else b"-")
+    return h.hexdigest()
+
+
+def _crops_present(out: Path, rows: list[dict]) -> bool:
+    return all((out / r["crop_ldr"]).is_file() and (out / r["crop_hdr"]).is_file() for r in rows)
+
+
+def _pair_home(hdir: Path, hl_path: Path, out: Path, fov_deg: float, size: int, white: float):
+    """One home's pairs: (rows without split and label columns, problems). Crops are written
+    under out/crops/<home>/ (each to a temporary name, then renamed)."""
+    rows: list[dict] = []
+    problems: list[Problem] = []
+    try:
+        home = schema.load_home(hdir)
+    except CuboidmapsError as e:  # e.g. a passageway not on a shared wall: reported, rest goes on
+        return rows, list(e.problems)
+    hl, pr = schema.read_json(hl_path)
+    if pr:
+        return rows, pr
+    views, rgbs = [], {}
+    for ref in home.panoramas:
+        pd_ = hdir / schema.PANOS_DIR / ref.id
+        try:
+            depth = hdrio.read_depth(pd_ / schema.DEPTH_EXR, allow_nonfinite=True)
+            views.append(PanoView(ref.id, ref.room, depth, schema.load_pose(pd_)))
+        except CuboidmapsError as e:
+            problems.extend(e.problems)
+    pairs, pprobs = find_pairs(home, views)
+    problems.extend(pprobs)
+    passes = {p.id: p for f in home.floors for p in f.passageways}
+    by_id = {v.id: v for v in views}
+    for pr_ in pairs:
+        src = by_id[pr_.source]
+        dest_labels = hl["rooms"].get(pr_.dest_room)
+        if dest_labels is None:
+            problems.append(Problem(f"homes/{home.id}", f"rooms[{pr_.dest_room}]",
+                                    "destination room has no labels (its floor did not align?): pair left out"))
+            continue
+        if pr_.source not in rgbs:
+            rgbs.clear()  # pairs come sorted by source: one panorama in memory at a time
+            rgbs[pr_.source] = hdrio.read_rgb(hdir / schema.PANOS_DIR / pr_.source / schema.RGB_EXR,
+                                              allow_nonfinite=True)
+        m = mi.make_model_input(rgbs[pr_.source], src.depth, src.pose, passes[pr_.passageway], pr_.centre_dir,
+                                fov=math.radians(fov_deg), size=size, white=white)
+        easy = is_easy(light_points(dest_labels), src, m.yaw, m.pitch, m.fov)
+        name = f"{pr_.source}__{pr_.passageway}__{pr_.dest_room}"
+        cdir = out / "crops" / home.id
+        cdir.mkdir(parents=True, exist_ok=True)
+        tmp = cdir / f".{name}.tmp.png"
+        cv2.imwrite(str(tmp), m.ldr[..., ::-1])
+        tmp.replace(cdir / f"{name}.png")
+        hdrio.write_rgb(cdir / f"{name}.exr", m.hdr)
+        rows.append({"home": home.id, "source": pr_.source, "source_room": pr_.source_room,
+                     "dest_pano": pr_.dest_pano, "dest_room": pr_.dest_room, "passageway": pr_.passageway,
+                     "tests": ",".join(pr_.tests), "open_fraction": pr_.open_fraction,
+                     "bbox_x0": pr_.bbox[0], "bbox_y0": pr_.bbox[1], "bbox_x1": pr_.bbox[2], "bbox_y1": pr_.bbox[3],
+                     "yaw": m.yaw, "pitch": m.pitch, "fov": m.fov, "crop_size": size,
+                     "anchor_x": m.anchor[0], "anchor_y": m.anchor[1], "anchor_z": m.anchor[2],
+                     "anchor_source": m.anchor_source, "difficulty": "easy" if easy else "hard",
+                     "crop_ldr": f"crops/{home.id}/{name}.png", "crop_hdr": f"crops/{home.id}/{name}.exr"})
+    return rows, problems
 
 
 def _contact_sheet(path: Path, items, cols: int = 8, cell: int = 160) -> None:

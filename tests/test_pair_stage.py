@@ -66,3 +66,20 @@ def test_bad_home_reported_rest_processed(tmp_path):
     assert any("wall shared" in p["message"] for p in prep["problems"])
     df = pd.read_parquet(root / "derived/pairs/pairs.parquet")
     assert set(df["home"]) == {"h0000"} and len(df) == 2
+
+
+def test_rerun_resumes_and_redoes_what_is_missing(tmp_path):
+    root = make_tiny_dataset(tmp_path / "ds", homes=2)
+    label_dataset(root, progress=False)
+    pair_dataset(root, progress=False, size=16)
+    out = root / "derived/pairs"
+    first = pd.read_parquet(out / "pairs.parquet")
+    crop = out / first.iloc[0]["crop_hdr"]
+    other = out / first[first.home == "h0001"].iloc[0]["crop_hdr"]
+    t_other = other.stat().st_mtime_ns
+    crop.unlink()  # an interrupted run lost this home's crop: the home is redone, the other kept
+    pair_dataset(root, progress=False, size=16)
+    assert crop.exists() and other.stat().st_mtime_ns == t_other
+    assert pd.read_parquet(out / "pairs.parquet").equals(first)
+    pair_dataset(root, progress=False, size=24)  # other crop size: every home redone
+    assert pd.read_parquet(out / "pairs.parquet")["crop_size"].eq(24).all()
