@@ -118,15 +118,21 @@ def set_multilayer_exr_output(scene, path: str | os.PathLike) -> None:
     scene.render.filepath = str(path)
 
 
-def emission_material(name: str, rgb, strength: float = 1.0):
-    """A material that only emits `rgb * strength` (linear), no reflection."""
+def empty_material(name: str):
+    """A node material with no nodes (the default Principled BSDF removed), to build on."""
     import bpy
 
     mat = bpy.data.materials.new(name)
     mat.use_nodes = True
+    for n in list(mat.node_tree.nodes):
+        mat.node_tree.nodes.remove(n)
+    return mat
+
+
+def emission_material(name: str, rgb, strength: float = 1.0):
+    """A material that only emits `rgb * strength` (linear), no reflection."""
+    mat = empty_material(name)
     nt = mat.node_tree
-    for n in list(nt.nodes):
-        nt.nodes.remove(n)
     em = nt.nodes.new("ShaderNodeEmission")
     em.inputs["Color"].default_value = (float(rgb[0]), float(rgb[1]), float(rgb[2]), 1.0)
     em.inputs["Strength"].default_value = float(strength)

@@ -113,6 +113,8 @@ def pair_dataset(dataset: str | Path, labels: str | Path | None = None, out: str
         raise CuboidmapsError.from_problems(probs)
     which = splits.split_of(split)
     table = pd.read_parquet(labels / label_stage.LABELS_PARQUET)
+    # the destination's labels row of each (home, room, viewpoint), looked up once per pair
+    dest_labels = {(r["home"], r["room"], r["viewpoint"]): r for r in table.to_dict("records")}
     white = meta.thresholds.light_min
     rows, problems = [], []
     homes = schema.home_dirs(root)
@@ -129,12 +131,10 @@ def pair_dataset(dataset: str | Path, labels: str | Path | None = None, out: str
         problems.extend(home_probs)
         for row in home_rows:
             row = dict(row, split=which.get(row["home"]))
-            lab = table[(table.home == row["home"]) & (table.room == row["dest_room"])
-                        & (table.viewpoint == row["passageway"])]
-            if len(lab):
-                for k, v in lab.iloc[0].items():
-                    if k not in ("home", "split", "room", "viewpoint", "from_room"):
-                        row[f"label_{k}"] = v
+            lab = dest_labels.get((row["home"], row["dest_room"], row["passageway"]))
+            for k, v in (lab or {}).items():
+                if k not in ("home", "split", "room", "viewpoint", "from_room"):
+                    row[f"label_{k}"] = v
             rows.append(row)
     sheet = []
     for row in rows[:64]:

@@ -41,18 +41,13 @@ def panorama_seed(seed: int, index: int, k: int) -> int:
 # ---------------------------------------------------------------- materials and meshes
 def _material(name: str, mat: Material):
     """A bpy material for a plan Material (emission in renderer units: stored / HDR_SCALE)."""
-    import bpy
-
     if mat.kind == "emission":
         rgb = [c * mat.strength / HDR_SCALE for c in mat.colour]
         m = blender.emission_material(name, rgb, 1.0)
         m.cycles.emission_sampling = "FRONT"
         return m
-    m = bpy.data.materials.new(name)
-    m.use_nodes = True
+    m = blender.empty_material(name)
     nt = m.node_tree
-    for n in list(nt.nodes):
-        nt.nodes.remove(n)
     out = nt.nodes.new("ShaderNodeOutputMaterial")
     if mat.kind == "diffuse":
         bsdf = nt.nodes.new("ShaderNodeBsdfDiffuse")
