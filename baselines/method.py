@@ -157,6 +157,9 @@ class Method:
     """Base class of every method. Subclasses set `name` and `info` and implement `predict`."""
     name: ClassVar[str] = ""
     info: ClassVar[MethodInfo]
+    #: preset ("tiny", "demo") -> training options the demo uses, so the whole demo keeps its time
+    #: budget (docs/architecture.md); empty for methods that do not train.
+    demo_options: ClassVar[dict[str, dict]] = {}
 
     @classmethod
     def create(cls, options: Mapping[str, Any] | None = None) -> "Method":
