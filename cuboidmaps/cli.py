@@ -22,6 +22,7 @@ COMMAND_MODULES = (
     "cuboidmaps.labeling.lights_cli",
     "cuboidmaps.labeling.label_stage",
     "cuboidmaps.labeling.pair_stage",
+    "cuboidmaps.baselines.cli",
 )
 
 
