@@ -21,7 +21,7 @@ def cell_text(c: dict) -> str:
     elif mark == "worse":
         s += " †"
     elif mark == "incomplete" or not c.get("strict"):
-        s += f" ({c['n']}/{c['n_total']})"
+        s += f" ({c.get('answered', c['n'])}/{c['n_total']})"
     return s
 
 

@@ -71,7 +71,7 @@ def _cell_td(c: dict) -> str:
     if c.get("mean") is None:
         return '<td data-value="" class="incomplete">–</td>'
     mark = c.get("mark") or ("incomplete" if not c.get("strict") else "")
-    extra = f" ({c['n']}/{c['n_total']})" if mark == "incomplete" else ""
+    extra = f" ({c.get('answered', c['n'])}/{c['n_total']})" if mark == "incomplete" else ""
     title = f"mean {c['mean']!r}, 95% CI [{c['lo']!r}, {c['hi']!r}], median {c['median']!r}, n {c['n']}/{c['n_total']}"
     return (f'<td data-value="{c["mean"]!r}" class="{mark}" title="{_e(title)}">{_e(format_value(c["mean"]))}'
             f' <span class="ci">[{_e(format_value(c["lo"]))}, {_e(format_value(c["hi"]))}]{_e(extra)}</span></td>')

@@ -47,12 +47,20 @@ def cell_key(metric: str, difficulty: str) -> str:
 
 
 def per_query_values(records: pd.DataFrame) -> dict:
-    """(truth, metric) -> method -> {query_id: value averaged over objects} (float64)."""
-    g = records.groupby(["truth", "metric", "method", "query_id"], sort=True)["value"].mean()
+    """(truth, metric) -> method -> {query_id: value averaged over objects} (float64).
+
+    A record whose value is NaN (a metric undefined there, e.g. the directional error of a map
+    without lights, which its protocol skips) still marks the query as answered: the query's
+    value is the mean of its finite values, or NaN when it has none."""
+    g = records.groupby(["truth", "metric", "method", "query_id"], sort=True)["value"].mean()  # skips NaN
     out: dict = defaultdict(lambda: defaultdict(dict))
     for (truth, metric, method, qid), v in g.items():
         out[(truth, metric)][method][qid] = float(v)
     return out
+
+
+def _finite(per: dict[str, float]) -> dict[str, float]:
+    return {q: v for q, v in per.items() if math.isfinite(v)}
 
 
 def _queries_by_difficulty(queries: list[dict]) -> dict[str, list[str]]:
@@ -106,7 +114,8 @@ def build(records: pd.DataFrame, results: dict, renders: pd.DataFrame | None = N
         for metric in t["metrics"]:
             for d in t["difficulties"]:
                 qs = set(by_diff[d])
-                per = {m: {q: v for q, v in pq[(t["truth"], metric)].get(m, {}).items() if q in qs} for m in methods}
+                per = {m: {q: v for q, v in _finite(pq[(t["truth"], metric)].get(m, {})).items() if q in qs}
+                       for m in methods}
                 per = {m: v for m, v in per.items() if v}
                 for r in stats.paired_tests(per, higher_is_better=bool(hib[metric])):
                     tests.append({"table": t["id"], "truth": t["truth"], "metric": metric, "difficulty": d, **r})
@@ -147,12 +156,16 @@ def _table(tid, title, truth, metrics, difficulties, methods, pq, by_diff, hib, 
             vals = pq[(truth, metric)].get(m, {})
             for d in difficulties:
                 qs = by_diff[d]
-                got = [vals[q] for q in qs if q in vals]
+                answered = [q for q in qs if q in vals]
+                got = [vals[q] for q in answered if math.isfinite(vals[q])]
+                strict = len(answered) == len(qs)
                 if not got:
-                    cells[cell_key(metric, d)] = {"n": 0, "n_total": len(qs), "strict": False, "mean": None}
+                    cells[cell_key(metric, d)] = {"n": 0, "n_total": len(qs), "answered": len(answered),
+                                                  "strict": False, "mean": None}
                     continue
                 iv = stats.bootstrap_mean(got, seed=seed, resamples=resamples)
-                cells[cell_key(metric, d)] = {**iv.to_json(), "n_total": len(qs), "strict": len(got) == len(qs)}
+                cells[cell_key(metric, d)] = {**iv.to_json(), "n_total": len(qs), "answered": len(answered),
+                                              "strict": strict}
         if any(c["n"] for c in cells.values()):
             rows.append({"method": m, "cells": cells})
     return {"id": tid, "title": title, "truth": truth, "metrics": metrics, "difficulties": list(difficulties),
