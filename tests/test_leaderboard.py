@@ -71,7 +71,7 @@ def make_results(root, *, queries=8, drop=None, seed=0):
     query; small PNG renders for the gallery. Returns the folder."""
     rng = np.random.default_rng(seed)
     base = {"ground-truth": 0.02, "good": 0.1, "bad": 1.0, "partial": 0.5}
-    qs = [{"query_id": f"h0-p{i:02d}-{i % 2}", "home": f"h{i % 3}", "difficulty": "Easy" if i < queries // 2 else "Hard"}
+    qs = [{"query_id": f"h0-p{i:02d}-{i % 2}", "home": f"h{i % 3}", "difficulty": "easy" if i < queries // 2 else "hard"}
           for i in range(queries)]
     rows, renders = [], []
     (root / "renders").mkdir(parents=True)
@@ -88,7 +88,7 @@ def make_results(root, *, queries=8, drop=None, seed=0):
                 for truth in ("envmap", "physical"):
                     for metric, scale in (("object-mse", 1.0), ("full-mse", 0.05)):
                         err = 0.0 if (m == "ground-truth" and truth == "envmap") else \
-                            level * scale * (1.5 if q["difficulty"] == "Hard" else 1.0) * (1 + 0.2 * rng.random())
+                            level * scale * (1.5 if q["difficulty"] == "hard" else 1.0) * (1 + 0.2 * rng.random())
                         rows.append({"method": m, **q, "object": obj, "truth": truth, "metric": metric, "value": err,
                                      "higher_is_better": False, "kind": "render", "metric_version": "1",
                                      "seconds_predict": 0.5 if m != "bad" else 0.1, "seconds_render": 2.0})
@@ -137,7 +137,7 @@ def test_tables_strict_marks_and_layout(board_dir):
     assert rows["partial"]["object-mse|all"]["n"] == 7 and rows["partial"]["object-mse|all"]["n_total"] == 8
     # a query's value is the mean over objects; the cell the mean over queries
     rec = pd.read_parquet(board_dir[0] / "records.parquet")
-    sel = rec[(rec.method == "bad") & (rec.truth == "envmap") & (rec.metric == "full-mse") & (rec.difficulty == "Hard")]
+    sel = rec[(rec.method == "bad") & (rec.truth == "envmap") & (rec.metric == "full-mse") & (rec.difficulty == "hard")]
     assert rows["bad"]["full-mse|Hard"]["mean"] == pytest.approx(sel.groupby("query_id")["value"].mean().mean())
     c = rows["good"]["object-mse|all"]
     assert c["lo"] <= c["mean"] <= c["hi"]

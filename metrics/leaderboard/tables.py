@@ -67,8 +67,9 @@ def _queries_by_difficulty(queries: list[dict]) -> dict[str, list[str]]:
     by = {d: [] for d in DIFFICULTIES}
     for q in queries:
         by["all"].append(q["query_id"])
-        if q.get("difficulty") in by:
-            by[q["difficulty"]].append(q["query_id"])
+        d = str(q.get("difficulty", "")).capitalize()  # pairs.parquet says "easy" / "hard"
+        if d in ("Easy", "Hard"):
+            by[d].append(q["query_id"])
     return {d: sorted(v) for d, v in by.items()}
 
 
