@@ -23,6 +23,7 @@ COMMAND_MODULES = (
     "cuboidmaps.labeling.label_stage",
     "cuboidmaps.labeling.pair_stage",
     "cuboidmaps.baselines.cli",
+    "cuboidmaps.userstudy.cli",
 )
 
 
