@@ -22,6 +22,7 @@ COMMAND_MODULES = (
     "cuboidmaps.labeling.lights_cli",
     "cuboidmaps.labeling.label_stage",
     "cuboidmaps.labeling.pair_stage",
+    "cuboidmaps.metrics.metric_cli",
     "cuboidmaps.baselines.cli",
     "cuboidmaps.userstudy.cli",
 )
