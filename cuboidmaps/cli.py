@@ -24,6 +24,7 @@ COMMAND_MODULES = (
     "cuboidmaps.labeling.pair_stage",
     "cuboidmaps.metrics.metric_cli",
     "cuboidmaps.baselines.cli",
+    "cuboidmaps.metrics.eval_cli",
     "cuboidmaps.userstudy.cli",
 )
 
