@@ -52,6 +52,8 @@ def evaluate(name: str, pred_path, gt_path, mask_path=None) -> dict:
     mask = images.read_mask(mask_path, pred_rgb.shape[:2]) if mask_path else None
     if mask is None and metric.mask == "required" and pred_alpha is not None:
         mask = pred_alpha > 0
+    if mask is None and metric.mask == "required":
+        raise UsageError(None, "--mask", f"{name} needs the object's mask: --mask MASK or an RGBA {pred_path}")
     # an RGBA prediction carries the StyleLight mask (alpha > 0) into compute's mask rule
     pred = pred_rgb if pred_alpha is None else np.concatenate([pred_rgb, pred_alpha[..., None]], axis=2)
     value = images.compute(name, pred, gt_rgb, mask)
