@@ -196,7 +196,15 @@ class Method:
 
 
 #: name -> "module:Class". Each method module's issue adds its line.
-REGISTRY: dict[str, str] = {}
+REGISTRY: dict[str, str] = {
+    "source-panorama": "cuboidmaps.baselines.references:SourcePanorama",
+    "cuboid-gt": "cuboidmaps.baselines.references:CuboidGT",
+    "ground-truth": "cuboidmaps.baselines.references:GroundTruth",
+    "constant-ambient": "cuboidmaps.baselines.references:ConstantAmbient",
+    "equirect-folder": "cuboidmaps.baselines.adapters:EquirectFolder",
+    "lighthouse": "cuboidmaps.baselines.adapters:Lighthouse",
+    "li2020": "cuboidmaps.baselines.adapters:Li2020",
+}
 
 
 def register(name: str, target: str) -> None:
