@@ -172,6 +172,58 @@ def agreement(values: np.ndarray) -> float | None:
                                     value_domain=[-1, 0, 1]))
 
 
+def rater_tensors(manifest: dict, responses: list[dict], groups: list[str]):
+    """Per-rater tallies of the pair answers, each float64 (R, G, M, M) for R responses, G groups
+    (difficulties, then ALL: every pair answer; a difficulty not listed counts in ALL only), M = len(manifest["methods"]): wins (i beat j, a tie 0.5 each),
+    total (sum of +1 / 0 / -1 from i's side), counts (answers comparing i and j, both orders),
+    strict (int64: i strictly preferred); and values (G, R, pair questions): -1 / 0 / +1 with
+    "left" = +1, NaN where unanswered (for agreement)."""
+    methods = manifest["methods"]
+    idx = {m: i for i, m in enumerate(methods)}
+    by_id = {q["id"]: q for q in manifest["questions"]}
+    pair_col = {q["id"]: k for k, q in enumerate(q for q in manifest["questions"] if q["kind"] == "pair")}
+    R, G, M = len(responses), len(groups), len(methods)
+    g_idx = {g: k for k, g in enumerate(groups)}
+    wins = np.zeros((R, G, M, M))      # i beat j, ties 0.5 each
+    total = np.zeros((R, G, M, M))     # sum of +1 / 0 / -1 from i's side
+    counts = np.zeros((R, G, M, M))    # answers comparing i and j (both orders filled)
+    strict = np.zeros((R, G, M, M), dtype=np.int64)  # i strictly preferred over j
+    values = np.full((G, R, len(pair_col)), np.nan)  # for agreement
+    for r_k, r in enumerate(responses):
+        for a in r["answers"]:
+            q = by_id[a["question_id"]]
+            if q["kind"] != "pair":
+                continue
+            s = CHOICE_SCORE[a["choice"]]
+            i, j = idx[q["left"]["method"]], idx[q["right"]["method"]]
+            for g in ([g_idx[q["difficulty"]]] if q["difficulty"] in g_idx else []) + [g_idx[ALL]]:
+                total[r_k, g, i, j] += s
+                total[r_k, g, j, i] -= s
+                counts[r_k, g, i, j] += 1
+                counts[r_k, g, j, i] += 1
+                wins[r_k, g, i, j] += (s + 1) / 2
+                wins[r_k, g, j, i] += (1 - s) / 2
+                if s:
+                    strict[r_k, g, (i if s > 0 else j), (j if s > 0 else i)] += 1
+                values[g, r_k, pair_col[q["id"]]] = s
+    return wins, total, counts, strict, values
+
+
+def jod_bootstrap(wins: np.ndarray, resample: np.ndarray, reference: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(point, low, high), each (M,) JOD, from per-rater win matrices (R, M, M) and bootstrap
+    rater weights (B, R) (multinomial counts): 95 % percentile intervals."""
+    point = fit_jod(wins.sum(0), reference)
+    boots = np.array([fit_jod(np.einsum("r,rij->ij", w, wins), reference) for w in resample])
+    lo, hi = _percentile_interval(boots)
+    return point, lo, hi
+
+
+def rater_resample(n_raters: int, bootstrap: int, seed: int) -> np.ndarray:
+    """(bootstrap, n_raters) float64: how often each rater is drawn in each resample."""
+    rng = np.random.default_rng(seed)
+    return rng.multinomial(n_raters, np.full(n_raters, 1.0 / n_raters), size=bootstrap).astype(float)
+
+
 # ---------------------------------------------------------------- scoring
 def score(manifest: dict, responses: list[dict], *, rejected: list[dict] | None = None, bootstrap: int = 1000,
           seed: int = 0, reference: str | None = None, keep_flagged: bool = False) -> dict:
@@ -186,11 +238,8 @@ def score(manifest: dict, responses: list[dict], *, rejected: list[dict] | None 
     ref = methods.index(reference) if reference else 0
     if bootstrap < 1:
         raise UsageError(None, "--bootstrap", f"must be >= 1, got {bootstrap}")
-    idx = {m: i for i, m in enumerate(methods)}
     groups = [*manifest["difficulties"], ALL]
     by_id = {q["id"]: q for q in manifest["questions"]}
-    pair_ids = [q["id"] for q in manifest["questions"] if q["kind"] == "pair"]
-    pair_col = {qid: k for k, qid in enumerate(pair_ids)}
     max_missed = manifest.get("catch_rule", {}).get("max_missed_fraction", 0.25)
 
     raters, kept = [], []
@@ -210,31 +259,9 @@ def score(manifest: dict, responses: list[dict], *, rejected: list[dict] | None 
 
     R, G, M = len(kept), len(groups), len(methods)
     g_idx = {g: k for k, g in enumerate(groups)}
-    wins = np.zeros((R, G, M, M))      # i beat j, ties 0.5 each
-    total = np.zeros((R, G, M, M))     # sum of +1 / 0 / -1 from i's side
-    counts = np.zeros((R, G, M, M))    # answers comparing i and j (both orders filled)
-    strict = np.zeros((R, G, M, M), dtype=np.int64)  # i strictly preferred over j
-    values = np.full((G, R, len(pair_ids)), np.nan)  # for agreement
-    for r_k, r in enumerate(kept):
-        for a in r["answers"]:
-            q = by_id[a["question_id"]]
-            if q["kind"] != "pair":
-                continue
-            s = CHOICE_SCORE[a["choice"]]
-            i, j = idx[q["left"]["method"]], idx[q["right"]["method"]]
-            for g in (g_idx[q["difficulty"]], g_idx[ALL]):
-                total[r_k, g, i, j] += s
-                total[r_k, g, j, i] -= s
-                counts[r_k, g, i, j] += 1
-                counts[r_k, g, j, i] += 1
-                wins[r_k, g, i, j] += (s + 1) / 2
-                wins[r_k, g, j, i] += (1 - s) / 2
-                if s:
-                    strict[r_k, g, (i if s > 0 else j), (j if s > 0 else i)] += 1
-                values[g, r_k, pair_col[q["id"]]] = s
+    wins, total, counts, strict, values = rater_tensors(manifest, kept, groups)
 
-    rng = np.random.default_rng(seed)
-    resample = rng.multinomial(R, np.full(R, 1.0 / R), size=bootstrap).astype(float)  # (B, R) rater weights
+    resample = rater_resample(R, bootstrap, seed)  # (B, R) rater weights
     with np.errstate(invalid="ignore", divide="ignore"):
         matrix = total.sum(0) / counts.sum(0)
         boot_matrix = np.einsum("br,rgij->bgij", resample, total) / np.einsum("br,rgij->bgij", resample, counts)
@@ -261,13 +288,10 @@ def score(manifest: dict, responses: list[dict], *, rejected: list[dict] | None 
 
     jod_groups = {}
     for g_k, g in enumerate(groups):
-        w = wins[:, g_k].sum(0)
         if not _connected(counts[:, g_k].sum(0)):
             jod_groups[g] = None  # some methods were never compared with the others here
             continue
-        point = fit_jod(w, ref)
-        boots = np.array([fit_jod(np.einsum("r,rij->ij", resample[b], wins[:, g_k]), ref) for b in range(bootstrap)])
-        lo, hi = _percentile_interval(boots)
+        point, lo, hi = jod_bootstrap(wins[:, g_k], resample, ref)
         jod_groups[g] = {m: [float(point[k]), float(lo[k]), float(hi[k])] for k, m in enumerate(methods)}
     if jod_groups[ALL] is None:
         raise CuboidmapsError(None, "responses", "the methods are not all connected by comparisons; no common scale")

@@ -130,3 +130,37 @@ def write_responses(out_dir: str | os.PathLike, responses: list[dict]) -> list[P
     """One file per rater, DIR/response-<study_id>-<rater_id>.json (the page's file name)."""
     out_dir = Path(out_dir)
     return [write_json(out_dir / f"response-{r['study_id']}-{r['rater_id']}.json", r) for r in responses]
+
+
+def coverage_experiment(manifest: dict, quality: dict[str, float], *, repeats: int = 50, raters: int = 20,
+                        noise: float = 1.0, tie: float = 0.25, bootstrap: int = 200, seed: int = 0,
+                        reference: str | None = None) -> dict:
+    """How often the scorer's 95 % bootstrap intervals (over raters, all answers) cover the true
+    scale (`implied_scale`), over `repeats` seeded simulated studies of `raters` raters each
+    (repeat k uses raters sim-(k*raters) ...: new answers and new assignments). Returns
+    {"coverage" (fraction of (repeat, non-reference method) intervals covering the truth),
+    "per_method", "kendall_tau_mean", "kendall_tau_min", "truth", "repeats", "raters",
+    "bootstrap", "nominal": 0.95}."""
+    from scipy.stats import kendalltau
+
+    from .score import ALL, jod_bootstrap, rater_resample, rater_tensors
+
+    methods = list(manifest["methods"])
+    ref = methods.index(reference) if reference else 0
+    truth = implied_scale(methods, quality, noise=noise, tie=tie, reference=reference)
+    t = np.array([truth[m] for m in methods])
+    others = [k for k in range(len(methods)) if k != ref]
+    hits = np.zeros((repeats, len(others)), dtype=bool)
+    taus = []
+    for rep in range(repeats):
+        responses = simulate_responses(manifest, quality, raters, noise=noise, tie=tie, lapse=0.0, seed=seed,
+                                       first_rater=rep * raters)
+        wins = rater_tensors(manifest, responses, [ALL])[0][:, 0]
+        point, lo, hi = jod_bootstrap(wins, rater_resample(raters, bootstrap, seed + rep), ref)
+        hits[rep] = (lo[others] <= t[others]) & (t[others] <= hi[others])
+        taus.append(float(kendalltau(point, t).statistic))
+    return {"coverage": float(hits.mean()),
+            "per_method": {methods[k]: float(hits[:, n].mean()) for n, k in enumerate(others)},
+            "kendall_tau_mean": float(np.mean(taus)), "kendall_tau_min": float(np.min(taus)),
+            "truth": truth, "repeats": repeats, "raters": raters, "bootstrap": bootstrap, "noise": noise,
+            "tie": tie, "nominal": 0.95}
