@@ -47,6 +47,10 @@ def test_bootstrap_known_answers():
     assert a.hi - a.lo == pytest.approx(2 * 1.96 / math.sqrt(50), rel=0.2)
     with pytest.raises(ValueError):
         stats.bootstrap_mean([])
+    # the median's interval: of 0, 0, 10 the resampled medians are 0 or 10; P(median = 10) =
+    # P(at least two 10s in three draws) = 7/27, so the 97.5 % quantile is 10 and the 2.5 % one 0
+    med = stats.bootstrap([0.0, 0.0, 10.0], statistic="median", seed=0)
+    assert (med.value, med.mean, med.lo, med.hi, med.statistic) == (0.0, 10 / 3, 0.0, 10.0, "median")
 
 
 def test_paired_tests_mark_the_better_method():
@@ -90,11 +94,15 @@ def make_results(root, *, queries=8, drop=None, seed=0):
                         err = 0.0 if (m == "ground-truth" and truth == "envmap") else \
                             level * scale * (1.5 if q["difficulty"] == "hard" else 1.0) * (1 + 0.2 * rng.random())
                         rows.append({"method": m, **q, "object": obj, "truth": truth, "metric": metric, "value": err,
-                                     "higher_is_better": False, "kind": "render", "metric_version": "1",
+                                     "higher_is_better": False, "kind": "render", "aggregate": "mean",
+                                     "metric_version": "1",
                                      "seconds_predict": 0.5 if m != "bad" else 0.1, "seconds_render": 2.0})
             rows.append({"method": m, **q, "object": "", "truth": "envmap", "metric": "envmap-log-rmse",
                          "value": level + rng.random() * 0.01, "higher_is_better": False, "kind": "envmap",
-                         "metric_version": "1", "seconds_predict": 0.5, "seconds_render": 0.0})
+                         "aggregate": "mean", "metric_version": "1", "seconds_predict": 0.5, "seconds_render": 0.0})
+            rows.append({"method": m, **q, "object": "", "truth": "envmap", "metric": "weber-rmse",
+                         "value": level * (10.0 if qi == 0 else 1.0), "higher_is_better": False, "kind": "sphere",
+                         "aggregate": "median", "metric_version": "1", "seconds_predict": 0.5, "seconds_render": 0.0})
     for q in qs:
         for obj in OBJECTS:
             png = f"renders/physical-{q['query_id']}-{obj}.png"
@@ -123,7 +131,11 @@ def _table(board, tid):
 
 def test_tables_strict_marks_and_layout(board_dir):
     _, _, board = board_dir
-    assert [t["id"] for t in board["tables"]] == ["render-envmap", "render-physical", "envmap"]
+    assert [t["id"] for t in board["tables"]] == ["render-envmap", "render-physical", "envmap", "sphere"]
+    # Weber's metrics are medians (one outlying query does not move them), the others means
+    weber = {r["method"]: r["cells"]["weber-rmse|all"] for r in _table(board, "sphere")["rows"]}
+    assert weber["good"]["statistic"] == "median" and weber["good"]["value"] == pytest.approx(0.1)
+    assert weber["good"]["mean"] == pytest.approx(0.1 * (10 + 7) / 8)
     t = _table(board, "render-envmap")
     # Table 4.2's layout: object then full MSE, Easy, Hard, all
     assert [c["key"] for c in t["columns"]] == [f"{m}|{d}" for m in ("object-mse", "full-mse")
@@ -194,8 +206,8 @@ def test_page_in_chromium(board_dir):
             for (_, cells), r in zip(got, t["rows"]):
                 for (dv, text), col in zip(cells, t["columns"]):
                     c = r["cells"][col["key"]]
-                    assert float(dv) == c["mean"]  # the page's number is the JSON's, bit for bit
-                    assert text.startswith(tables.format_value(c["mean"]))
+                    assert float(dv) == c["value"]  # the page's number is the JSON's, bit for bit
+                    assert text.startswith(tables.format_value(c["value"]))
         paper = driver.execute_script("""return Array.from(document.querySelectorAll(
             '#render-envmap tbody.paper tr')).map(r => r.cells[3].getAttribute('data-value'));""")
         assert [float(v) for v in paper] == [p["object-mse"] for p in board["paper"]["rows"]]
@@ -206,6 +218,6 @@ def test_page_in_chromium(board_dir):
         header.click()
         header.click()
         order = [r[0] for r in table_cells(driver, "#render-envmap")[1:1 + len(_table(board, "render-envmap")["rows"])]]
-        means = {r["method"]: r["cells"]["object-mse|all"]["mean"] for r in _table(board, "render-envmap")["rows"]}
+        means = {r["method"]: r["cells"]["object-mse|all"]["value"] for r in _table(board, "render-envmap")["rows"]}
         assert order == sorted(means, key=lambda m: -means[m])
         assert "sorted-desc" in header.get_attribute("class")

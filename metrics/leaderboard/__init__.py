@@ -78,7 +78,7 @@ def summary(board: dict) -> dict:
     for t in board["tables"]:
         if not t["id"].startswith("render-"):
             continue
-        head[t["truth"]] = {r["method"]: {m: r["cells"][tables.cell_key(m, "all")].get("mean")
+        head[t["truth"]] = {r["method"]: {m: r["cells"][tables.cell_key(m, "all")].get("value")
                                           for m in tables.HEADLINE_METRICS if m in t["metrics"]}
                             for r in t["rows"]}
     return {"queries": board["queries"], "headline": head,
@@ -88,3 +88,12 @@ def summary(board: dict) -> dict:
 
 
 __all__ = ["write_leaderboard", "load_results", "summary", "FILES"]
+
+
+def demo_stage(ctx) -> dict:
+    """Demo stage `leaderboard`: the evaluate stage's records as ctx.out/leaderboard/
+    leaderboard.{md,json,html}; returns the headline cells, timing and the references' order."""
+    results = ctx.out / str((ctx.results.get("evaluate") or {}).get("results", "evaluate"))
+    out = ctx.out / "leaderboard"
+    board = write_leaderboard(results, out, seed=ctx.seed)
+    return {**summary(board), "files": [f"leaderboard/{f}" for f in (FILES[2], FILES[1], FILES[0])]}

@@ -12,9 +12,9 @@ def cell_text(c: dict) -> str:
     """'mean [lo, hi]' with the strictness and significance marks of docs/evaluation.md:
     bold = best in the column, '†' = significantly worse than the best (Holm), '(n/N)' = the
     method did not answer every query (not ranked)."""
-    if c.get("mean") is None:
+    if c.get("value") is None:
         return "–"
-    s = f"{format_value(c['mean'])} [{format_value(c['lo'])}, {format_value(c['hi'])}]"
+    s = f"{format_value(c['value'])} [{format_value(c['lo'])}, {format_value(c['hi'])}]"
     mark = c.get("mark")
     if mark == "best":
         s = f"**{s}**"
@@ -23,6 +23,12 @@ def cell_text(c: dict) -> str:
     elif mark == "incomplete" or not c.get("strict"):
         s += f" ({c.get('answered', c['n'])}/{c['n_total']})"
     return s
+
+
+def column_title(t: dict, c: dict) -> str:
+    """'object-mse ↓ (all)'; ' median' added where the cell is a median."""
+    med = " median" if t.get("statistic", {}).get(c["metric"]) == "median" else ""
+    return f"{c['metric']}{med} {'↑' if t['higher_is_better'][c['metric']] else '↓'} ({c['difficulty']})"
 
 
 def _row(cells) -> str:
@@ -35,16 +41,15 @@ def render(board: dict) -> str:
              f"Dataset {(board.get('dataset') or {}).get('name', '?')} "
              f"({(board.get('dataset') or {}).get('digest', '?')}), code {board.get('code_version')}; "
              f"{q['all']} queries ({q['Easy']} Easy, {q['Hard']} Hard).", "",
-             f"Cells: mean over queries [{board['statistics']['interval']}, "
+             "Cells: the mean over queries (the median where a metric's protocol reports medians: marked median) "
+             f"[{board['statistics']['interval']}, "
              f"{board['statistics']['resamples']} resamples, seed {board['statistics']['seed']}]. "
              "**Bold**: best in the column; †: significantly worse than the best "
              f"({board['statistics']['test']}; {board['statistics']['correction']}; alpha {board['statistics']['alpha']}); "
              "(n/N): answered n of N queries, not ranked (headline figures are strict: every query).", ""]
     for t in board["tables"]:
         lines += [f"## {t['title']}", ""]
-        hib = t["higher_is_better"]
-        header = ["method"] + [f"{c['metric']} {'↑' if hib[c['metric']] else '↓'} ({c['difficulty']})"
-                               for c in t["columns"]]
+        header = ["method"] + [column_title(t, c) for c in t["columns"]]
         lines += [_row(header), _row(["---"] * len(header))]
         for r in t["rows"]:
             lines.append(_row([r["method"]] + [cell_text(r["cells"][c["key"]]) for c in t["columns"]]))

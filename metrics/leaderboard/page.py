@@ -13,6 +13,7 @@ import html
 import os
 from pathlib import Path
 
+from .markdown import column_title
 from .tables import format_value
 
 CSS = """
@@ -68,20 +69,19 @@ def _num_td(v, text=None, cls="") -> str:
 
 
 def _cell_td(c: dict) -> str:
-    if c.get("mean") is None:
+    if c.get("value") is None:
         return '<td data-value="" class="incomplete">–</td>'
     mark = c.get("mark") or ("incomplete" if not c.get("strict") else "")
     extra = f" ({c.get('answered', c['n'])}/{c['n_total']})" if mark == "incomplete" else ""
-    title = f"mean {c['mean']!r}, 95% CI [{c['lo']!r}, {c['hi']!r}], median {c['median']!r}, n {c['n']}/{c['n_total']}"
-    return (f'<td data-value="{c["mean"]!r}" class="{mark}" title="{_e(title)}">{_e(format_value(c["mean"]))}'
+    title = (f"{c['statistic']} {c['value']!r}, 95% CI [{c['lo']!r}, {c['hi']!r}], mean {c['mean']!r}, "
+             f"median {c['median']!r}, n {c['n']}/{c['n_total']}")
+    return (f'<td data-value="{c["value"]!r}" class="{mark}" title="{_e(title)}">{_e(format_value(c["value"]))}'
             f' <span class="ci">[{_e(format_value(c["lo"]))}, {_e(format_value(c["hi"]))}]{_e(extra)}</span></td>')
 
 
 def _table_html(t: dict, board: dict) -> list[str]:
-    hib = t["higher_is_better"]
     out = [f"<h2>{_e(t['title'])}</h2>", f'<table class="sortable" id="{_e(t["id"])}"><thead><tr><th>method</th>']
-    out += [f"<th>{_e(c['metric'])} {'↑' if hib[c['metric']] else '↓'} ({_e(c['difficulty'])})</th>"
-            for c in t["columns"]]
+    out += [f"<th>{_e(column_title(t, c))}</th>" for c in t["columns"]]
     out.append("</tr></thead><tbody>")
     for r in t["rows"]:
         out.append(f'<tr data-method="{_e(r["method"])}"><td>{_e(r["method"])}</td>'
@@ -109,7 +109,8 @@ def render(board: dict, out_dir: Path, results_dir: Path) -> str:
            f"<style>{CSS}</style></head><body>", "<h1>Leaderboard</h1>",
            f"<p>Dataset {_e(ds.get('name', '?'))} ({_e(ds.get('digest', '?'))}), code {_e(board.get('code_version'))}; "
            f"<span id=\"n-queries\">{q['all']}</span> queries ({q['Easy']} Easy, {q['Hard']} Hard).</p>",
-           f"<p>Cells: mean over queries with its {_e(s['interval'])} ({s['resamples']} resamples, seed {s['seed']}). "
+           f"<p>Cells: the mean over queries (the median where a metric's protocol reports medians: marked "
+           f"median) with its {_e(s['interval'])} ({s['resamples']} resamples, seed {s['seed']}). "
            f"Bold: best in the column; †: significantly worse than the best ({_e(s['test'])}; {_e(s['correction'])}; "
            f"alpha {s['alpha']}); grey (n/N): answered n of N queries, not ranked. Click a header to sort.</p>"]
     for t in board["tables"]:

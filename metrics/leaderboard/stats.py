@@ -21,40 +21,55 @@ LEVEL = 0.95
 ALPHA = 0.05
 
 
+STATISTICS = ("mean", "median")
+
+
 @dataclass(frozen=True)
 class Interval:
-    """mean of the values, its bootstrap percentile interval [lo, hi] at `level`, the median,
-    n values."""
-    mean: float
+    """`value`: the statistic ("mean" or "median") of the values; [lo, hi]: its bootstrap
+    percentile interval at `level`; mean and median of the values; n values."""
+    value: float
     lo: float
     hi: float
+    mean: float
     median: float
     n: int
+    statistic: str = "mean"
 
     def to_json(self) -> dict:
-        return {"mean": self.mean, "lo": self.lo, "hi": self.hi, "median": self.median, "n": self.n}
+        return {"value": self.value, "lo": self.lo, "hi": self.hi, "mean": self.mean, "median": self.median,
+                "n": self.n, "statistic": self.statistic}
 
 
-def bootstrap_mean(values, *, seed: int = 0, resamples: int = RESAMPLES, level: float = LEVEL) -> Interval:
-    """Percentile bootstrap interval of the mean of `values` ((n,) float, n >= 1).
+def bootstrap(values, *, statistic: str = "mean", seed: int = 0, resamples: int = RESAMPLES,
+              level: float = LEVEL) -> Interval:
+    """Percentile bootstrap interval of the mean (or median) of `values` ((n,) float, n >= 1).
 
     Resamples n values with replacement `resamples` times with numpy.random.default_rng(seed);
-    the interval is the (1 - level) / 2 and (1 + level) / 2 quantiles of the resampled means
-    (numpy's default linear interpolation). One value gives a zero-width interval."""
+    the interval is the (1 - level) / 2 and (1 + level) / 2 quantiles of the resampled
+    statistics (numpy's default linear interpolation). One value gives a zero-width interval."""
+    if statistic not in STATISTICS:
+        raise ValueError(f"bootstrap: statistic must be one of {STATISTICS}, got {statistic!r}")
     v = np.asarray(values, dtype=np.float64).ravel()
     if v.size == 0:
-        raise ValueError("bootstrap_mean: no values")
+        raise ValueError("bootstrap: no values")
     if not np.isfinite(v).all():
-        raise ValueError("bootstrap_mean: values must be finite")
-    mean = float(v.mean())
+        raise ValueError("bootstrap: values must be finite")
+    f = np.mean if statistic == "mean" else np.median
+    value = float(f(v))
     if v.size == 1:
-        lo = hi = mean
+        lo = hi = value
     else:
         rng = np.random.default_rng(seed)
         idx = rng.integers(0, v.size, size=(resamples, v.size))
-        means = v[idx].mean(axis=1)
-        lo, hi = (float(q) for q in np.quantile(means, [(1 - level) / 2, (1 + level) / 2]))
-    return Interval(mean, lo, hi, float(np.median(v)), int(v.size))
+        stats = f(v[idx], axis=1)
+        lo, hi = (float(q) for q in np.quantile(stats, [(1 - level) / 2, (1 + level) / 2]))
+    return Interval(value, lo, hi, float(v.mean()), float(np.median(v)), int(v.size), statistic)
+
+
+def bootstrap_mean(values, **kw) -> Interval:
+    """bootstrap(values, statistic="mean", ...)."""
+    return bootstrap(values, statistic="mean", **kw)
 
 
 def holm(pvalues) -> list[float]:

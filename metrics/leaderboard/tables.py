@@ -94,6 +94,8 @@ def build(records: pd.DataFrame, results: dict, renders: pd.DataFrame | None = N
         by_diff = _queries_by_difficulty(qd)
     pq = per_query_values(records)
     hib = records.groupby("metric")["higher_is_better"].first().to_dict()
+    # how the metric's protocol summarises a method: "mean", or "median" (Weber et al.)
+    agg = records.groupby("metric")["aggregate"].first().to_dict() if "aggregate" in records else {}
 
     tables = []
     for truth in sorted(records.loc[records["kind"] == "render", "truth"].unique(),
@@ -101,14 +103,16 @@ def build(records: pd.DataFrame, results: dict, renders: pd.DataFrame | None = N
         sub = records[(records["kind"] == "render") & (records["truth"] == truth)]
         metrics = _metric_order(set(sub["metric"]))
         tables.append(_table(f"render-{truth}", f"Renders vs the truth {TRUTH_TITLES.get(truth, truth)}", truth,
-                             metrics, DIFFICULTIES, methods, pq, by_diff, hib, seed, resamples))
+                             metrics, DIFFICULTIES, methods, pq, by_diff, hib, agg, seed,
+                             resamples))
     for k, title in (("envmap", "Environment maps vs the true map at the point"),
                      ("sphere", "Sphere protocols (StyleLight's three spheres, Weber et al.'s nine)")):
         sub = records[records["kind"] == k]
         if len(sub):
             truth = sorted(sub["truth"].unique())[0]
             metrics = _metric_order(set(sub["metric"]))
-            tables.append(_table(f"{k}", title, truth, metrics, ("all",), methods, pq, by_diff, hib, seed, resamples))
+            tables.append(_table(f"{k}", title, truth, metrics, ("all",), methods, pq, by_diff, hib, agg, seed,
+                                  resamples))
 
     tests = []
     for t in tables:
@@ -130,7 +134,9 @@ def build(records: pd.DataFrame, results: dict, renders: pd.DataFrame | None = N
         "queries": {d: len(v) for d, v in by_diff.items()},
         "statistics": {
             "query_value": "mean of the query's records over objects",
-            "interval": f"{int(stats.LEVEL * 100)} % percentile bootstrap of the mean over queries",
+            "cell": "the metric's aggregate over queries: the mean, or the median where its protocol reports "
+                    "medians (Weber et al.'s nine spheres)",
+            "interval": f"{int(stats.LEVEL * 100)} % percentile bootstrap of that aggregate over queries",
             "resamples": resamples, "seed": seed,
             "test": "Wilcoxon signed-rank (scipy, two-sided, zero differences dropped) on per-query values "
                     "over the queries both methods answered",
@@ -149,7 +155,7 @@ def build(records: pd.DataFrame, results: dict, renders: pd.DataFrame | None = N
     }
 
 
-def _table(tid, title, truth, metrics, difficulties, methods, pq, by_diff, hib, seed, resamples) -> dict:
+def _table(tid, title, truth, metrics, difficulties, methods, pq, by_diff, hib, agg, seed, resamples) -> dict:
     rows = []
     for m in methods:
         cells = {}
@@ -162,15 +168,16 @@ def _table(tid, title, truth, metrics, difficulties, methods, pq, by_diff, hib, 
                 strict = len(answered) == len(qs)
                 if not got:
                     cells[cell_key(metric, d)] = {"n": 0, "n_total": len(qs), "answered": len(answered),
-                                                  "strict": False, "mean": None}
+                                                  "strict": False, "value": None, "mean": None}
                     continue
-                iv = stats.bootstrap_mean(got, seed=seed, resamples=resamples)
+                iv = stats.bootstrap(got, statistic=agg.get(metric, "mean"), seed=seed, resamples=resamples)
                 cells[cell_key(metric, d)] = {**iv.to_json(), "n_total": len(qs), "answered": len(answered),
                                               "strict": strict}
         if any(c["n"] for c in cells.values()):
             rows.append({"method": m, "cells": cells})
     return {"id": tid, "title": title, "truth": truth, "metrics": metrics, "difficulties": list(difficulties),
             "higher_is_better": {k: bool(hib[k]) for k in metrics},
+            "statistic": {k: agg.get(k, "mean") for k in metrics},
             "columns": [{"key": cell_key(k, d), "metric": k, "difficulty": d} for k in metrics for d in difficulties],
             "rows": rows}
 
@@ -183,7 +190,7 @@ def _mark_significance(table: dict, tests: list[dict]) -> None:
            for t in tests if t["table"] == table["id"]}
     for col in table["columns"]:
         k, metric, d = col["key"], col["metric"], col["difficulty"]
-        strict = [(r["method"], r["cells"][k]["mean"]) for r in table["rows"] if r["cells"][k]["strict"]]
+        strict = [(r["method"], r["cells"][k]["value"]) for r in table["rows"] if r["cells"][k]["strict"]]
         if not strict:
             continue
         sign = -1.0 if table["higher_is_better"][metric] else 1.0
@@ -231,7 +238,7 @@ def reference_order(tables: list[dict], method_kind: dict) -> list[dict]:
     for t in tables:
         if not t["id"].startswith("render-") or "object-mse" not in t["metrics"]:
             continue
-        vals = {r["method"]: r["cells"][k]["mean"] for r in t["rows"]
+        vals = {r["method"]: r["cells"][k]["value"] for r in t["rows"]
                 if r["cells"][k]["strict"] and (r["method"] in EXPECTED_REFERENCE_ORDER
                                                 or method_kind.get(r["method"]) == "reference")}
         ranked = sorted(vals, key=lambda m: (vals[m], m))
