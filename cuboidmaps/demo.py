@@ -26,6 +26,7 @@ STAGES: list[tuple[str, str]] = [
     ("pair", "cuboidmaps.labeling.pair_stage:demo_stage"),
     ("cuboidmap", "cuboidmaps.labeling.to_cuboidmap:demo_stage"),
     ("envmap", "cuboidmaps.envmap:demo_stage"),
+    ("study", "cuboidmaps.userstudy.demo_stage:run"),
     # keep "index" last: it links what every stage before it wrote
     ("index", "cuboidmaps.metrics.leaderboard.demo_index:demo_stage"),
 ]
