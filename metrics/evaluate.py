@@ -173,7 +173,16 @@ def resolve_methods(names: list[str], runs: list[Path], predictions: dict[str, P
     return out
 
 
-def predict_all(sources: list[MethodSource], query_objs, dataset: Path, out: Path, *, progress: bool) -> dict:
+def create_options(cls, options: dict | None, executor: str, workers: int) -> dict:
+    """The options a method is created with: those given for it, plus the executor and workers
+    of this evaluation for a method that renders (it lists them in `options_known`)."""
+    known = getattr(cls, "options_known", ())
+    auto = {k: v for k, v in (("executor", executor), ("workers", workers)) if k in known}
+    return {**auto, **(options or {})}
+
+
+def predict_all(sources: list[MethodSource], query_objs, dataset: Path, out: Path, *, progress: bool,
+                method_options: dict | None = None, executor: str = "local", workers: int = 2) -> dict:
     """name -> {query_id: predictions.parquet row (with "pred_dir")}, predicting what no folder
     holds yet (predict_queries resumes by itself)."""
     from cuboidmaps.baselines import cli as bcli
@@ -187,7 +196,10 @@ def predict_all(sources: list[MethodSource], query_objs, dataset: Path, out: Pat
                 _, method, cfg = bcli.load_run(s.run_dir)
                 s.config = cfg
             else:
-                method = mt.get(s.name).create()
+                cls = mt.get(s.name)
+                opts = create_options(cls, (method_options or {}).get(s.name), executor, workers)
+                method = cls.create(opts)
+                s.config = {"method": s.name, "options": opts}
             bcli.predict_queries(s.name, method, query_objs, s.pred_dir, run_config=s.config, dataset=dataset,
                                  progress=progress)
         table = bcli.read_predictions(s.pred_dir)
@@ -256,10 +268,12 @@ def renderer_id() -> str:
 
 # ---------------------------------------------------------------- the evaluation
 def evaluate(dataset, pairs_dir, methods: list[str], out, *, runs=(), predictions: dict | None = None,
-             queries_path=None, max_queries: int | None = None, settings: Settings = Settings(), seed: int = 0,
-             executor: str = "local", workers: int = 2, progress: bool = True) -> dict:
+             method_options: dict | None = None, queries_path=None, max_queries: int | None = None,
+             settings: Settings = Settings(), seed: int = 0, executor: str = "local", workers: int = 2,
+             progress: bool = True) -> dict:
     """Evaluate `methods` on the queries of the test split; write RESULTS (module doc) and
-    return results.json's dict plus "seconds"."""
+    return results.json's dict plus "seconds". method_options: name -> options for the
+    methods created here (e.g. {"ground-truth": {"samples": 16}})."""
     from cuboidmaps.baselines import queries as qs
     from cuboidmaps.metrics import images
     from cuboidmaps.metrics.render import background_view, render_insertions
@@ -279,7 +293,8 @@ def evaluate(dataset, pairs_dir, methods: list[str], out, *, runs=(), prediction
     out.mkdir(parents=True, exist_ok=True)
     qs.write_queries(out / QUERIES, qdf)
     qrows = qdf.to_dict("records")
-    preds = predict_all(sources, qs.to_query_objects(qdf, dataset, pairs_dir), dataset, out, progress=progress)
+    preds = predict_all(sources, qs.to_query_objects(qdf, dataset, pairs_dir), dataset, out, progress=progress,
+                        method_options=method_options, executor=executor, workers=workers)
 
     render_metrics = [m for m in images.METRICS.values() if m.kind == "render"]
     map_metrics = [m for m in images.METRICS.values() if m.kind == "envmap"]
@@ -437,3 +452,46 @@ def _assemble(out, sources, items, phys_rows, qrows, failures, settings, ident, 
     }
     schema.write_json(out / RESULTS_JSON, results)
     return {**results, "seconds": round(seconds, 2)}
+
+
+# ---------------------------------------------------------------- the demo stage
+#: What the demo evaluates per preset (docs/evaluation.md: measured cost): a seeded subset of
+#: queries with Easy and Hard both, objects, render size and samples, the sphere protocols at a
+#: fraction of their resolution. `cuboidmaps evaluate` itself defaults to the full settings.
+DEMO_PRESETS = {
+    "tiny": {"max_queries": 2, "settings": Settings(objects=("diffuse-sphere",), width=64, height=48, samples=4,
+                                                     sphere_scale=0.1)},
+    "demo": {"max_queries": 8, "settings": Settings(objects=("diffuse-sphere", "glossy-sphere"), width=160,
+                                                     height=120, samples=16, sphere_scale=0.25)},
+}
+
+
+def demo_methods(ctx) -> tuple[list[str], dict[str, Path]]:
+    """(registry names to predict here, name -> predictions folder made by the predict stage).
+    Here: every registered method that neither trains nor reads another tool's output files
+    (kind "adapter"); trained methods come only as the predict stage's folders."""
+    from cuboidmaps.baselines import method as mt
+
+    made = {}
+    for name, d in ((ctx.results.get("predict") or {}).get("predictions") or {}).items():
+        p = Path(d)
+        made[name] = p if p.is_absolute() else ctx.out / p
+    names = [n for n in mt.names() if n not in made and not mt.get(n).info.trains and mt.get(n).info.kind != "adapter"]
+    return names, made
+
+
+def demo_stage(ctx) -> dict:
+    """Demo stage `evaluate`: the demo preset's queries (DEMO_PRESETS) for every method the
+    demo has, into ctx.out/evaluate. Returns counts, settings, seconds and the reference order
+    on object MSE (reported, never forced)."""
+    preset = DEMO_PRESETS.get(ctx.preset, DEMO_PRESETS["demo"])
+    pairs_dir = Path((ctx.results.get("pair") or {}).get("pairs_dir") or ctx.out / "pairs")
+    names, made = demo_methods(ctx)
+    out = ctx.out / "evaluate"
+    res = evaluate(ctx.dataset, pairs_dir, names, out, predictions=made, max_queries=preset["max_queries"],
+                   settings=preset["settings"], seed=ctx.seed, executor="local", workers=ctx.workers)
+    return {"results": _rel(out, ctx.out), "methods": [m["name"] for m in res["methods"]],
+            "queries": len(res["queries"]), "easy": sum(q["difficulty"] == "easy" for q in res["queries"]),
+            "hard": sum(q["difficulty"] == "hard" for q in res["queries"]), "records": res["records"],
+            "renders": res["renders"], "failures": len(res["failures"]), "settings": asdict(preset["settings"]),
+            "seconds": res["seconds"], "files": [_rel(out / RESULTS_JSON, ctx.out)]}
