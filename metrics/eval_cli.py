@@ -29,6 +29,20 @@ def _predictions(items: list[str] | None) -> dict[str, Path]:
     return out
 
 
+def _method_options(items: list[str] | None) -> dict[str, dict]:
+    """["ground-truth:samples=16", ...] -> {"ground-truth": {"samples": 16}} (values as JSON
+    when they parse)."""
+    from cuboidmaps.baselines.cli import parse_options
+
+    out: dict[str, dict] = {}
+    for it in items or []:
+        name, sep, kv = it.partition(":")
+        if not sep or not name:
+            raise UsageError(None, "--method-option", f"expected NAME:KEY=VALUE, got {it!r}")
+        out.setdefault(name, {}).update(parse_options([kv]))
+    return out
+
+
 def register(sub) -> None:
     from cuboidmaps import insertion
 
@@ -37,6 +51,8 @@ def register(sub) -> None:
     p.add_argument("--methods", default="", help="comma-separated registry names (ground-truth is always evaluated)")
     p.add_argument("--runs", nargs="*", default=[], metavar="RUN", help="trained methods' run folders")
     p.add_argument("--predictions", nargs="*", default=[], metavar="NAME=PRED", help="existing predictions folders")
+    p.add_argument("--method-option", nargs="*", default=[], metavar="NAME:KEY=VALUE",
+                   help="an option for a method created here, e.g. ground-truth:samples=16")
     p.add_argument("--pairs", default=None, help="folder of pairs.parquet (default DATASET/derived/pairs)")
     p.add_argument("--queries", default=None, help="queries.parquet (default: make_queries on the test split)")
     p.add_argument("--max-queries", type=int, default=None, help="a seeded subset, Easy and Hard both")
@@ -78,6 +94,7 @@ def main_evaluate(args) -> int:
                            physical=not args.no_physical)
     res = ev.evaluate(dataset, Path(args.pairs) if args.pairs else default_pairs(dataset), _names(args.methods),
                       Path(args.out), runs=args.runs, predictions=_predictions(args.predictions),
+                      method_options=_method_options(args.method_option),
                       queries_path=Path(args.queries) if args.queries else None, max_queries=args.max_queries,
                       settings=settings, seed=args.seed, executor=args.executor, workers=args.workers)
     summary = {"out": args.out, "methods": [m["name"] for m in res["methods"]], "queries": len(res["queries"]),

@@ -178,6 +178,19 @@ def test_same_records_same_bytes(board_dir, tmp_path):
     assert (again / "leaderboard.md").read_bytes() == (out / "leaderboard.md").read_bytes()
 
 
+def test_leaderboard_command(board_dir, tmp_path, capsys):
+    from cuboidmaps.cli import main
+
+    root, _, board = board_dir
+    assert main(["leaderboard", str(root), "--out", str(tmp_path / "lb"), "--resamples", "500", "--json"]) == 0
+    got = json.loads(capsys.readouterr().out)
+    assert got["headline"]["envmap"]["good"]["object-mse"] == _table(board, "render-envmap")["rows"][1]["cells"][
+        "object-mse|all"]["value"]
+    assert main(["leaderboard", str(tmp_path / "none")]) == 1
+    assert main(["leaderboard", str(root), "--resamples", "0"]) == 2
+    assert "records" in capsys.readouterr().err
+
+
 def test_missing_records_is_one_clear_error(tmp_path):
     from cuboidmaps.errors import CuboidmapsError
     with pytest.raises(CuboidmapsError, match="records"):
