@@ -459,7 +459,7 @@ def _assemble(out, sources, items, phys_rows, qrows, failures, settings, ident, 
 #: queries with Easy and Hard both, objects, render size and samples, the sphere protocols at a
 #: fraction of their resolution. `cuboidmaps evaluate` itself defaults to the full settings.
 DEMO_PRESETS = {
-    "tiny": {"max_queries": 2, "settings": Settings(objects=("diffuse-sphere",), width=64, height=48, samples=4,
+    "tiny": {"max_queries": 4, "settings": Settings(objects=("diffuse-sphere",), width=64, height=48, samples=4,
                                                      sphere_scale=0.1)},
     "demo": {"max_queries": 8, "settings": Settings(objects=("diffuse-sphere", "glossy-sphere"), width=160,
                                                      height=120, samples=16, sphere_scale=0.25)},
