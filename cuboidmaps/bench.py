@@ -18,6 +18,8 @@ BENCHES = {
     "synth": "cuboidmaps.datasets.synthetic.bench:run",
     "envmap": "cuboidmaps.envmap_bench:run",
     "label": "cuboidmaps.labeling.label_bench:run",
+    "methods": "cuboidmaps.baselines.methods_bench:run",
+    "study": "cuboidmaps.userstudy.bench:run",
 }
 
 

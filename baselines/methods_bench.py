@@ -1,0 +1,106 @@
+"""`cuboidmaps bench methods [--json] [--quick]`: what each registered method costs.
+
+For every method of the registry, on the tiny analytic dataset (six homes, labelled and paired
+in a temporary folder, no Blender; the same data as the tests' `tiny_pairs`):
+- ms per query, predict only: a freshly loaded method (trained, created, or fed the adapters'
+  example files) answers every query once, after one warm-up call on another instance (so
+  process-wide caches are warm and the method's own per-pair caches are not); the median over
+  queries, and the slowest;
+- training seconds per epoch, for methods that train: the median of the epochs' wall seconds
+  the training loop records in the run's checkpoint (`training.read_checkpoint`), with each
+  method's tiny demo options and 2 epochs (1 with --quick).
+`ground-truth` needs a generator scene, which the analytic dataset has not: its row says so.
+"""
+from __future__ import annotations
+
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from tqdm import tqdm
+
+from . import adapters, training
+from . import method as mt
+from . import queries as qs
+from .references import has_generator_scene
+
+
+def tiny_dataset(folder: Path) -> tuple[Path, Path]:
+    """(dataset, pairs_dir): the six-home analytic dataset, labelled and paired under folder."""
+    from cuboidmaps.labeling import label_stage, pair_stage
+    from cuboidmaps.testing import make_tiny_dataset
+
+    root = make_tiny_dataset(folder / "ds", homes=6)
+    label_stage.label_dataset(root, progress=False)
+    pair_stage.pair_dataset(root, progress=False)
+    return root, root / pair_stage.DEFAULT_OUT
+
+
+def _ready(name: str, cls, root: Path, pairs: Path, queries: list[mt.Query], work: Path, epochs: int):
+    """A factory of fresh instances of the method, and its training figures (or None)."""
+    if cls.info.trains:
+        run = work / "run"
+        t = time.perf_counter()
+        cls.train(root, pairs, run, {**cls.demo_options.get("tiny", {}), "epochs": epochs, "seed": 0})
+        wall = time.perf_counter() - t
+        done = training.checkpoints(run)
+        history = training.read_checkpoint(done[max(done)])["history"]
+        per_epoch = statistics.median(float(h["seconds"]) for h in history)
+        return (lambda: cls.load(run)), {"train_s_per_epoch": per_epoch, "train_wall_s": wall,
+                                         "epochs": len(history)}
+    if cls.info.kind == "adapter":
+        for q in queries:
+            adapters.write_example(name, q, work / "in")
+        return (lambda: cls.create({"root": str(work / "in")})), None
+    return (lambda: cls.create({})), None
+
+
+def measure(name: str, root: Path, pairs: Path, queries: list[mt.Query], work: Path, epochs: int) -> dict:
+    """One row of the table for method `name`."""
+    cls = mt.get(name)
+    row = {"method": name, "kind": cls.info.kind, "trains": cls.info.trains,
+           "output": f"{cls.info.output[0]}x{cls.info.output[1]}"}
+    if "truth" in cls.info.inputs and not has_generator_scene(root):
+        return {**row, "status": "skipped: no generator scene in the analytic dataset"}
+    make, train = _ready(name, cls, root, pairs, queries, work, epochs)
+    if train:
+        row.update({k: round(v, 4) if isinstance(v, float) else v for k, v in train.items()})
+    warm = make()
+    warm.prepare(queries[-1:])
+    warm.predict(queries[-1])
+    method = make()
+    method.prepare(queries)
+    times = []
+    for q in queries:
+        t = time.perf_counter()
+        m = method.predict(q)
+        times.append(time.perf_counter() - t)
+        mt.check_map(m, cls.info, name, q.query_id)
+    row.update({"status": "ok", "queries": len(times), "ms_per_query": round(1000 * statistics.median(times), 3),
+                "ms_max": round(1000 * max(times), 3)})
+    return row
+
+
+def run(args) -> dict:
+    import torch
+
+    epochs = 1 if getattr(args, "quick", False) else 2
+    rows = []
+    with tempfile.TemporaryDirectory(prefix="bench-methods-") as tmp:
+        tmp = Path(tmp)
+        root, pairs = tiny_dataset(tmp)
+        queries = qs.to_query_objects(qs.make_queries(root, pairs, split=None), root, pairs)
+        for name in tqdm(mt.names(), desc="bench methods", unit="method", file=sys.stderr):
+            work = tmp / "work" / name
+            work.mkdir(parents=True)
+            rows.append(measure(name, root, pairs, queries, work, epochs))
+    ok = [r for r in rows if r.get("status") == "ok"]
+    return {"table": rows,
+            "ms_per_query": {r["method"]: r["ms_per_query"] for r in ok},
+            "train_s_per_epoch": {r["method"]: r["train_s_per_epoch"] for r in ok if "train_s_per_epoch" in r},
+            "dataset": "analytic tiny (6 homes, every pair, 2 queries per pair)", "queries": len(queries),
+            "epochs_trained": epochs, "torch_threads": torch.get_num_threads(),
+            "note": "predict only, one query at a time, median over queries; train seconds per epoch from the "
+                    "training loop's history"}
