@@ -19,6 +19,7 @@ BENCHES = {
     "envmap": "cuboidmaps.envmap_bench:run",
     "label": "cuboidmaps.labeling.label_bench:run",
     "methods": "cuboidmaps.baselines.methods_bench:run",
+    "study": "cuboidmaps.userstudy.bench:run",
 }
 
 

@@ -6,7 +6,8 @@ from cuboidmaps.userstudy import demo_stage
 from cuboidmaps.userstudy.testing import make_results
 
 
-def test_demo_stage_scores_simulated_raters_and_reruns_to_the_same_bytes(tmp_path):
+def test_demo_stage_scores_simulated_raters_and_reruns_to_the_same_bytes(tmp_path, monkeypatch):
+    monkeypatch.setattr(demo_stage, "BOOTSTRAP", 100)  # the demo's 1000 resamples: same code, 10x the time
     ctx = DemoContext(out=tmp_path, seed=0, preset="tiny")
     assert "skipped" in demo_stage.run(ctx) and not (tmp_path / "study").exists()
     res = make_results(tmp_path / "evaluate", methods=("a", "b", "c"), queries=6)

@@ -20,6 +20,7 @@ RATERS = 20
 CARELESS = 2
 PER_RATER = 40
 GAP_JOD = 0.5
+BOOTSTRAP = 1000
 
 
 def _preference(results: Path, methods: list[str]) -> list[str]:
@@ -54,7 +55,7 @@ def run(ctx) -> dict:
     for old in (out / "responses").glob("response-*.json") if (out / "responses").is_dir() else ():
         old.unlink()  # responses of an earlier kit would be rejected as foreign
     write_responses(out / "responses", responses)
-    res = score_files([out / "responses"], out / "kit", out / "score", seed=ctx.seed)
+    res = score_files([out / "responses"], out / "kit", out / "score", bootstrap=BOOTSTRAP, seed=ctx.seed)
     return {"study_id": manifest["study_id"], "methods": manifest["methods"],
             "questions": len(manifest["questions"]), "per_rater": manifest["per_rater"],
             "simulated_preference": order, "raters": RATERS, "excluded_raters": res["excluded_raters"],
