@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
 import numpy as np
 
@@ -34,6 +34,7 @@ from cuboidmaps import conventions as cv
 from cuboidmaps import geometry, hdrio, schema
 from cuboidmaps.envmap import panorama_as_map
 from cuboidmaps.errors import CuboidmapsError, UsageError
+from cuboidmaps.labeling.model_inputs import GAMMA, inverse_tone_map, tone_map
 
 from .method import Method, MethodInfo, Query
 from .sg import sg_eval
@@ -45,11 +46,6 @@ LIGHTHOUSE_SIZE = (120, 240)
 #: Li et al. 2020: 12 lobes; its `_envmapSG<n>.npy` stacks axis (3 per lobe), lamb, weight (3 per lobe).
 LI_LOBES = 12
 LI_CHANNELS = LI_LOBES * 3 + LI_LOBES + LI_LOBES * 3
-
-
-def _gamma() -> float:
-    from cuboidmaps.labeling.model_inputs import GAMMA
-    return GAMMA
 
 
 def white_point(dataset: Path) -> float:
@@ -268,8 +264,6 @@ class Lighthouse(_Adapter):
         if raw is None:
             raise CuboidmapsError(path, "", "not a readable PNG")
         _check_shape(path, raw, LIGHTHOUSE_SIZE)
-        from cuboidmaps.labeling.model_inputs import inverse_tone_map
-
         return inverse_tone_map(raw[..., ::-1], self.white(query))
 
     def predict(self, query: Query) -> np.ndarray:
@@ -390,7 +384,7 @@ class Li2020(_Adapter):
         to the power 2.2 (testReal.py). Our crop is 255 (hdr / white)^(1 / 2.2), so hdr =
         white * (max / 255)^2.2 * Li's value: the inverse tone mapping of labeling/model_inputs."""
         m = float(query.crop_ldr.max()) / 255.0
-        return self.white(query) * max(m, 1.0 / 255.0) ** _gamma()
+        return self.white(query) * max(m, 1.0 / 255.0) ** GAMMA
 
     def pixel(self, query: Query) -> tuple[float, float, bool]:
         return project_to_crop(query, query.point)
@@ -438,8 +432,6 @@ def write_example(name: str, query: Query, root: Path) -> Path:
     if name == Lighthouse.name:
         e = lighthouse_directions()
         w = cv.rotate(e, upright_basis(input_yaw(query)).T)  # env frame -> world
-        from cuboidmaps.labeling.model_inputs import tone_map
-
         path = root / f"{query.query_id}.png"
         cv2.imwrite(str(path), tone_map(example_pattern(w, white), white)[..., ::-1])
         return path
