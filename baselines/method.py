@@ -204,6 +204,8 @@ REGISTRY: dict[str, str] = {
     "equirect-folder": "cuboidmaps.baselines.adapters:EquirectFolder",
     "lighthouse": "cuboidmaps.baselines.adapters:Lighthouse",
     "li2020": "cuboidmaps.baselines.adapters:Li2020",
+    "parametric-lights": "cuboidmaps.baselines.parametric.method:ParametricLights",
+    "local-sh": "cuboidmaps.baselines.sh.method:LocalSH",
 }
 
 
