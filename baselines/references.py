@@ -128,7 +128,10 @@ class GroundTruth(Method):
                 raise CuboidmapsError(dataset / schema.DATASET_JSON, "generator",
                                       "no generator scene: the true map exists only for synthetic datasets made "
                                       "by `cuboidmaps synth` (use cuboid-gt for the labels' ceiling)")
-            from cuboidmaps.datasets.synthetic.truth_renders import true_envmaps
+            try:
+                from cuboidmaps.datasets.synthetic.truth_renders import true_envmaps
+            except ImportError as e:  # the renderer is another stage's module (contract 6)
+                raise CuboidmapsError(None, self.name, f"the truth renderer is not available ({e})") from None
 
             items = [{"id": q.query_id, "home": q.home, "point": [float(v) for v in q.point]} for q in qs]
             got = true_envmaps(dataset, items, self.cache_dir(dataset), width=self.info.output[1],
