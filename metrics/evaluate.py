@@ -283,7 +283,10 @@ def evaluate(dataset, pairs_dir, methods: list[str], out, *, runs=(), prediction
     settings = settings.check()
     dataset, pairs_dir, out = Path(dataset), Path(pairs_dir), Path(out)
     meta = schema.load_dataset_meta(dataset)
-    physical = settings.physical and meta.source == "synthetic"
+    from cuboidmaps.baselines.references import has_generator_scene
+
+    # the physical truth rebuilds the generator's scene of the home: only `cuboidmaps synth` datasets
+    physical = settings.physical and has_generator_scene(dataset)
     ident = provenance.dataset_identity(dataset)
     code = provenance.code_version()
     renderer = renderer_id()
