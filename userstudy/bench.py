@@ -9,7 +9,10 @@ measured coverage of the scale's 95 % intervals.
 - the table splits that time: loading and validating the files, scoring, writing the outputs.
 - coverage_95: the fraction of 95 % JOD intervals (4 non-reference methods x 50 seeded
   repeats, 10 with --quick) that contain the true scale, for simulated studies of 20 raters x
-  40 answers, noise 1, ties 0.25 JOD, 200 bootstrap resamples; kendall_tau_mean beside it.
+  40 answers, noise 1, ties 0.25 JOD, 200 bootstrap resamples; kendall_tau_mean beside it;
+  coverage_bootstrap_sd vs coverage_empirical_sd (the mean bootstrap sd of a JOD value against
+  its sd over the repeats: equal when the intervals have the right width) and
+  coverage_mean_bias_jod (the estimate minus the truth, averaged).
 """
 from __future__ import annotations
 
@@ -62,6 +65,8 @@ def run(args) -> dict:
         "raters": len(out["raters"]), "answers": answers, "excluded_raters": len(out["excluded_raters"]),
         "coverage_95": round(cov["coverage"], 3), "coverage_per_method": cov["per_method"],
         "coverage_repeats": cov["repeats"], "kendall_tau_mean": round(cov["kendall_tau_mean"], 3),
+        "coverage_bootstrap_sd": round(cov["bootstrap_sd_mean"], 4), "coverage_empirical_sd": round(cov["empirical_sd"], 4),
+        "coverage_mean_bias_jod": round(cov["mean_bias"], 4),
         "coverage_seconds": round(cov_s, 1), "quick": quick,
         "table": [{"part": "load + validate 100 files", "seconds": round(t1 - t0, 3)},
                   {"part": "score (bootstrap 1000, 3 groups)", "seconds": round(t2 - t1, 3)},

@@ -209,13 +209,14 @@ def rater_tensors(manifest: dict, responses: list[dict], groups: list[str]):
     return wins, total, counts, strict, values
 
 
-def jod_bootstrap(wins: np.ndarray, resample: np.ndarray, reference: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(point, low, high), each (M,) JOD, from per-rater win matrices (R, M, M) and bootstrap
-    rater weights (B, R) (multinomial counts): 95 % percentile intervals."""
+def jod_bootstrap(wins: np.ndarray, resample: np.ndarray, reference: int):
+    """(point, low, high, sd), each (M,) JOD, from per-rater win matrices (R, M, M) and
+    bootstrap rater weights (B, R) (multinomial counts): 95 % percentile intervals and the
+    bootstrap standard deviation."""
     point = fit_jod(wins.sum(0), reference)
     boots = np.array([fit_jod(np.einsum("r,rij->ij", w, wins), reference) for w in resample])
     lo, hi = _percentile_interval(boots)
-    return point, lo, hi
+    return point, lo, hi, boots.std(axis=0)
 
 
 def rater_resample(n_raters: int, bootstrap: int, seed: int) -> np.ndarray:
@@ -291,7 +292,7 @@ def score(manifest: dict, responses: list[dict], *, rejected: list[dict] | None 
         if not _connected(counts[:, g_k].sum(0)):
             jod_groups[g] = None  # some methods were never compared with the others here
             continue
-        point, lo, hi = jod_bootstrap(wins[:, g_k], resample, ref)
+        point, lo, hi, _ = jod_bootstrap(wins[:, g_k], resample, ref)
         jod_groups[g] = {m: [float(point[k]), float(lo[k]), float(hi[k])] for k, m in enumerate(methods)}
     if jod_groups[ALL] is None:
         raise CuboidmapsError(None, "responses", "the methods are not all connected by comparisons; no common scale")

@@ -139,7 +139,7 @@ def coverage_experiment(manifest: dict, quality: dict[str, float], *, repeats: i
     scale (`implied_scale`), over `repeats` seeded simulated studies of `raters` raters each
     (repeat k uses raters sim-(k*raters) ...: new answers and new assignments). Returns
     {"coverage" (fraction of (repeat, non-reference method) intervals covering the truth),
-    "per_method", "kendall_tau_mean", "kendall_tau_min", "truth", "repeats", "raters",
+    "per_method", "bootstrap_sd_mean", "empirical_sd", "mean_bias" (JOD), "kendall_tau_mean", "kendall_tau_min", "truth", "repeats", "raters",
     "bootstrap", "nominal": 0.95}."""
     from scipy.stats import kendalltau
 
@@ -151,16 +151,23 @@ def coverage_experiment(manifest: dict, quality: dict[str, float], *, repeats: i
     t = np.array([truth[m] for m in methods])
     others = [k for k in range(len(methods)) if k != ref]
     hits = np.zeros((repeats, len(others)), dtype=bool)
-    taus = []
+    taus, points, sds = [], [], []
     for rep in range(repeats):
         responses = simulate_responses(manifest, quality, raters, noise=noise, tie=tie, lapse=0.0, seed=seed,
                                        first_rater=rep * raters)
         wins = rater_tensors(manifest, responses, [ALL])[0][:, 0]
-        point, lo, hi = jod_bootstrap(wins, rater_resample(raters, bootstrap, seed + rep), ref)
+        point, lo, hi, sd = jod_bootstrap(wins, rater_resample(raters, bootstrap, seed + rep), ref)
         hits[rep] = (lo[others] <= t[others]) & (t[others] <= hi[others])
         taus.append(float(kendalltau(point, t).statistic))
+        points.append(point[others])
+        sds.append(sd[others])
+    points, sds = np.array(points), np.array(sds)
     return {"coverage": float(hits.mean()),
             "per_method": {methods[k]: float(hits[:, n].mean()) for n, k in enumerate(others)},
+            # is the interval's width right? the bootstrap sd against the spread over repeats,
+            # and the estimate's bias against the truth (both per method, then averaged)
+            "bootstrap_sd_mean": float(sds.mean()), "empirical_sd": float(points.std(axis=0).mean()),
+            "mean_bias": float((points - t[others]).mean()),
             "kendall_tau_mean": float(np.mean(taus)), "kendall_tau_min": float(np.min(taus)),
             "truth": truth, "repeats": repeats, "raters": raters, "bootstrap": bootstrap, "noise": noise,
             "tie": tie, "nominal": 0.95}
