@@ -181,3 +181,29 @@ def test_constant_ambient_trains_to_the_training_mean(tmp_path, tiny_pairs, quer
         cls.train(root, pairs, tmp_path / "run", {"epochs": 1, "seed": 0, "threads": 1, "progress": False})
     with pytest.raises(UsageError, match="unknown option"):
         cls.train(root, pairs, tmp_path / "run2", {"epochs": 1, "lr": 3})
+
+
+@pytest.mark.slow
+def test_ground_truth_through_cycles_is_the_panorama_at_its_camera(tmp_path):
+    """The real path: one synthetic home, the true map at a panorama's camera centre rendered by
+    Cycles through the reference, against that panorama (both Monte-Carlo: their means agree);
+    a second prepare reuses the cache."""
+    pytest.importorskip("cuboidmaps.datasets.synthetic.truth_renders")
+    from cuboidmaps.datasets.synthetic import generate as gen
+    from cuboidmaps.envmap import panorama_as_map
+
+    ds = tmp_path / "ds"
+    gen.generate(ds, gen.resolve_config("tiny", homes=1), executor="local", workers=1, progress=False)
+    home = schema.home_dirs(ds)[0]
+    pano_dir = sorted((home / schema.PANOS_DIR).iterdir())[0]
+    pose = schema.load_pose(pano_dir)
+    q = mt.Query("gt-at-camera", ds, tmp_path, {"home": home.name}, tuple(float(v) for v in pose[:3, 3]))
+    gt = mt.get("ground-truth").create({"cache": str(tmp_path / "cache"), "samples": 16, "workers": 1})
+    gt.progress = False
+    gt.prepare([q])
+    m = mt.check_map(gt.predict(q), gt.info, "ground-truth", q.query_id)
+    ref = panorama_as_map(hdrio.read_rgb(pano_dir / schema.RGB_EXR), pose, H, W)
+    np.testing.assert_allclose(rf.map_mean(m), rf.map_mean(ref), rtol=0.15)
+    stamp = gt.paths[q.query_id].stat().st_mtime_ns
+    gt.prepare([q])
+    assert gt.paths[q.query_id].stat().st_mtime_ns == stamp
