@@ -90,7 +90,7 @@ def protocol_settings(protocol: str, scale: float = 1.0) -> dict:
     side = max(8, round(256 * scale))
     return {
         "protocol": "weber", "version": PROTOCOL_VERSION["weber"], "scale": scale, "width": side, "height": side,
-        "cycles": {"samples": 128, "seed": 0, "denoise": True, "max_bounces": 4, "diffuse_bounces": 4,
+        "cycles": {"samples": 64, "seed": 0, "denoise": True, "max_bounces": 4, "diffuse_bounces": 4,
                    "glossy_bounces": 0, "transmission_bounces": 0, "volume_bounces": 0,
                    "transparent_max_bounces": 0, "why": _DIFFUSE_SCENE_WHY},
         "film_transparent": False,

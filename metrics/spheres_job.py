@@ -102,6 +102,7 @@ def _set_cycles(sc, s: dict) -> None:
         setattr(sc.cycles, k, int(c[k]))
     sc.render.film_transparent = bool(s["film_transparent"])
     sc.view_settings.view_transform = "Standard"
+    sc.render.use_persistent_data = True  # keep the BVH and kernels between the batch's renders
 
 
 def _stylelight_scene(sc, s: dict):
@@ -183,7 +184,7 @@ def _render_rgba(sc, out_path: str) -> None:
 def render_batch(protocol: str, settings: dict, items: list) -> dict:
     """Render every item's spheres: items = [{"envmap": EXR path, "outputs": {sphere: EXR path}}];
     settings = spheres.protocol_settings(...) (resolution, Cycles, scene, materials). Renders
-    sphere by sphere so each material is set up once. Returns {"renders": n, "seconds",
+    map by map, every sphere of a map before the next map. Returns {"renders": n, "seconds",
     "blender": version string}."""
     import bpy
 
@@ -198,19 +199,21 @@ def render_batch(protocol: str, settings: dict, items: list) -> dict:
     else:
         _weber_scene(sc, settings)
         target, materials = None, {"spheres": None}
+    # Any change to the world costs seconds per render in Cycles (measured: ~4 s at 96 x 54,
+    # against ~0.6 s for a material swap), so the map is the outer loop: one world change per map.
     n = 0
-    for sphere, mat in materials.items():
-        if target is not None:
-            target.data.materials.clear()
-            target.data.materials.append(mat)
-        for it in items:
+    for k, it in enumerate(items):
+        if k:
+            old = env.image
+            env.image = _load_map(it["envmap"])
+            bpy.data.images.remove(old)
+        for sphere, mat in materials.items():
             out = it["outputs"].get(sphere)
             if out is None:
                 continue
-            old = env.image
-            env.image = _load_map(it["envmap"])
-            if old is not None:
-                bpy.data.images.remove(old)
+            if target is not None:
+                target.data.materials.clear()
+                target.data.materials.append(mat)
             _render_rgba(sc, out)
             n += 1
     return {"renders": n, "seconds": time.perf_counter() - t0, "blender": bpy.app.version_string}
