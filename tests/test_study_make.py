@@ -109,6 +109,22 @@ def test_bad_results_are_refused_with_reasons(results, tmp_path):
     assert not (tmp_path / "s" / "manifest.json").exists()
 
 
+def test_a_failed_remake_leaves_the_earlier_kit_whole(results, tmp_path):
+    m = make.make_study(results, tmp_path / "s", per_rater=6)
+    before = sorted(p.name for p in (tmp_path / "s" / "images").iterdir())
+    (results / "renders" / "h0000-q00_diffuse-sphere_physical.png").write_bytes(b"not a png")
+    with pytest.raises(CuboidmapsError, match="not a readable image"):
+        make.make_study(results, tmp_path / "s", per_rater=6, seed=9)
+    assert make.load_manifest(tmp_path / "s") == m
+    assert sorted(p.name for p in (tmp_path / "s" / "images").iterdir()) == before
+    assert sorted(p.name for p in (tmp_path / "s").iterdir() if p.name.startswith("."))  == []
+
+
+def test_per_rater_smaller_than_the_catch_trials(results, tmp_path):
+    m = make.make_study(results, tmp_path / "s", per_rater=2)
+    assert m["catch_per_rater"] == 2 and len(make.rater_questions(m, "x")) == 2
+
+
 def test_cli_make_json_and_usage_errors(results, tmp_path, capsys):
     assert main(["study", "make", str(results), "--out", str(tmp_path / "st"), "--per-rater", "9", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)

@@ -197,44 +197,9 @@ def wrong_render(truth_png: Path, out_png: Path) -> None:
 
 
 # ---------------------------------------------------------------- the kit
-def make_study(results_dir: str | os.PathLike, out_dir: str | os.PathLike, *, per_rater: int | None = None,
-               catch_per_rater: int | None = None, seed: int = 0, truth: str | None = None) -> dict:
-    """Build the study kit in `out_dir` (see the module docstring) and return the manifest.
-
-    per_rater: questions per rater, catch trials included (None: every pair question, plus
-    catch trials); catch_per_rater: catch trials per rater (None: max(4, a tenth of per_rater)).
-    The same inputs and seed give the same manifest bytes."""
-    results_dir, out_dir = Path(results_dir), Path(out_dir)
-    if per_rater is not None and per_rater < 1:
-        raise UsageError(None, "--per-rater", f"must be >= 1, got {per_rater}")
-    if catch_per_rater is not None and catch_per_rater < 0:
-        raise UsageError(None, "--catch", f"must be >= 0, got {catch_per_rater}")
-    df = load_renders(results_dir)
-    truth = choose_truth(set(df["method"]), truth, results_dir / "renders.parquet")
-    info, probs = read_json(results_dir / "results.json") if (results_dir / "results.json").is_file() else ({}, [])
-    if probs:
-        raise CuboidmapsError.from_problems(probs)
-    info = info if isinstance(info, dict) else {}
-
-    scenes = []
-    for (qid, obj), g in df.groupby(["query_id", "object"], sort=True):
-        by_method = {m: r for m, r in zip(g["method"], g.to_dict("records"))}
-        others = sorted(m for m in by_method if m != truth and m not in TRUTH_DEFAULTS)
-        if truth in by_method and len(others) >= 2:
-            scenes.append((qid, obj, by_method, others))
-    if not scenes:
-        raise CuboidmapsError(results_dir / "renders.parquet", "", f"no scene (query_id, object) has the truth "
-                              f"({truth}) and at least two methods' renders")
-    # results.json lists methods as names or as {"name", "kind"} (the evaluation's order)
-    listed = [m.get("name") if isinstance(m, dict) else m
-              for m in (info.get("methods") if isinstance(info.get("methods"), list) else [])]
-    present = sorted({m for s in scenes for m in s[3]})
-    methods = [m for m in listed if m in present] + [m for m in present if m not in listed]
-    difficulties = sorted({str(s[2][truth]["difficulty"]) for s in scenes},
-                          key=lambda d: (d != "easy", d != "hard", d))
-
-    images = out_dir / "images"
-    images.mkdir(parents=True, exist_ok=True)
+def _questions_and_images(results_dir: Path, scenes: list, truth: str, images: Path, seed: int) -> list[dict]:
+    """The questions of every scene (pairs with seeded sides, then the two catch trials), their
+    images placed in `images` (the kit's images/ folder, or its temporary stand-in)."""
     rng = np.random.default_rng(seed)
     questions = []
 
@@ -272,11 +237,61 @@ def make_study(results_dir: str | os.PathLike, out_dir: str | os.PathLike, *, pe
             sides.reverse()
         question("wrong", scene, sides[0], sides[1], truth_img, "right" if flip else "left")
 
+    return questions
+
+
+def make_study(results_dir: str | os.PathLike, out_dir: str | os.PathLike, *, per_rater: int | None = None,
+               catch_per_rater: int | None = None, seed: int = 0, truth: str | None = None) -> dict:
+    """Build the study kit in `out_dir` (see the module docstring) and return the manifest.
+
+    per_rater: questions per rater, catch trials included (None: every pair question, plus
+    catch trials); catch_per_rater: catch trials per rater (None: max(4, a tenth of per_rater)).
+    The same inputs and seed give the same manifest bytes."""
+    results_dir, out_dir = Path(results_dir), Path(out_dir)
+    if per_rater is not None and per_rater < 1:
+        raise UsageError(None, "--per-rater", f"must be >= 1, got {per_rater}")
+    if catch_per_rater is not None and catch_per_rater < 0:
+        raise UsageError(None, "--catch", f"must be >= 0, got {catch_per_rater}")
+    df = load_renders(results_dir)
+    truth = choose_truth(set(df["method"]), truth, results_dir / "renders.parquet")
+    info, probs = read_json(results_dir / "results.json") if (results_dir / "results.json").is_file() else ({}, [])
+    if probs:
+        raise CuboidmapsError.from_problems(probs)
+    info = info if isinstance(info, dict) else {}
+
+    scenes = []
+    for (qid, obj), g in df.groupby(["query_id", "object"], sort=True):
+        by_method = {m: r for m, r in zip(g["method"], g.to_dict("records"))}
+        others = sorted(m for m in by_method if m != truth and m not in TRUTH_DEFAULTS)
+        if truth in by_method and len(others) >= 2:
+            scenes.append((qid, obj, by_method, others))
+    if not scenes:
+        raise CuboidmapsError(results_dir / "renders.parquet", "", f"no scene (query_id, object) has the truth "
+                              f"({truth}) and at least two methods' renders")
+    # results.json lists methods as names or as {"name", "kind"} (the evaluation's order)
+    listed = [m.get("name") if isinstance(m, dict) else m
+              for m in (info.get("methods") if isinstance(info.get("methods"), list) else [])]
+    present = sorted({m for s in scenes for m in s[3]})
+    methods = [m for m in listed if m in present] + [m for m in present if m not in listed]
+    difficulties = sorted({str(s[2][truth]["difficulty"]) for s in scenes},
+                          key=lambda d: (d != "easy", d != "hard", d))
+
+    # images go to a temporary folder beside the kit's and replace it only once every one is
+    # written: a failed run leaves an earlier kit in the folder as it was
+    images = out_dir / f".images.{os.getpid()}.tmp"
+    if images.exists():
+        shutil.rmtree(images)
+    images.mkdir(parents=True)
+    try:
+        questions = _questions_and_images(results_dir, scenes, truth, images, seed)
+    except BaseException:
+        shutil.rmtree(images, ignore_errors=True)
+        raise
     n_pair = sum(q["kind"] == "pair" for q in questions)
     n_catch = len(questions) - n_pair
     if catch_per_rater is None:
         catch_per_rater = max(4, (per_rater if per_rater is not None else n_pair) // 10)
-    catch_per_rater = min(catch_per_rater, n_catch)
+    catch_per_rater = min(catch_per_rater, n_catch, per_rater if per_rater is not None else n_catch)
     if per_rater is None:
         per_rater = n_pair + catch_per_rater
     per_rater = min(per_rater, n_pair + catch_per_rater)
@@ -296,9 +311,10 @@ def make_study(results_dir: str | os.PathLike, out_dir: str | os.PathLike, *, pe
     # the id covers what a rater sees and answers, not the code that made it
     manifest["study_id"] = provenance.config_digest(
         {k: v for k, v in manifest.items() if k != "code_version"})
-    stale = {p.name for p in images.iterdir()} - {Path(q[s]["image"]).name for q in questions for s in ("left", "truth", "right")}
-    for name in stale:  # an earlier kit in the same folder: keep the folder exactly this study's
-        (images / name).unlink()
+    final = out_dir / "images"
+    if final.exists():
+        shutil.rmtree(final)
+    os.replace(images, final)
     for name in PAGE_FILES:
         tmp = out_dir / f".{name}.tmp"
         shutil.copyfile(PAGE_DIR / name, tmp)
