@@ -358,7 +358,7 @@ def report_markdown(res: dict) -> str:
             cells.append("n/a" if j is None else f"{_fmt(j[m][0])} [{_fmt(j[m][1])}, {_fmt(j[m][2])}]")
         out.append(f"| {m} | " + " | ".join(cells) + " |")
     out += ["", "## Sign tests (ties dropped; Holm-corrected per group)", "",
-            "| group | a | b | a preferred | b preferred | similar | p | p (Holm) |",
+            "| group | method 1 | method 2 | 1 preferred | 2 preferred | similar | p | p (Holm) |",
             "|---|---|---|---|---|---|---|---|"]
     for g in res["groups"]:
         for t in res["sign_tests"][g]:
