@@ -197,6 +197,7 @@ class Method:
 
 #: name -> "module:Class". Each method module's issue adds its line.
 REGISTRY: dict[str, str] = {
+    "cuboid": "cuboidmaps.baselines.cuboid.method:CuboidMethod",
     "ni++": "cuboidmaps.baselines.ni.method:NIPlusPlus",
     "source-panorama": "cuboidmaps.baselines.references:SourcePanorama",
     "cuboid-gt": "cuboidmaps.baselines.references:CuboidGT",

@@ -8,9 +8,9 @@ the model (`build(config) -> (model, optimizer, scheduler)`) and one epoch of it
 
 Run folder
     config.json: the caller's config plus "seed", "threads", "epochs" (the last request) and
-        "code_version". A rerun with a config whose keys differ (other than "epochs" and
-        "code_version", which may change between runs of one folder) is refused, naming the
-        differing keys (dotted for nested dicts).
+        "code_version". A rerun with a config whose keys differ (other than VOLATILE_KEYS:
+        "epochs", "code_version" and "paths", which may change between runs of one folder) is
+        refused, naming the differing keys (dotted for nested dicts).
     checkpoints/epoch_NNNN.pt: {"epoch", "model", "optimizer", "scheduler", "rng",
         "generator", "history", "config_digest"}, written atomically (a temporary name in the
         same folder, then rename), loadable with `torch.load(weights_only=True)`.
@@ -42,8 +42,10 @@ from cuboidmaps.schema import read_json, write_json
 
 CONFIG_JSON = "config.json"
 CHECKPOINT_DIR = "checkpoints"
-#: config.json keys that may differ between runs of one folder (not part of its identity).
-VOLATILE_KEYS = ("epochs", "code_version")
+#: config.json keys that may differ between runs of one folder (not part of its identity):
+#: the last epoch count asked for, the code version, and "paths" (where the inputs were read:
+#: a dataset may move; its identity belongs in the compared keys).
+VOLATILE_KEYS = ("epochs", "code_version", "paths")
 DEFAULT_THREADS = 2
 _CKPT_RE = re.compile(r"^epoch_(\d{4,})\.pt$")
 
@@ -274,6 +276,20 @@ def run_training(run_dir: str | os.PathLike, config: dict,
         bar.close()
     return {"epochs": epochs, "train_seconds": float(sum(h["seconds"] for h in history)), "history": history,
             "checkpoint": str(checkpoint_path(run_dir, epochs)), "config": cfg}
+
+
+def read_config(run_dir: str | os.PathLike, method: str | None = None) -> dict:
+    """A run folder's config.json as a dict; CuboidmapsError naming the file for a missing or
+    broken one, or (with `method`) one that another method made."""
+    path = Path(run_dir) / CONFIG_JSON
+    cfg, probs = read_json(path)
+    if probs:
+        raise CuboidmapsError.from_problems(probs)
+    if not isinstance(cfg, dict):
+        raise CuboidmapsError(path, "", "expected a JSON object")
+    if method is not None and cfg.get("method") != method:
+        raise CuboidmapsError(path, "method", f"not a {method} run (made by {cfg.get('method')!r})")
+    return cfg
 
 
 def load_weights(run_dir: str | os.PathLike, model, epoch: int | None = None) -> dict:

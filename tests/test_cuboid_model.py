@@ -1,0 +1,239 @@
+"""The cuboid model (baselines/cuboid): same bytes, resume, refusals, scorer with known answers,
+flip, bad input, prediction placed at the anchor. Tiny images (64 px), 1-2 epochs."""
+import json
+import shutil
+
+import numpy as np
+import pandas as pd
+import pytest
+import torch
+
+from cuboidmaps import cli
+from cuboidmaps.baselines import method as mt
+from cuboidmaps.baselines import queries as qs
+from cuboidmaps.baselines import training
+from cuboidmaps.baselines.cuboid import data, report
+from cuboidmaps.baselines.cuboid import model as net
+from cuboidmaps.baselines.cuboid.method import CuboidMethod, check_options, classes_dict
+from cuboidmaps.cuboidmap import CuboidMap
+from cuboidmaps.errors import CuboidmapsError, UsageError
+
+FAST = {"epochs": 1, "input_size": 64, "progress": False, "figures": False}
+
+
+def _weights(run_dir, epoch=None):
+    done = training.checkpoints(run_dir)
+    ck = torch.load(done[epoch or max(done)], weights_only=True)
+    return b"".join(v.numpy().tobytes() for v in ck["model"].values())
+
+
+@pytest.fixture(scope="module")
+def runs(tiny_pairs, tmp_path_factory):
+    """Run b (1 epoch, then resumed to 2) and c (2 epochs straight), both seed 0."""
+    root, pairs = tiny_pairs
+    base = tmp_path_factory.mktemp("cuboid_runs")
+    res = {"b1": CuboidMethod.train(root, pairs, base / "b", FAST)}
+    torch.rand(10)  # the global RNG moved on: a run must not depend on it
+    res["b"] = CuboidMethod.train(root, pairs, base / "b", {**FAST, "epochs": 2})
+    res["c"] = CuboidMethod.train(root, pairs, base / "c", {**FAST, "epochs": 2, "figures": True})
+    return base, res
+
+
+def test_same_seed_same_weight_bytes_and_resume_equals_straight(runs):
+    base, res = runs
+    assert _weights(base / "b", 1) == _weights(base / "c", 1)  # two runs, same seed: same bytes
+    assert _weights(base / "b") == _weights(base / "c")  # resumed after epoch 1 = straight
+    assert _weights(base / "b", 1) != _weights(base / "c")
+    for key in ("mean_accuracy", "majority_mean_accuracy", "easy_mean_accuracy", "hard_mean_accuracy", "epochs",
+                "train_seconds", "table"):
+        assert key in res["c"]
+    assert res["c"]["epochs"] == 2 and res["b"]["epochs"] == 2
+    ck = torch.load(training.checkpoints(base / "c")[2], weights_only=True)
+    assert {"model", "optimizer", "scheduler", "rng", "generator"} <= set(ck)
+    cfg = json.loads((base / "c" / "config.json").read_text())
+    assert cfg["method"] == "cuboid" and cfg["options"]["input_size"] == 64 and cfg["options"]["batch_size"] == 20
+    assert cfg["options"]["lr"] == 2e-4 and cfg["options"]["lr_step"] == 15 and cfg["bins"]["k"] == 3
+    assert cfg["dataset"]["digest"] and cfg["code_version"]
+
+
+def test_eval_outputs(runs):
+    base, res = runs
+    md = (base / "c" / "eval" / "table_4_1.md").read_text()
+    assert "Presence of Light" in md and "(majority class)" in md and "## easy" in md and "## hard" in md
+    wide = pd.read_csv(base / "c" / "eval" / "table_4_1.csv")
+    assert set(wide["subset"]) == {"all", "easy", "hard"} and set(wide["method"]) == {"model", "majority"}
+    for name in ("confusion_light.png", "confusion_ambient.png", "distribution_ambient.png"):
+        assert (base / "c" / "eval" / name).stat().st_size > 1000
+    cuboids = sorted((base / "c" / "eval" / "cuboids").glob("*.json"))
+    assert len(cuboids) == res["c"]["test_pairs"] == 2
+    CuboidMap.load(cuboids[0])
+
+
+def test_other_config_refused_naming_keys(runs, tiny_pairs):
+    base, _ = runs
+    root, pairs = tiny_pairs
+    before = (base / "b" / "config.json").read_bytes()
+    with pytest.raises(CuboidmapsError) as e:
+        CuboidMethod.train(root, pairs, base / "b", {**FAST, "epochs": 2, "input_size": 96, "flip": 0.0})
+    assert "options.input_size" in str(e.value) and "options.flip" in str(e.value)
+    assert (base / "b" / "config.json").read_bytes() == before
+
+
+def test_truncated_checkpoint_named(runs, tiny_pairs, tmp_path):
+    base, _ = runs
+    root, pairs = tiny_pairs
+    run = tmp_path / "run"
+    shutil.copytree(base / "b", run)
+    ck = training.checkpoint_path(run, 2)
+    ck.write_bytes(ck.read_bytes()[:1000])
+    with pytest.raises(CuboidmapsError) as e:
+        CuboidMethod.train(root, pairs, run, {**FAST, "epochs": 3})
+    assert str(ck) in str(e.value)
+    with pytest.raises(CuboidmapsError, match="truncated"):
+        CuboidMethod.load(run)
+    assert cli.main(["predict", str(run), str(root), "--out", str(tmp_path / "pred")]) == 1
+
+
+def _copy_pairs(tiny_pairs, tmp_path):
+    root, pairs = tiny_pairs
+    dst = tmp_path / "pairs"
+    shutil.copytree(pairs, dst)
+    return root, dst
+
+
+def test_corrupt_crop_named_and_nothing_written(tiny_pairs, tmp_path):
+    root, pairs = _copy_pairs(tiny_pairs, tmp_path)
+    table = pd.read_parquet(pairs / "pairs.parquet")
+    crop = pairs / table[table.split == "train"].iloc[0]["crop_ldr"]
+    crop.write_bytes(b"not a png")
+    with pytest.raises(CuboidmapsError) as e:
+        CuboidMethod.train(root, pairs, tmp_path / "run", {**FAST, "labels": str(root / "derived" / "labels")})
+    assert str(crop) in str(e.value) and "crop_ldr" in str(e.value)
+    assert not (tmp_path / "run").exists()
+    crop.unlink()
+    assert cli.main(["train", str(root), "--method", "cuboid", "--pairs", str(pairs), "--out", str(tmp_path / "r2"),
+                     "--option", "input_size=64", "--epochs", "1"]) == 1
+    assert not (tmp_path / "r2").exists()
+
+
+def test_class_outside_bins_named(tiny_pairs, tmp_path, capsys):
+    root, pairs = _copy_pairs(tiny_pairs, tmp_path)
+    table = pd.read_parquet(pairs / "pairs.parquet")
+    table.loc[table.index[3], "label_left_ambient_class"] = 7
+    table.to_parquet(pairs / "pairs.parquet", index=False)
+    code = cli.main(["train", str(root), "--method", "cuboid", "--pairs", str(pairs), "--out", str(tmp_path / "run"),
+                     "--option", "input_size=64", "--epochs", "1"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 1 and len(err) == 1
+    assert "pairs.parquet" in err[0] and "label_left_ambient_class" in err[0] and "outside the bins" in err[0]
+    assert not (tmp_path / "run").exists()
+
+
+def test_no_pairs_and_bad_options_are_usage_errors(tiny_pairs, tmp_path):
+    root, _ = tiny_pairs
+    with pytest.raises(UsageError, match="pairs.parquet"):
+        CuboidMethod.train(root, tmp_path, tmp_path / "run", FAST)
+    with pytest.raises(UsageError, match="did you mean input_size"):
+        check_options({"input_sise": 64})
+    with pytest.raises(UsageError, match="input"):
+        check_options({"input": "raw"})
+    with pytest.raises(UsageError, match="input_size"):
+        check_options({"input_size": 32})
+    assert cli.main(["train", str(root), "--method", "cuboid", "--out", str(tmp_path / "run"),
+                     "--option", "bogus=1"]) == 2
+    assert not (tmp_path / "run").exists()
+
+
+def test_scorer_known_accuracies_and_majority():
+    n = len(data.TASKS)
+    true = np.zeros((4, n), dtype=np.int64)
+    pred = np.zeros((4, n), dtype=np.int64)
+    size = data.task_index("size", "size")
+    pred[:, size] = [0, 0, 1, 2]                      # 2 of 4 right
+    amb = data.task_index("ambient", "floor")
+    true[:, amb] = [2, 2, 1, 0]
+    pred[:, amb] = [2, 2, 1, 1]                       # 3 of 4
+    st = data.task_index("strength", "ceiling")
+    true[:, st] = [-1, -1, 1, 2]                      # lit only in the last two pairs
+    pred[:, st] = [1, 1, 1, 0]                        # 1 of 2 (the unlit pairs do not count)
+    acc = report.accuracies(pred, true)
+    assert acc[("size", "size")] == (2, 4)
+    assert acc[("ambient", "floor")] == (3, 4)
+    assert acc[("strength", "ceiling")] == (1, 2)
+    assert acc[("ambient", "front")] == (4, 4)
+    others = [c / k for key, (c, k) in acc.items() if key not in {("size", "size"), ("ambient", "floor"),
+                                                                  ("strength", "ceiling")}]
+    assert report.mean_accuracy(acc) == pytest.approx((0.5 + 0.75 + 0.5 + sum(others)) / n)
+    rows = {r["parameter"]: r for r in report.table_rows(acc)}
+    assert rows["Cuboid Size"]["size"] == 50.0 and rows["Ambient"]["floor"] == 75.0
+    assert rows["Light Strength"]["ceiling"] == 50.0 and rows["Presence of Light"]["floor"] is None
+    space = data.LabelSpace(classes={"size": 3, "ambient": 3, "light": 2, "strength": 3, "light_size": 3},
+                            bins=None, bins_json={}, path="")
+    train = np.zeros((5, n), dtype=np.int64)
+    train[:, amb] = [1, 1, 2, 2, 0]                   # tie 1 / 2: the lower class
+    train[:, st] = [-1, -1, -1, 2, 2]                 # unlabelled entries do not vote
+    maj = data.majority_classes(train, space)
+    assert maj[amb] == 1 and maj[st] == 2
+    sc = report.score(pred, maj, true, ["easy", "hard", "hard", "easy"])
+    assert sc["easy"]["n"] == 2 and sc["hard"]["n"] == 2
+    assert sc["all"]["majority"][("strength", "ceiling")] == (1, 2)  # majority 2 matches the last pair
+    assert sc["easy"]["model"][("size", "size")] == (1, 2)
+
+
+def test_flip_swaps_left_and_right():
+    n = len(data.TASKS)
+    labels = torch.arange(n).repeat(2, 1)
+    img = torch.arange(2 * 3 * 4 * 4, dtype=torch.uint8).view(2, 3, 4, 4)
+    fi, fl = data.flip_batch(img, labels, torch.tensor([True, False]))
+    assert torch.equal(fi[0], torch.flip(img[0], dims=[2])) and torch.equal(fi[1], img[1])
+    for prm in ("ambient", "light", "strength", "light_size"):
+        left, right = data.task_index(prm, "left"), data.task_index(prm, "right")
+        assert fl[0, left] == labels[0, right] and fl[0, right] == labels[0, left]
+        front = data.task_index(prm, "front")
+        assert fl[0, front] == labels[0, front]
+    assert torch.equal(fl[1], labels[1])
+
+
+def test_loss_masks_unlit_faces():
+    torch.manual_seed(0)
+    model = net.CuboidNet({"size": 3, "ambient": 3, "light": 2, "strength": 3, "light_size": 3}).eval()
+    out = model(torch.randn(2, 3, 64, 64))
+    y = torch.zeros(2, len(data.TASKS), dtype=torch.long)
+    st = data.task_index("strength", "front")
+    y[:, st] = -1
+    base = net.loss(out, y)
+    out2 = {k: v.clone() for k, v in out.items()}
+    out2["strength"][:, 0] += torch.tensor([5.0, -3.0, 1.0])  # the masked head's logits do not matter
+    assert torch.equal(net.loss(out2, y), base)
+    y[0, st] = 2
+    assert not torch.equal(net.loss(out2, y), base)
+
+
+def test_torchvision_checkpoint_loads_into_trunk(tmp_path):
+    from torchvision.models import resnet18
+    torch.manual_seed(1)
+    ref = resnet18(weights=None)
+    torch.save(ref.state_dict(), tmp_path / "r18.pth")
+    model = net.build_model({"size": 3, "ambient": 3, "light": 2, "strength": 3, "light_size": 3},
+                            str(tmp_path / "r18.pth"))
+    assert torch.equal(model.trunk.conv1.weight, ref.conv1.weight)
+    (tmp_path / "bad.pth").write_bytes(b"junk")
+    with pytest.raises(CuboidmapsError, match="--weights"):
+        net.load_trunk_weights(model, tmp_path / "bad.pth")
+
+
+def test_predict_places_cuboid_at_anchor(runs, tiny_pairs, tmp_path):
+    base, _ = runs
+    root, pairs = tiny_pairs
+    method = mt.get("cuboid").load(base / "c")
+    queries = qs.to_query_objects(qs.make_queries(root, pairs, split="test", per_pair=1), root, pairs)
+    q = queries[0]
+    m = mt.check_map(method.predict(q), CuboidMethod.info, "cuboid", q.query_id)
+    assert m.shape == (128, 256, 3)
+    cm = CuboidMap.from_json(method.representation(q))
+    local = cm.to_local(q.anchor)
+    half = np.asarray(cm.size) / 2
+    assert local[1] == pytest.approx(-half[1]) and local[2] == pytest.approx(-half[2]) and abs(local[0]) < 1e-9
+    pred = method.pair_prediction(q)
+    assert cm.size == CuboidMap.from_classes(classes_dict(pred), view_dir=(1, 0), centre=(0, 0, 0),
+                                             bins=method.bins).size
