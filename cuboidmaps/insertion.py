@@ -491,12 +491,14 @@ def white_point(image: np.ndarray, percentile: float = 99.0) -> float:
 
 
 def write_outputs(out_dir, job: dict, digest: str, *, composite: np.ndarray, object_rgba: np.ndarray,
-                  shadow: np.ndarray, alpha: np.ndarray, white: float, seconds: float, settings: dict) -> dict:
+                  shadow: np.ndarray, alpha: np.ndarray, white: float, seconds: float, settings: dict,
+                  extra: dict | None = None) -> dict:
     """Write one job's files (EXRs float32 in stored units, PNGs, result.json last, each
     atomically) and return the contract-7 result dict.
 
     composite: (H, W, 3) linear; object_rgba: (H, W, 4) premultiplied object with coverage;
-    shadow: (H, W, 3) shadow ratio; alpha: (H, W) coverage in [0, 1] (the mask is round(255 a))."""
+    shadow: (H, W, 3) shadow ratio; alpha: (H, W) coverage in [0, 1] (the mask is round(255 a));
+    extra: more JSON-able keys for the result (e.g. paths of further files already written)."""
     import cv2
 
     from . import hdrio, schema
@@ -514,6 +516,6 @@ def write_outputs(out_dir, job: dict, digest: str, *, composite: np.ndarray, obj
             raise OSError(f"{tmp}: cannot write PNG")
         os.replace(tmp, paths[key])
     res = {"id": job["id"], **{k: str(paths[k]) for k in FILES}, "seconds": round(float(seconds), 4),
-           "settings": settings, "white": white, "digest": digest}
+           "settings": settings, "white": white, "digest": digest, **(extra or {})}
     schema.write_json(paths["result_json"], res)
     return res
