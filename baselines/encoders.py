@@ -27,6 +27,7 @@ import contextlib
 import hashlib
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 from pathlib import Path
 from typing import Any, ClassVar, Mapping
 
@@ -184,6 +185,29 @@ def log_map_loss(pred: torch.Tensor, target: torch.Tensor, weights: torch.Tensor
     summing to 1. Log space so a light and the dim walls around it both count."""
     d = (torch.log1p(pred / scale) - torch.log1p(target / scale)).abs().mean(dim=2)
     return (d * weights).sum(dim=1).mean()
+
+
+#: the six axis normals (world +-x, +-y, +-z) whose irradiance the losses compare
+AXIS_NORMALS = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], dtype=np.float64)
+
+
+@lru_cache(maxsize=8)
+def irradiance_matrix(height: int, width: int) -> torch.Tensor:
+    """(6, H*W) float32: E(n) = matrix @ map.reshape(-1, 3) is the irradiance (HDR units x sr)
+    on a surface facing each of AXIS_NORMALS under a world-aligned map, the exact clamped-cosine
+    sum max(0, n . w) dw over the pixels."""
+    d = cv.equirect_directions(height, width, dtype=np.float64).reshape(-1, 3)
+    sa = np.repeat(cv.solid_angles(height, width), width)
+    return torch.from_numpy((np.clip(AXIS_NORMALS @ d.T, 0.0, None) * sa).astype(np.float32))
+
+
+def log_irradiance_loss(pred: torch.Tensor, target: torch.Tensor, matrix: torch.Tensor, scale: float) -> torch.Tensor:
+    """L1 of log1p(E / (pi scale)) over the six axis normals: pred, target (B, P, 3) maps,
+    matrix from `irradiance_matrix`. The map's log loss hardly sees a light's total power (a
+    small bright light is few pixels); what it throws on a surface is this."""
+    e_pred = torch.matmul(matrix, pred) / (torch.pi * scale)
+    e_true = torch.matmul(matrix, target) / (torch.pi * scale)
+    return (torch.log1p(e_pred) - torch.log1p(e_true)).abs().mean()
 
 
 def grid_weights(height: int, width: int) -> torch.Tensor:

@@ -108,6 +108,21 @@ def test_passageway_frame_points_away_from_the_source_and_is_right_handed():
     np.testing.assert_allclose(g.axes[:, 1], [-1.0, 0.0, 0.0], atol=1e-12)
 
 
+def test_irradiance_matrix_known_answers():
+    import torch
+    from cuboidmaps.baselines.encoders import AXIS_NORMALS, irradiance_matrix, log_irradiance_loss
+    k = irradiance_matrix(64, 128)
+    e = torch.matmul(k, torch.full((64 * 128, 3), 2.0)).numpy()
+    np.testing.assert_allclose(e, math.pi * 2.0, rtol=2e-3)  # a constant map L gives pi L on every surface
+    m = np.zeros((64, 128, 3), dtype=np.float32)
+    m[10, 40] = 1.0
+    d = cv.pixel_to_direction(40.5, 10.5, 64, 128)
+    e1 = torch.matmul(k, torch.from_numpy(m.reshape(-1, 3))).numpy()[:, 0]
+    np.testing.assert_allclose(e1, np.clip(AXIS_NORMALS @ d, 0, None) * cv.solid_angles(64, 128)[10], rtol=1e-5)
+    t = torch.from_numpy(m.reshape(1, -1, 3))
+    assert float(log_irradiance_loss(t, t, k, 1.0)) == 0.0 and float(log_irradiance_loss(2 * t, t, k, 1e-6)) > 0
+
+
 # ---------------------------------------------------------------- both trainable crop baselines
 TRAINABLE = ["parametric-lights", "local-sh"]
 

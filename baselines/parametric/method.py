@@ -17,7 +17,7 @@ import numpy as np
 import torch
 
 from ..encoders import (COMMON_DEMO_OPTIONS, COMMON_OPTIONS, CropMethod, CropNet, TrainingSet, crop_method_info,
-                        grid_weights, log_map_loss)
+                        grid_weights, irradiance_matrix, log_irradiance_loss, log_map_loss)
 from ..method import Query
 from . import lights as lt
 
@@ -29,7 +29,7 @@ class ParametricLights(CropMethod):
         "spherical Gaussians at the point",
         "Gardner et al. 2019, Deep Parametric Indoor Lighting Estimation; Zhan et al. 2021, EMLight")
     #: every option and its default (`cuboidmaps train ... --option KEY=VALUE`)
-    defaults = {**COMMON_OPTIONS, "n_lights": 3}
+    defaults = {**COMMON_OPTIONS, "n_lights": 3, "irradiance_weight": 1.0}
     demo_options = COMMON_DEMO_OPTIONS
     extra_inputs = ("camera",)
 
@@ -51,7 +51,12 @@ class ParametricLights(CropMethod):
         scale = float(cfg["radiance_scale"])
         lights = lt.decode(model(batch["crop"], batch["extra"]), o["n_lights"], scale)
         pred = lt.render(lights, batch["point"], batch["axes"], o["train_height"], o["train_width"])
-        return log_map_loss(pred, batch["target"], grid_weights(o["train_height"], o["train_width"]), scale)
+        h, w = o["train_height"], o["train_width"]
+        loss = log_map_loss(pred, batch["target"], grid_weights(h, w), scale)
+        if o["irradiance_weight"]:
+            loss = loss + o["irradiance_weight"] * log_irradiance_loss(pred, batch["target"], irradiance_matrix(h, w),
+                                                                       scale)
+        return loss
 
     def _lights(self, query: Query):
         raw, qi = self.net_outputs(query)
