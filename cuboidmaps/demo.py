@@ -26,6 +26,8 @@ STAGES: list[tuple[str, str]] = [
     ("pair", "cuboidmaps.labeling.pair_stage:demo_stage"),
     ("cuboidmap", "cuboidmaps.labeling.to_cuboidmap:demo_stage"),
     ("envmap", "cuboidmaps.envmap:demo_stage"),
+    ("train", "cuboidmaps.baselines.cuboid.demo_stage:train_stage"),
+    ("predict", "cuboidmaps.baselines.cuboid.demo_stage:predict_stage"),
     ("study", "cuboidmaps.userstudy.demo_stage:run"),
     # keep "index" last: it links what every stage before it wrote
     ("index", "cuboidmaps.metrics.leaderboard.demo_index:demo_stage"),

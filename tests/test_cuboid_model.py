@@ -237,3 +237,28 @@ def test_predict_places_cuboid_at_anchor(runs, tiny_pairs, tmp_path):
     pred = method.pair_prediction(q)
     assert cm.size == CuboidMap.from_classes(classes_dict(pred), view_dir=(1, 0), centre=(0, 0, 0),
                                              bins=method.bins).size
+
+
+def test_demo_stages_train_and_predict(tiny_pairs, tmp_path, monkeypatch):
+    from types import SimpleNamespace
+
+    from cuboidmaps.baselines.cuboid import demo_stage
+    root, pairs = tiny_pairs
+    out = tmp_path / "demo"
+    out.mkdir()
+    (out / "dataset").symlink_to(root)
+    (out / "pairs").symlink_to(pairs)
+    (out / "labels").symlink_to(root / "derived" / "labels")
+    monkeypatch.setattr(mt, "REGISTRY", {"cuboid": mt.REGISTRY["cuboid"],
+                                         "source-panorama": mt.REGISTRY["source-panorama"]})
+    ctx = SimpleNamespace(out=out, dataset=out / "dataset", seed=0, preset="tiny", workers=1, results={})
+    tr = demo_stage.train_stage(ctx)
+    assert tr["runs"] == {"cuboid": "train/cuboid"} and tr["cuboid"]["epochs"] == 1
+    assert "train/cuboid/eval/table_4_1.md" in tr["files"] and "errors" not in tr
+    ctx.results["train"] = tr
+    pr = demo_stage.predict_stage(ctx)
+    assert set(pr["predictions"]) == {"cuboid", "source-panorama"} and "errors" not in pr
+    assert pr["seconds_per_query"]["cuboid"] > 0 and (out / pr["queries"]).is_file()
+    assert pr["files"] == ["predict/maps.png"]
+    idx = pd.read_parquet(out / "predict" / "cuboid" / "predictions.parquet")
+    assert (idx["status"] == "ok").all() and (idx["representation"] != "").all()
