@@ -89,10 +89,10 @@ class CuboidGT(Method):
 # ---------------------------------------------------------------- ground truth
 def has_generator_scene(dataset: Path) -> bool:
     """Whether the dataset was made by `cuboidmaps synth` (its dataset.json names the generator
-    whose scenes the truth renders rebuild)."""
+    whose scenes the truth renders rebuild; the renderer checks its version too)."""
     meta = schema.load_dataset_meta(dataset)
     gen = meta.extra.get("generator")
-    return meta.source == "synthetic" and isinstance(gen, Mapping) and "plan" in gen
+    return meta.source == "synthetic" and isinstance(gen, Mapping) and gen.get("name") == "cuboidmaps synth"
 
 
 class GroundTruth(Method):

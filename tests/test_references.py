@@ -193,17 +193,26 @@ def test_ground_truth_through_cycles_is_the_panorama_at_its_camera(tmp_path):
     from cuboidmaps.envmap import panorama_as_map
 
     ds = tmp_path / "ds"
-    gen.generate(ds, gen.resolve_config("tiny", homes=1), executor="local", workers=1, progress=False)
+    gen.generate(ds, gen.resolve_config("tiny", homes=1, resolution=64, samples=8), executor="local", workers=1,
+                 progress=False)
     home = schema.home_dirs(ds)[0]
     pano_dir = sorted((home / schema.PANOS_DIR).iterdir())[0]
     pose = schema.load_pose(pano_dir)
     q = mt.Query("gt-at-camera", ds, tmp_path, {"home": home.name}, tuple(float(v) for v in pose[:3, 3]))
-    gt = mt.get("ground-truth").create({"cache": str(tmp_path / "cache"), "samples": 16, "workers": 1})
+    gt = mt.get("ground-truth").create({"cache": str(tmp_path / "cache"), "samples": 8, "workers": 1})
     gt.progress = False
     gt.prepare([q])
     m = mt.check_map(gt.predict(q), gt.info, "ground-truth", q.query_id)
     ref = panorama_as_map(hdrio.read_rgb(pano_dir / schema.RGB_EXR), pose, H, W)
     np.testing.assert_allclose(rf.map_mean(m), rf.map_mean(ref), rtol=0.15)
+
+    def coarse(img):  # log luminance on a 16 x 32 grid: the map's layout, not its noise
+        lum = img @ np.array([0.2126, 0.7152, 0.0722], np.float32)
+        return np.log1p(lum.reshape(16, H // 16, 32, W // 32).mean(axis=(1, 3))).ravel()
+
+    corr = np.corrcoef(coarse(m), coarse(ref))[0, 1]
+    turned = np.corrcoef(coarse(np.roll(m, W // 4, axis=1)), coarse(ref))[0, 1]
+    assert corr > 0.9 and corr > turned + 0.05  # world-aligned (measured 0.98; turned a quarter 0.26)
     stamp = gt.paths[q.query_id].stat().st_mtime_ns
     gt.prepare([q])
     assert gt.paths[q.query_id].stat().st_mtime_ns == stamp
