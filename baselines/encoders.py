@@ -36,7 +36,7 @@ import torch
 from torch import nn
 
 from cuboidmaps import conventions as cv
-from cuboidmaps import provenance, schema
+from cuboidmaps import provenance
 from cuboidmaps.errors import CuboidmapsError, UsageError
 
 from .method import Method, MethodInfo, Query
@@ -303,7 +303,8 @@ class CropMethod(Method):
         cfg = {"method": cls.name, "threads": opts.pop("threads"), "options": opts,
                "radiance_scale": radiance_scale(tset.targets),
                "dataset": provenance.dataset_identity(dataset), "training_pairs": len(tset.ids),
-               "training_digest": tset.digest()}
+               "training_digest": tset.digest(),
+               "paths": {"dataset": str(dataset), "pairs": str(pairs_dir)}}  # not compared on resume
         data = {"crop": torch.from_numpy(tset.crops),
                 "extra": cls.extras(torch.from_numpy(tset.cameras), torch.from_numpy(tset.points)),
                 **cls.targets(tset, cfg)}
@@ -338,15 +339,10 @@ class CropMethod(Method):
 
     @classmethod
     def load(cls, run_dir: Path) -> "CropMethod":
-        from .training import CONFIG_JSON, load_weights
+        from .training import CONFIG_JSON, load_weights, read_config
 
         path = Path(run_dir) / CONFIG_JSON
-        cfg, probs = schema.read_json(path)
-        if probs:
-            raise CuboidmapsError.from_problems(probs)
-        if not isinstance(cfg, dict) or cfg.get("method") != cls.name:
-            raise CuboidmapsError(path, "method", f"not a {cls.name} run (method {cfg.get('method')!r})"
-                                  if isinstance(cfg, dict) else "expected a JSON object")
+        cfg = read_config(run_dir, cls.name)
         for key in ("options", "radiance_scale"):
             if key not in cfg:
                 raise CuboidmapsError(path, key, f"missing from a {cls.name} run's config")

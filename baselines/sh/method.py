@@ -53,7 +53,7 @@ class LocalSH(CropMethod):
         "coordinates",
         "Garon et al. 2019, Fast Spatially-Varying Indoor Lighting Estimation")
     #: every option and its default (`cuboidmaps train ... --option KEY=VALUE`)
-    defaults = {**COMMON_OPTIONS, "order": 2, "sphere_size": 16, "sphere_weight": 1.0}
+    defaults = {**COMMON_OPTIONS, "order": 2, "sphere_size": 16, "sphere_weight": 4.0}
     demo_options = COMMON_DEMO_OPTIONS
     extra_inputs = ("camera", "point")
 
