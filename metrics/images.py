@@ -450,10 +450,12 @@ def read_image(path) -> tuple[np.ndarray, np.ndarray | None]:
         raise CuboidmapsError(p, "", "file not found")
     if suffix == ".exr":
         parts = hdrio.read_exr(p)
-        groups = [a for chans in parts.values() for a in chans.values() if a.ndim == 3 and a.shape[2] in (3, 4)]
+        groups = [(cname.split(".")[-1] not in ("RGBA", "RGB", "Combined"), a) for chans in parts.values()
+                  for cname, a in chans.items() if a.ndim == 3 and a.shape[2] in (3, 4)]
         if not groups:
             raise CuboidmapsError(p, "channels", "expected an RGB or RGBA channel group")
-        a = np.asarray(groups[0], dtype=np.float32)
+        # colour first (RGBA / RGB / Blender's Combined), before any other 3-channel pass
+        a = np.asarray(min(groups, key=lambda g: g[0])[1], dtype=np.float32)
     else:
         flags = cv2.IMREAD_ANYDEPTH | cv2.IMREAD_COLOR if suffix == ".hdr" else cv2.IMREAD_UNCHANGED
         raw = cv2.imread(str(p), flags)

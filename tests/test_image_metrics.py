@@ -5,6 +5,7 @@ import math
 import cv2
 import numpy as np
 import pytest
+from PIL import Image
 
 from cuboidmaps import cli, conventions as cv, hdrio
 from cuboidmaps.errors import CuboidmapsError, UsageError
@@ -240,3 +241,18 @@ def test_cli_errors(tmp_path, capsys):
     assert code == 2 and "--mask" in err
     code, out, _ = run_cli(capsys, "dominant-light-angular", tmp_path / "gt.exr", tmp_path / "gt.exr", "--json")
     assert code == 0 and json.loads(out)["value"] is None and "no lights" in json.loads(out)["reason"]
+
+
+def test_read_image_picks_the_colour_part_and_grey_alpha_png(tmp_path):
+    hdrio.write_exr(tmp_path / "multi.exr", None, parts={
+        "ViewLayer.Normal": {"Normal": np.ones((2, 2, 3), np.float32)},
+        "ViewLayer.Combined": {"RGBA": np.full((2, 2, 4), 0.5, np.float32)}})
+    rgb, alpha = images.read_image(tmp_path / "multi.exr")
+    assert np.all(rgb == 0.5) and np.all(alpha == 0.5)
+    ga = np.zeros((2, 2, 2), np.uint8)
+    ga[..., 0], ga[0, 0, 1] = 255, 255
+    Image.fromarray(ga, "LA").save(tmp_path / "ga.png")  # OpenCV reads grey + alpha as BGRA
+    rgb, alpha = images.read_image(tmp_path / "ga.png")
+    assert rgb.shape == (2, 2, 3) and alpha is not None and (alpha > 0).sum() == 1
+    with pytest.raises(CuboidmapsError, match="unsupported"):
+        images.read_image(tmp_path / "x.jpg")
