@@ -19,6 +19,7 @@ BENCHES = {
     "envmap": "cuboidmaps.envmap_bench:run",
     "label": "cuboidmaps.labeling.label_bench:run",
     "methods": "cuboidmaps.baselines.methods_bench:run",
+    "warp": "cuboidmaps.baselines.ni.bench:run",
     "study": "cuboidmaps.userstudy.bench:run",
 }
 
@@ -58,6 +59,8 @@ def register(sub) -> None:
     p.add_argument("name", help=f"one of: {', '.join(sorted(BENCHES))}")
     p.add_argument("--json", action="store_true", help="print the figures as JSON")
     p.add_argument("--quick", action="store_true", help="fewer repetitions (a smoke run, not for reporting)")
+    p.add_argument("--dataset", help="the dataset a bench reads, for benches that read one (warp)")
+    p.add_argument("--pairs", help="its pairs folder (default DATASET/derived/pairs)")
     p.set_defaults(func=main)
 
 

@@ -84,6 +84,19 @@ def test_triangles_across_a_depth_edge_are_removed_not_smeared():
     assert bad[True] < 10 < bad[False] // 4
 
 
+def test_a_surface_seen_from_behind_occludes_without_colour():
+    pose = cv.pose_from_position_yaw((2.0, 1.5, 1.5), 0.0)
+    rgb, depth = textured_view(pose, 64, 128)
+    mesh = wp.build_mesh(depth, pose)
+    outside = np.array([5.0, 1.5, 1.5])  # beyond the x = 4 wall: it sees that wall's back
+    w = wp.mesh_warp(mesh, rgb, pose, outside, 64, 128)
+    ras = wp.rasterize(np.asarray(mesh.triangles), outside, 64, 128)
+    assert ras.mask.sum() > 1000 and not w.mask.any()
+    # and the walls behind it stay hidden: every hit is on the x = 4 wall (or the chords that
+    # cut its corners)
+    assert (ras.hit[ras.mask][:, 0] > 3.8).all()
+
+
 def test_zbuffer_keeps_the_nearest_surface_whatever_the_order():
     near = [[2, -1, -1], [2, 1, -1], [2, 0, 1]]
     far = [[5, -3, -3], [5, 3, -3], [5, 0, 3]]

@@ -83,7 +83,7 @@ def mesh_options(opts: Mapping[str, Any]) -> wp.MeshOptions:
     return wp.MeshOptions(rows=opts["mesh_rows"], cols=opts["mesh_cols"], stretch=opts["stretch"])
 
 
-def _colour_source(panorama: np.ndarray) -> np.ndarray:
+def colour_source(panorama: np.ndarray) -> np.ndarray:
     """The panorama the warp samples colours from: area-averaged to at most twice the output
     size (so a large panorama does not alias at the output's pixel spacing), non-finite -> 0."""
     p = wp.clean_panorama(panorama)
@@ -200,7 +200,7 @@ class NIPlusPlus(Method):
         key = query.source_dir
         if key not in self._sources:
             mesh = wp.build_mesh(query.depth, query.pose, mesh_options(self.options))
-            self._sources[key] = (mesh, _colour_source(query.panorama))
+            self._sources[key] = (mesh, colour_source(query.panorama))
             while len(self._sources) > SOURCE_CACHE:
                 self._sources.popitem(last=False)
         self._sources.move_to_end(key)
@@ -232,12 +232,14 @@ def _file_digest(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()[:16]
 
 
-def training_example(query: Query, opts: Mapping[str, Any]) -> dict[str, np.ndarray]:
+def training_example(query: Query, opts: Mapping[str, Any], source: tuple | None = None) -> dict[str, np.ndarray]:
     """One training query's arrays at the network's size: x (h, 2h, 3) float32 pooled warp,
     mask (h, 2h) bool, target (h, 2h, 3) float32 (the destination panorama, world-aligned,
-    area-filtered), coverage () float64 (solid-angle fraction the warp covers at the output)."""
-    mesh = wp.build_mesh(query.depth, query.pose, mesh_options(opts))
-    w = wp.mesh_warp(mesh, _colour_source(query.panorama), query.pose, query.point_array, *OUTPUT)
+    area-filtered), coverage () float64 (solid-angle fraction the warp covers at the output).
+    source: (mesh, colour panorama) of the query's source when already built."""
+    mesh, colours = source or (wp.build_mesh(query.depth, query.pose, mesh_options(opts)),
+                               colour_source(query.panorama))
+    w = wp.mesh_warp(mesh, colours, query.pose, query.point_array, *OUTPUT)
     x, mask = pool_warp(w, opts["net_height"])
     h = opts["net_height"]
     target = dest_pano_envmap(query, h, 2 * h)
@@ -262,6 +264,7 @@ def warp_cache(queries: list[Query], run_dir: Path, opts: Mapping[str, Any], *, 
     folder = Path(run_dir) / "warps" / digest
     folder.mkdir(parents=True, exist_ok=True)
     xs, ms, ys, cov = [], [], [], []
+    last: tuple = (None, None)  # (source folder, (mesh, colours)): a source's pairs come together
     for q in tqdm(queries, desc="ni++ warps", unit="query", disable=not progress, file=sys.stderr):
         path = folder / f"{q.query_id}.npz"
         ex = None
@@ -272,7 +275,9 @@ def warp_cache(queries: list[Query], run_dir: Path, opts: Mapping[str, Any], *, 
             except (OSError, ValueError, KeyError):  # a damaged cache file is recomputed
                 ex = None
         if ex is None:
-            ex = training_example(q, opts)
+            if last[0] != q.source_dir:
+                last = (q.source_dir, (wp.build_mesh(q.depth, q.pose, mesh_options(opts)), colour_source(q.panorama)))
+            ex = training_example(q, opts, last[1])
             _save_npz(path, ex)
         xs.append(ex["x"])
         ms.append(ex["mask"])

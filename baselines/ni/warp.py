@@ -6,7 +6,9 @@ grid cell, the grid wrapped across the seam and closed at each pole by a fan to 
 the polar ring. It is a `trimesh.Trimesh`, cleaned with pymeshlab: triangles whose vertices'
 distances from the source camera differ by more than `stretch * step` of the nearest (a triangle
 bridging a depth edge: the near wall to the far room behind a door) are removed, so the warp
-leaves a hole there instead of smearing the edge; then degenerate faces and unreferenced vertices.
+leaves a hole there instead of smearing the edge; then degenerate faces and unreferenced
+vertices. Holes stay holes: a surface seen from its back, and the near side of a depth edge
+between its last vertex and the edge, occlude without colour (`mesh_warp`).
 
 `rasterize` draws the mesh into a world-aligned equirect at a query point with a z-buffer. Each
 triangle is projected to the sphere around the point; its exact extent in longitude (the shortest
@@ -100,11 +102,13 @@ def build_mesh(depth: np.ndarray, camera_to_world: np.ndarray, options: MeshOpti
     depth: (H, W) metres along each ray (inf / <= 0: no surface); camera_to_world: (4, 4).
     Returns a trimesh.Trimesh (vertices (V, 3) float64 world metres, faces (F, 3) int64);
     metadata["camera"] is the source camera centre (3,), metadata["removed_stretched"] the
-    number K of triangles removed across depth edges, metadata["occluders"] (2K, 3, 3) what
-    stands for them in the z-buffer, colourless (see mesh_warp): each removed triangle (a
-    "skirt" along the source's rays, hiding what the source never saw behind the edge) and its
-    "cap" (its vertices pulled in to the nearest one's distance, where the near surface goes on
-    to its edge between the last grid vertex and the edge).
+    number K of triangles removed across depth edges, metadata["occluders"] (K, 3, 3) what
+    stands for them in the z-buffer, colourless (see mesh_warp): each removed triangle with its
+    vertices pulled in along their source rays to the nearest one's distance, i.e. the near
+    surface going on to its edge past its last grid vertex. (The removed triangles themselves,
+    "skirts" along the source's rays, are not kept as occluders: from another room they cut
+    across free space the source merely did not see, and hid walls it did see; measured on the
+    demo homes, they blanked whole views.)
     """
     depth = np.asarray(depth, dtype=np.float32)
     pose = np.asarray(camera_to_world, dtype=np.float64)
@@ -137,19 +141,18 @@ def build_mesh(depth: np.ndarray, camera_to_world: np.ndarray, options: MeshOpti
         ms.compute_selection_by_condition_per_face(
             condselect=f"(max(q0,max(q1,q2)) - min(q0,min(q1,q2))) > {options.threshold!r} * min(q0,min(q1,q2))")
         selected = ms.current_mesh().face_selection_array()
-        skirts = pts[faces[selected]]
-        # the same triangles with every vertex pulled along its source ray to the nearest
-        # vertex's distance: the near surface's unseen continuation up to its edge
-        d = np.linalg.norm(skirts - camera, axis=-1, keepdims=True)
-        caps = camera + (skirts - camera) * (d.min(axis=1, keepdims=True) / d)
-        occluders = np.concatenate([skirts, caps])
+        stretched = pts[faces[selected]]
+        # every vertex pulled along its source ray to the nearest vertex's distance: the near
+        # surface's unseen continuation up to its edge
+        d = np.linalg.norm(stretched - camera, axis=-1, keepdims=True)
+        occluders = camera + (stretched - camera) * (d.min(axis=1, keepdims=True) / d)
         ms.meshing_remove_selected_faces()
         ms.meshing_remove_null_faces()
     ms.meshing_remove_unreferenced_vertices()
     m = ms.current_mesh()
     mesh = trimesh.Trimesh(vertices=m.vertex_matrix().astype(np.float64), faces=m.face_matrix().astype(np.int64),
                            process=False)
-    mesh.metadata.update(camera=camera, occluders=occluders, removed_stretched=len(occluders) // 2, options=options)
+    mesh.metadata.update(camera=camera, occluders=occluders, removed_stretched=len(occluders), options=options)
     return mesh
 
 
@@ -348,6 +351,15 @@ class Warp:
         return float((self.mask * w).sum() / (w.sum() * self.mask.shape[1]))
 
 
+def facing_both(triangles: np.ndarray, camera, point) -> np.ndarray:
+    """(F,) bool: the point sees each triangle (F, 3, 3) from the same side as the source camera
+    did, i.e. it sees the side the source saw (strictly: a point in the triangle's plane does not)."""
+    n = _cross(triangles[:, 1] - triangles[:, 0], triangles[:, 2] - triangles[:, 0])
+    side_camera = _dot(np.asarray(camera, dtype=np.float64) - triangles[:, 0], n)
+    side_point = _dot(np.asarray(point, dtype=np.float64) - triangles[:, 0], n)
+    return side_camera * side_point > 0
+
+
 def clean_panorama(panorama: np.ndarray) -> np.ndarray:
     """(H, W, 3) float32 with non-finite and negative values set to 0 (a panorama read with
     allow_nonfinite may hold them where no surface was hit)."""
@@ -361,15 +373,18 @@ def mesh_warp(mesh: trimesh.Trimesh, panorama: np.ndarray, camera_to_world: np.n
     depth): a world-aligned (height, width) Warp.
 
     The occluders of the triangles removed across depth edges (build_mesh) stay in the z-buffer
-    without colour: where one is the nearest, the pixel is a hole. Without them, a ray into
-    what the source never saw behind an edge, or into the strip of near surface between its
-    last grid vertex and the edge, would go on to a farther surface the source did see, and
-    show it through."""
+    without colour: where one is the nearest, the pixel is a hole. Without them, a ray into the
+    strip of near surface between its last grid vertex and the edge would go on to the far
+    surface behind and show it through. A triangle the point sees from behind (the source saw
+    its other side: the back of a wall between the two rooms) occludes the same way,
+    colourless: the side the point sees was never seen."""
     tri = np.asarray(mesh.triangles, dtype=np.float64)
     occ = np.asarray(mesh.metadata.get("occluders", np.zeros((0, 3, 3))), dtype=np.float64)
     ras = rasterize(np.concatenate([tri, occ]), point, height, width)
     rgb = colour_at(ras.hit, clean_panorama(panorama), camera_to_world)
-    mask = ras.mask & (ras.face < len(tri)) & np.isfinite(rgb).all(axis=-1)
+    front = np.append(facing_both(tri, np.asarray(camera_to_world, dtype=np.float64)[:3, 3], point), False)
+    mask = ras.mask & (ras.face < len(tri)) & front[np.where(ras.face < len(tri), ras.face, -1)]
+    mask &= np.isfinite(rgb).all(axis=-1)
     rgb = np.where(mask[..., None], rgb, np.float32(0.0)).astype(np.float32)
     return Warp(rgb=rgb, mask=mask, depth=np.where(mask, ras.depth, np.inf).astype(np.float32))
 
