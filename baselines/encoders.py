@@ -384,3 +384,48 @@ class CropMethod(Method):
     def describe(self, query: Query) -> dict:  # pragma: no cover - interface
         """The JSON-able prediction (Method.representation)."""
         raise NotImplementedError
+
+
+# ---------------------------------------------------------------- held-out figures
+def heldout_scores(predict, dataset: Path, pairs_dir: Path, *, split: str, scale: float, height: int = 32,
+                   width: int = 64, reference_split: str = "train") -> dict:
+    """How close `predict(query) -> (H, W, 3) map` comes to the true maps of a split's
+    destination-camera queries (`training_queries(split=...)`), beside a constant map (the mean
+    radiance of the `reference_split`'s true maps), both at height x width (area-filtered):
+    {"queries", "log_l1" (mean of the training loss `log_map_loss` at `scale`),
+     "floor_irradiance_rel_err" (median |E - E_true| / E_true on a surface facing up),
+     "constant_log_l1", "constant_floor_irradiance_rel_err", "ms_per_query" (predict only)}."""
+    import time
+
+    import cv2
+
+    from .queries import dest_pano_envmap, training_queries
+
+    queries = training_queries(dataset, pairs_dir, split=split)
+    if not queries:
+        raise CuboidmapsError(Path(pairs_dir) / "pairs.parquet", "split", f"no pairs of split {split!r}")
+    ref = [dest_pano_envmap(q, height, width) for q in training_queries(dataset, pairs_dir, split=reference_split)]
+    constant = np.broadcast_to(np.mean([m.reshape(-1, 3).mean(axis=0) for m in ref], axis=0), (height, width, 3))
+    weights = grid_weights(height, width)
+    up = irradiance_matrix(height, width)[4]  # the surface facing +z
+
+    def figures(m, truth):
+        a = torch.from_numpy(np.ascontiguousarray(m, dtype=np.float32).reshape(1, -1, 3))
+        b = torch.from_numpy(truth.reshape(1, -1, 3))
+        e, e_true = float(torch.matmul(up, a[0]).mean()), float(torch.matmul(up, b[0]).mean())
+        return float(log_map_loss(a, b, weights, scale)), abs(e - e_true) / max(e_true, 1e-12)
+
+    rows, const_rows, seconds = [], [], 0.0
+    for q in queries:
+        truth = dest_pano_envmap(q, height, width)
+        t = time.perf_counter()
+        m = predict(q)
+        seconds += time.perf_counter() - t
+        if m.shape[:2] != (height, width):
+            m = cv2.resize(np.asarray(m, dtype=np.float32), (width, height), interpolation=cv2.INTER_AREA)
+        rows.append(figures(m, truth))
+        const_rows.append(figures(constant, truth))
+    r, c = np.asarray(rows), np.asarray(const_rows)
+    return {"queries": len(queries), "log_l1": float(r[:, 0].mean()), "floor_irradiance_rel_err": float(np.median(r[:, 1])),
+            "constant_log_l1": float(c[:, 0].mean()), "constant_floor_irradiance_rel_err": float(np.median(c[:, 1])),
+            "ms_per_query": 1000.0 * seconds / len(queries)}

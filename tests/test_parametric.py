@@ -175,3 +175,11 @@ def test_a_run_of_another_method_is_refused(tiny_pairs, tmp_path):
     _train("local-sh", tiny_pairs, tmp_path / "sh")
     with pytest.raises(CuboidmapsError, match="not a parametric-lights run"):
         mt.get("parametric-lights").load(tmp_path / "sh")
+
+
+def test_heldout_scores_of_the_truth_are_zero(tiny_pairs):
+    from cuboidmaps.baselines.encoders import heldout_scores
+    from cuboidmaps.baselines.queries import dest_pano_envmap
+    s = heldout_scores(lambda q: dest_pano_envmap(q, 32, 64), *tiny_pairs, split="test", scale=1000.0)
+    assert s["queries"] == 2 and s["log_l1"] == 0.0 and s["floor_irradiance_rel_err"] == 0.0
+    assert s["constant_log_l1"] > 0.0
