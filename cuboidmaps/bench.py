@@ -18,6 +18,7 @@ BENCHES = {
     "synth": "cuboidmaps.datasets.synthetic.bench:run",
     "envmap": "cuboidmaps.envmap_bench:run",
     "label": "cuboidmaps.labeling.label_bench:run",
+    "render": "cuboidmaps.metrics.render.bench:run",
     "methods": "cuboidmaps.baselines.methods_bench:run",
     "warp": "cuboidmaps.baselines.ni.bench:run",
     "study": "cuboidmaps.userstudy.bench:run",

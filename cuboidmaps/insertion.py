@@ -331,9 +331,11 @@ def set_world_map(world, exr_path: str, strength: float, *, camera_visible: bool
         bpy.data.images.remove(old)
     bg.inputs["Strength"].default_value = float(strength)
     world.cycles_visibility.camera = bool(camera_visible)
-    # importance sampling sized from the image (AUTOMATIC): a MANUAL map (64 for a 32-wide map)
-    # made the object's colour differ in the last bits from run to run; AUTOMATIC did not
-    world.cycles.sampling_method = "AUTOMATIC"
+    # importance sampling at the map's own width (128..1024): AUTOMATIC builds a much finer
+    # sampling map at every swap (measured, 160x120 at 32 spp: 2.3 CPU-s a render with a new map
+    # against 0.9 at the map's width; the same map again 1.2 against 0.9)
+    world.cycles.sampling_method = "MANUAL"
+    world.cycles.sample_map_resolution = int(min(max(img.size[0], 128), 1024))
     return img
 
 

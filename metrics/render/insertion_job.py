@@ -49,8 +49,8 @@ def harness_settings(job: dict) -> dict:
     s = insertion.object_settings(job["object"], job["samples"], denoise=job["denoise"])
     s.update(resolution=[job["width"], job["height"]], seed=job["seed"], hdr_scale=job["hdr_scale"],
              world_strength=1.0 / job["hdr_scale"], world_camera_visible=False, film_transparent=True,
-             world_sampling="AUTOMATIC (importance map sized from the image; a MANUAL map gave run-to-run "
-                            "differences in the last bits)",
+             world_sampling="importance map at the map's width (128..1024): AUTOMATIC's finer map cost "
+                            "1.4 CPU-s more at every swap",
              plane={"material": "glossy", "roughness": insertion.PLANE_ROUGHNESS,
                     "half_size_radii": insertion.PLANE_HALF_SIZE_RADII},
              passes={"Combined": "object, premultiplied, coverage alpha" + (" (denoised)" if job["denoise"] else ""),
