@@ -9,7 +9,10 @@ in a temporary folder, no Blender; the same data as the tests' `tiny_pairs`):
 - training seconds per epoch, for methods that train: the median of the epochs' wall seconds
   the training loop records in the run's checkpoint (`training.read_checkpoint`), with each
   method's tiny demo options and 2 epochs (1 with --quick).
-`ground-truth` needs a generator scene, which the analytic dataset has not: its row says so.
+`ground-truth` needs a generator scene, which the analytic dataset has not: without --quick it
+is measured on one home of the tiny synth preset instead (Blender), at its panoramas' camera
+centres, with its default settings (256 wide, 64 spp); `prepare_s_per_query` is the Cycles time
+(one job per home) per query, `ms_per_query` the cached read.
 """
 from __future__ import annotations
 
@@ -38,6 +41,38 @@ def tiny_dataset(folder: Path) -> tuple[Path, Path]:
     return root, root / pair_stage.DEFAULT_OUT
 
 
+def synthetic_queries(folder: Path) -> list[mt.Query]:
+    """One home of the tiny synth preset (Cycles), a query at each panorama's camera centre."""
+    from cuboidmaps import schema
+    from cuboidmaps.datasets.synthetic import generate as gen
+
+    root = folder / "synth"
+    gen.generate(root, gen.resolve_config("tiny", homes=1), executor="local", workers=2, progress=False)
+    out = []
+    for home in schema.home_dirs(root):
+        for pano in sorted((home / schema.PANOS_DIR).iterdir()):
+            pose = schema.load_pose(pano)
+            out.append(mt.Query(f"{home.name}-{pano.name}", root, folder, {"home": home.name},
+                                tuple(float(v) for v in pose[:3, 3])))
+    return out
+
+
+def measure_truth(name: str, queries: list[mt.Query], work: Path) -> dict:
+    """A truth-reading reference on synthetic queries: Cycles time per query, then the reads."""
+    cls = mt.get(name)
+    method = cls.create({"cache": str(work / "cache")})
+    t = time.perf_counter()
+    method.prepare(queries)
+    prep = (time.perf_counter() - t) / len(queries)
+    times = []
+    for q in queries:
+        t = time.perf_counter()
+        mt.check_map(method.predict(q), cls.info, name, q.query_id)
+        times.append(time.perf_counter() - t)
+    return {"status": "ok (tiny synth home)", "queries": len(queries), "prepare_s_per_query": round(prep, 3),
+            "ms_per_query": round(1000 * statistics.median(times), 3), "ms_max": round(1000 * max(times), 3)}
+
+
 def _ready(name: str, cls, root: Path, pairs: Path, queries: list[mt.Query], work: Path, epochs: int):
     """A factory of fresh instances of the method, and its training figures (or None)."""
     if cls.info.trains:
@@ -57,13 +92,16 @@ def _ready(name: str, cls, root: Path, pairs: Path, queries: list[mt.Query], wor
     return (lambda: cls.create({})), None
 
 
-def measure(name: str, root: Path, pairs: Path, queries: list[mt.Query], work: Path, epochs: int) -> dict:
-    """One row of the table for method `name`."""
+def measure(name: str, root: Path, pairs: Path, queries: list[mt.Query], work: Path, epochs: int,
+            synthetic=None) -> dict:
+    """One row of the table for method `name`; `synthetic()` gives queries in a synth home."""
     cls = mt.get(name)
     row = {"method": name, "kind": cls.info.kind, "trains": cls.info.trains,
            "output": f"{cls.info.output[0]}x{cls.info.output[1]}"}
     if "truth" in cls.info.inputs and not has_generator_scene(root):
-        return {**row, "status": "skipped: no generator scene in the analytic dataset"}
+        if synthetic is None:
+            return {**row, "status": "skipped (--quick): no generator scene in the analytic dataset"}
+        return {**row, **measure_truth(name, synthetic(), work)}
     make, train = _ready(name, cls, root, pairs, queries, work, epochs)
     if train:
         row.update({k: round(v, 4) if isinstance(v, float) else v for k, v in train.items()})
@@ -92,11 +130,19 @@ def run(args) -> dict:
         tmp = Path(tmp)
         root, pairs = tiny_dataset(tmp)
         queries = qs.to_query_objects(qs.make_queries(root, pairs, split=None), root, pairs)
+        synth: list[mt.Query] = []
+
+        def synthetic():
+            if not synth:
+                synth.extend(synthetic_queries(tmp))
+            return synth
+
         for name in tqdm(mt.names(), desc="bench methods", unit="method", file=sys.stderr):
             work = tmp / "work" / name
             work.mkdir(parents=True)
-            rows.append(measure(name, root, pairs, queries, work, epochs))
-    ok = [r for r in rows if r.get("status") == "ok"]
+            rows.append(measure(name, root, pairs, queries, work, epochs,
+                                None if getattr(args, "quick", False) else synthetic))
+    ok = [r for r in rows if str(r.get("status", "")).startswith("ok")]
     return {"table": rows,
             "ms_per_query": {r["method"]: r["ms_per_query"] for r in ok},
             "train_s_per_epoch": {r["method"]: r["train_s_per_epoch"] for r in ok if "train_s_per_epoch" in r},
