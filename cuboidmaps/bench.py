@@ -22,6 +22,8 @@ BENCHES = {
     "methods": "cuboidmaps.baselines.methods_bench:run",
     "warp": "cuboidmaps.baselines.ni.bench:run",
     "study": "cuboidmaps.userstudy.bench:run",
+    "train": "cuboidmaps.baselines.cuboid.bench:run_train",
+    "train-sweep": "cuboidmaps.baselines.cuboid.bench:run_sweep",
 }
 
 

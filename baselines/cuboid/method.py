@@ -98,11 +98,13 @@ def _loader(ds, batch_size: int, generator: torch.Generator | None, workers: int
 def make_train_epoch(train_ds: data.PairsDataset, opts: dict, weights):
     """The epoch function run_training calls: shuffled batches, flips from the epoch's
     generator, summed cross-entropy, Adam step. Figures: loss (mean per batch), images,
-    data_seconds (waiting for batches), step_seconds (forward, backward, step)."""
+    data_seconds (waiting for batches), step_seconds (forward, backward, step), cpu_seconds
+    (process CPU time of the epoch, all threads: on a shared machine it says what wall time hides)."""
 
     def train_epoch(model, optimizer, epoch, gen):
         loader = _loader(train_ds, opts["batch_size"], gen, opts["workers"], shuffle=True)
         total, batches, images, wait, step = 0.0, 0, 0, 0.0, 0.0
+        cpu0 = time.process_time()
         it = iter(loader)
         while True:
             t0 = time.perf_counter()
@@ -122,7 +124,8 @@ def make_train_epoch(train_ds: data.PairsDataset, opts: dict, weights):
             images += len(y)
             wait += t1 - t0
             step += time.perf_counter() - t1
-        return {"loss": total / max(batches, 1), "images": images, "data_seconds": wait, "step_seconds": step}
+        return {"loss": total / max(batches, 1), "images": images, "data_seconds": wait, "step_seconds": step,
+                "cpu_seconds": time.process_time() - cpu0}
 
     return train_epoch
 
@@ -164,8 +167,12 @@ class CuboidMethod(Method):
                       description="the thesis's cuboid model: ResNet-18 classifies the room's cuboid "
                                   "(size, per-face ambient and lights) from the crop; rendered at the point",
                       reference="K. Joseph, SFU 2021, §3.3.2-3.4")
-    #: Demo budgets (docs/training.md): tiny is a smoke run; demo trains within ~3 minutes on 2 cores.
-    demo_options = {"tiny": {"epochs": 1, "input_size": 64}, "demo": {"epochs": 12, "input_size": 128}}
+    #: Demo budgets (docs/training.md), chosen by time alone (never by test accuracy): tiny is a
+    #: smoke run; demo is 15 epochs at 128 px, about 9 CPU seconds an epoch on one thread for the
+    #: demo's 214 training pairs, so within 3 minutes on 2 cores. One thread: on a shared machine
+    #: two threads spin waiting for each other (measured: 3.6x the CPU per step at load 13).
+    demo_options = {"tiny": {"epochs": 1, "input_size": 64, "threads": 1},
+                    "demo": {"epochs": 15, "input_size": 128, "threads": 1}}
 
     def __init__(self, model: net.CuboidNet, config: dict, bins: Bins, run_dir: Path | None = None):
         self.model = model.eval()
