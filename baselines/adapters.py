@@ -146,6 +146,8 @@ def resample_equirect(img: np.ndarray, height: int, width: int, frame: str = "bl
     """A world-aligned equirect `img` (H', W', 3) in `frame`, as our world-aligned map
     (height, width, 3) float32: area-averaged first when larger, then bilinear along directions."""
     if frame == "blender":
+        if img.shape[:2] == (height, width):  # already our map: resampling on its own grid is the identity
+            return np.array(img, dtype=np.float32)
         return panorama_as_map(img, np.eye(4), height, width)
     import cv2
 
