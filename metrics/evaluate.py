@@ -18,7 +18,9 @@ the sphere protocols (`metrics.spheres`; metric names "<metric>/<sphere>" for St
 spheres).
 
 Layout of RESULTS: queries.parquet (the queries evaluated), predictions/<method>/ (predict's
-folders), backgrounds/<query>.exr, renders/<method>.<query>.<object>/ (harness outputs),
+folders), backgrounds/<query>.exr (the camera's view of the destination panorama, where no
+physical truth is rendered: with one, the objects are composited over its render of the room
+without the object), renders/<method>.<query>.<object>/ (harness outputs),
 physical/, spheres/, items/<method>/<query>.json (one (method, query)'s records and renders with
 the digest of its inputs: the unit of resume), and at the end records.parquet, renders.parquet,
 results.json. A killed run resumes: predictions, renders and sphere renders are cached by their
@@ -320,36 +322,44 @@ def evaluate(dataset, pairs_dir, methods: list[str], out, *, runs=(), prediction
             else:
                 items[(s.name, q["query_id"])] = it
 
-    # renders of every pending item's objects: the truths' first (every method is scored against them)
+    # renders of every pending item's objects, the truths' first (every method is scored against them)
     need_q = {q["query_id"]: q for _, q, _, _ in todo}
-    backgrounds = {}
-    for qid, q in need_q.items():
-        path = out / "backgrounds" / f"{qid}.exr"
-        if not path.is_file():
-            save_background(path, background_view(dataset, q["home"], q["dest_pano"], camera_of(q),
-                                                  settings.width, settings.height))
-        backgrounds[qid] = str(path)
 
-    def job(name, q, obj, envmap):
+    def job(name, q, obj, envmap, background):
         return {"id": f"{name}.{q['query_id']}.{obj}", "envmap": envmap, "object": obj,
                 "point": [float(q["point_x"]), float(q["point_y"]), float(q["point_z"])],
                 "radius": float(q["object_radius"]), "floor_z": float(q["floor_z"]), "camera": camera_of(q),
-                "background": backgrounds[q["query_id"]], "width": settings.width, "height": settings.height,
+                "background": background, "width": settings.width, "height": settings.height,
                 "samples": settings.samples, "hdr_scale": float(meta.hdr_scale), "home": str(q["home"])}
 
-    # every pending item's renders, and the ground truth's of its query (the envmap truth)
-    wanted = sorted({(s.name, q["query_id"]) for s, q, _, _ in todo} | {(GROUND_TRUTH, qid) for qid in need_q})
-    jobs = [job(name, need_q[qid], obj, str(Path(preds[name][qid]["pred_dir"]) / preds[name][qid]["map"]))
-            for name, qid in wanted for obj in settings.objects]
-    rendered = {r["id"]: r for r in render_insertions(jobs, out / "renders", executor=executor, workers=workers,
-                                                      progress=progress)} if jobs else {}
     phys = {}
     if physical and need_q:
         from cuboidmaps.datasets.synthetic.truth_renders import true_insertions
 
-        pjobs = [{**job(PHYSICAL, q, obj, None), "envmap": None} for q in need_q.values() for obj in settings.objects]
+        pjobs = [job(PHYSICAL, q, obj, None, None) for q in need_q.values() for obj in settings.objects]
         phys = {r["id"]: r for r in true_insertions(dataset, pjobs, out / "physical", executor=executor,
                                                     workers=workers, progress=progress)}
+    # The background the objects are composited over: with the physical truth, the room as its
+    # render sees it without the object (so a render and the physical truth differ only where the
+    # object and its shadow are); else the destination panorama seen by the camera (the thesis's).
+    backgrounds = {}
+    for qid, q in need_q.items():
+        for obj in settings.objects:
+            if physical:
+                backgrounds[(qid, obj)] = str(phys[f"{PHYSICAL}.{qid}.{obj}"]["background_exr"])
+                continue
+            path = out / "backgrounds" / f"{qid}.exr"
+            if not path.is_file():
+                save_background(path, background_view(dataset, q["home"], q["dest_pano"], camera_of(q),
+                                                      settings.width, settings.height))
+            backgrounds[(qid, obj)] = str(path)
+
+    # every pending item's renders, and the ground truth's of its query (the envmap truth)
+    wanted = sorted({(s.name, q["query_id"]) for s, q, _, _ in todo} | {(GROUND_TRUTH, qid) for qid in need_q})
+    jobs = [job(name, need_q[qid], obj, str(Path(preds[name][qid]["pred_dir"]) / preds[name][qid]["map"]),
+                backgrounds[(qid, obj)]) for name, qid in wanted for obj in settings.objects]
+    rendered = {r["id"]: r for r in render_insertions(jobs, out / "renders", executor=executor, workers=workers,
+                                                      progress=progress)} if jobs else {}
 
     sphere_scores = {}
     if settings.spheres and todo:
@@ -462,10 +472,11 @@ def _assemble(out, sources, items, phys_rows, qrows, failures, settings, ident, 
 #: queries with Easy and Hard both, objects, render size and samples, the sphere protocols at a
 #: fraction of their resolution. `cuboidmaps evaluate` itself defaults to the full settings.
 DEMO_PRESETS = {
-    "tiny": {"max_queries": 4, "settings": Settings(objects=("diffuse-sphere",), width=64, height=48, samples=4,
-                                                     sphere_scale=0.1)},
-    "demo": {"max_queries": 8, "settings": Settings(objects=("diffuse-sphere", "glossy-sphere"), width=160,
-                                                     height=120, samples=16, sphere_scale=0.25)},
+    "tiny": {"max_queries": 4, "method_options": {GROUND_TRUTH: {"samples": 8}},
+             "settings": Settings(objects=("diffuse-sphere",), width=64, height=48, samples=4, sphere_scale=0.1)},
+    "demo": {"max_queries": 8, "method_options": {GROUND_TRUTH: {"samples": 32}},
+             "settings": Settings(objects=("diffuse-sphere", "glossy-sphere"), width=160, height=120, samples=16,
+                                  sphere_scale=0.25)},
 }
 
 
@@ -492,8 +503,10 @@ def demo_stage(ctx) -> dict:
     names, made = demo_methods(ctx)
     out = ctx.out / "evaluate"
     res = evaluate(ctx.dataset, pairs_dir, names, out, predictions=made, max_queries=preset["max_queries"],
+                   method_options=preset["method_options"],
                    settings=preset["settings"], seed=ctx.seed, executor="local", workers=ctx.workers)
     return {"results": _rel(out, ctx.out), "methods": [m["name"] for m in res["methods"]],
+            "method_options": preset["method_options"],
             "queries": len(res["queries"]), "easy": sum(q["difficulty"] == "easy" for q in res["queries"]),
             "hard": sum(q["difficulty"] == "hard" for q in res["queries"]), "records": res["records"],
             "renders": res["renders"], "failures": len(res["failures"]), "settings": asdict(preset["settings"]),
