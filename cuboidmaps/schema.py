@@ -30,6 +30,11 @@ PANOS_DIR = "panos"
 ROOM_KINDS = ("room", "corridor", "closet")
 PASSAGEWAY_KINDS = ("door", "arch")
 SOURCES = ("synthetic", "zind", "structured3d", "matterport3d", "capture", "other")
+#: Optional dataset.json flags (docs/format.md): `ldr` true when rgb.exr holds linearised 8-bit
+#: display images (clipped at 1 x hdr_scale), `depth_source` where depth.exr comes from.
+LDR_FIELD = "ldr"
+DEPTH_SOURCE_FIELD = "depth_source"
+DEPTH_SOURCES = ("rendered", "sensor", "derived")
 #: How far (metres) a passageway or window may sit off its room's wall line (beyond half the
 #: wall's thickness) and still count as on it.
 WALL_TOLERANCE_M = 0.02
@@ -73,6 +78,16 @@ class DatasetMeta:
     hdr_scale: float = 1.0
     thresholds: Thresholds = THESIS_THRESHOLDS
     extra: dict = field(default_factory=dict)
+
+    @property
+    def ldr(self) -> bool:
+        """True when the panoramas are linearised LDR images (dataset.json `ldr`; default False)."""
+        return bool(self.extra.get(LDR_FIELD, False))
+
+    @property
+    def depth_source(self) -> str | None:
+        """`rendered`, `sensor` or `derived` (dataset.json `depth_source`), None when unstated."""
+        return self.extra.get(DEPTH_SOURCE_FIELD)
 
     def to_json(self) -> dict:
         d = asdict(self)
@@ -345,6 +360,11 @@ def parse_dataset_meta(v: Any, path: str) -> tuple[DatasetMeta | None, list[Prob
         r.bad("thresholds", "missing (the light / ambient thresholds profile)")
     known = {"format_version", "name", "source", "units", "hdr_scale", "thresholds"}
     extra = {k: d[k] for k in d if k not in known}
+    # optional flags of converted sources (absent = HDR panoramas; depth of unstated origin)
+    if LDR_FIELD in d and not isinstance(d[LDR_FIELD], bool):
+        r.bad(LDR_FIELD, f"expected true or false, got {_kind(d[LDR_FIELD])}")
+    if DEPTH_SOURCE_FIELD in d and d[DEPTH_SOURCE_FIELD] not in DEPTH_SOURCES:
+        r.bad(DEPTH_SOURCE_FIELD, f"expected one of {', '.join(DEPTH_SOURCES)}, got {_kind(d[DEPTH_SOURCE_FIELD])}")
     if r.problems:
         return None, r.problems
     return DatasetMeta(name=name, source=source, format_version=version, units=units,
