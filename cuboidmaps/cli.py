@@ -18,6 +18,7 @@ COMMAND_MODULES = (
     "cuboidmaps.demo",
     "cuboidmaps.bench",
     "cuboidmaps.datasets.synthetic.cli",
+    "cuboidmaps.datasets.converters.cli",
     "cuboidmaps.envmap",
     "cuboidmaps.labeling.lights_cli",
     "cuboidmaps.labeling.label_stage",
