@@ -108,6 +108,13 @@ def _check_shape(path: Path, img: np.ndarray, size: tuple[int, int]) -> None:
                                             f"{size[0]}x{size[1]}")
 
 
+def adapter_info(inputs: tuple[str, ...], description: str, reference: str) -> MethodInfo:
+    """Every adapter: trains nothing, answers with our 128 x 256 map; `inputs` are what the
+    method that made the files read."""
+    return MethodInfo(inputs=inputs, trains=False, output=OUTPUT, kind="adapter", description=description,
+                      reference=reference)
+
+
 class _Adapter(Method):
     """Shared construction: a root folder and options checked at create time."""
     options_known: tuple[str, ...] = ("root",)
@@ -160,10 +167,9 @@ def resample_equirect(img: np.ndarray, height: int, width: int, frame: str = "bl
 
 class EquirectFolder(_Adapter):
     name = "equirect-folder"
-    info = MethodInfo(inputs=("point",), trains=False, output=OUTPUT, kind="adapter",
-                      description="any method's HDR equirect map per query from a folder (EXR or .hdr), "
-                                  "in our, py360convert's or Structured3D's frame",
-                      reference="docs/methods.md (folder layout); conventions.py converters")
+    info = adapter_info(("point",), "any method's HDR equirect map per query from a folder (EXR or .hdr), in our, "
+                                    "py360convert's or Structured3D's frame",
+                        "docs/methods.md (folder layout); conventions.py converters")
     options_known = ("root", "frame", "size", "scale")
 
     def __init__(self, **options):
@@ -235,10 +241,9 @@ def input_yaw(query: Query) -> float:
 
 class Lighthouse(_Adapter):
     name = "lighthouse"
-    info = MethodInfo(inputs=("ldr_crop", "pose", "point"), trains=False, output=OUTPUT, kind="adapter",
-                      description="Lighthouse (Srinivasan et al. 2020) 120x240 maps per query from a folder, "
-                                  "LDR PNG inverse-tone-mapped or linear EXR",
-                      reference="Srinivasan et al., CVPR 2020; google-research/google-research lighthouse/")
+    info = adapter_info(("ldr_crop", "pose", "point"), "Lighthouse (Srinivasan et al. 2020) 120x240 maps per query "
+                        "from a folder, LDR PNG inverse-tone-mapped or linear EXR",
+                        "Srinivasan et al., CVPR 2020; google-research/google-research lighthouse/")
     options_known = ("root", "yaw")
 
     def __init__(self, **options):
@@ -350,10 +355,9 @@ def li2020_map(sg_pixel, normal, cam_basis: np.ndarray, hdr_scale: float, height
 
 class Li2020(_Adapter):
     name = "li2020"
-    info = MethodInfo(inputs=("ldr_crop", "pose", "point"), trains=False, output=OUTPUT, kind="adapter",
-                      description="Li et al. 2020 per-pixel spherical Gaussians (12 lobes) at the query's "
-                                  "pixel of the input crop, evaluated into a map, inverse-tone-mapped",
-                      reference="Li et al., CVPR 2020; lzqsd/InverseRenderingOfIndoorScene")
+    info = adapter_info(("ldr_crop", "pose", "point"), "Li et al. 2020 per-pixel spherical Gaussians (12 lobes) at "
+                        "the query's pixel of the input crop, evaluated into a map, inverse-tone-mapped",
+                        "Li et al., CVPR 2020; lzqsd/InverseRenderingOfIndoorScene")
     options_known = ("root",)
 
     def read(self, query: Query) -> dict[str, Any]:
