@@ -50,6 +50,12 @@ _SPHERE_ALONE_WHY = ("one convex sphere under a world: a reflected ray can only 
 _DIFFUSE_SCENE_WHY = ("diffuse spheres on a diffuse plane: light bounces between them (Blender's default 4 diffuse "
                       "bounces kept); no glossy, transmissive, volume or transparent surface anywhere")
 
+# The protocols' scripts are written for Blender 2.8x-2.9x (the Principled "Specular" socket,
+# view_layers[0].cycles.use_denoising), whose Cycles had no light tree (3.5+) and left adaptive
+# sampling off by default (on since 3.0); Blender 5 turns both on.
+_ERA_WHY = ("adaptive sampling and the light tree off, as in the Blender 2.8x-2.9x the protocols' scripts are "
+            "written for (no light tree there, adaptive sampling off by default)")
+
 
 def _check_scale(scale) -> float:
     if isinstance(scale, bool) or not isinstance(scale, (int, float)) or not 0 < float(scale) <= 1:
@@ -72,7 +78,8 @@ def protocol_settings(protocol: str, scale: float = 1.0) -> dict:
                         "max_mapping": images.STYLELIGHT_MAX_MAPPING, "clip": False},
             "cycles": {"samples": 5, "seed": 0, "denoise": True, "max_bounces": 1, "diffuse_bounces": 1,
                        "glossy_bounces": 1, "transmission_bounces": 0, "volume_bounces": 0,
-                       "transparent_max_bounces": 0, "why": _SPHERE_ALONE_WHY},
+                       "transparent_max_bounces": 0, "adaptive_sampling": False, "light_tree": False,
+                       "why": _SPHERE_ALONE_WHY + "; " + _ERA_WHY},
             "film_transparent": True,
             "sphere": {"radius": 1.0, "segments": 32, "rings": 16, "subdivision": 1},
             "camera": {"location": [0.0, -16.0, 2.0], "lens": 85.0, "sensor_width": 36.0, "sensor_height": 24.0,
@@ -92,7 +99,8 @@ def protocol_settings(protocol: str, scale: float = 1.0) -> dict:
         "protocol": "weber", "version": PROTOCOL_VERSION["weber"], "scale": scale, "width": side, "height": side,
         "cycles": {"samples": 64, "seed": 0, "denoise": True, "max_bounces": 4, "diffuse_bounces": 4,
                    "glossy_bounces": 0, "transmission_bounces": 0, "volume_bounces": 0,
-                   "transparent_max_bounces": 0, "why": _DIFFUSE_SCENE_WHY},
+                   "transparent_max_bounces": 0, "adaptive_sampling": False, "light_tree": False,
+                   "why": _DIFFUSE_SCENE_WHY + "; " + _ERA_WHY},
         "film_transparent": False,
         "grid": {"centres": [-1.0, 0.0, 1.0], "radius": 0.4, "segments": 32, "rings": 16, "subdivision": 1,
                  "sphere_albedo": [0.8, 0.8, 0.8], "plane_albedo": [0.8, 0.8, 0.8], "plane_size": 8.0},

@@ -100,6 +100,8 @@ def _set_cycles(sc, s: dict) -> None:
     for k in ("max_bounces", "diffuse_bounces", "glossy_bounces", "transmission_bounces",
               "volume_bounces", "transparent_max_bounces"):
         setattr(sc.cycles, k, int(c[k]))
+    sc.cycles.use_adaptive_sampling = bool(c["adaptive_sampling"])
+    sc.cycles.use_light_tree = bool(c["light_tree"])
     sc.render.film_transparent = bool(s["film_transparent"])
     sc.view_settings.view_transform = "Standard"
     sc.render.use_persistent_data = True  # keep the BVH and kernels between the batch's renders
