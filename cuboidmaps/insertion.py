@@ -57,30 +57,32 @@ class ObjectSpec:
 OBJECTS: dict[str, ObjectSpec] = {
     "diffuse-sphere": ObjectSpec(
         "diffuse-sphere", "sphere", "diffuse", (0.8, 0.8, 0.8), 1.0,
-        bounces={"diffuse_bounces": 2, "glossy_bounces": 0, "transmission_bounces": 0,
+        bounces={"diffuse_bounces": 0, "glossy_bounces": 0, "transmission_bounces": 0,
                  "transparent_max_bounces": 0, "volume_bounces": 0, "caustics_reflective": False,
                  "caustics_refractive": False},
         reasons={"glossy_bounces": "a Diffuse BSDF has no glossy lobe: 0 glossy bounces is exact for the "
                                    "sphere; the catcher's shadow ratio is direct light, which needs none",
-                 "diffuse_bounces": "2: the light the plane bounces onto the sphere's underside and back",
+                 "diffuse_bounces": "0: a convex object lit by a map sees only the map (the plane is "
+                                    "invisible to indirect rays): direct light is exact",
                  "caustics_reflective": "no glossy lobe on the object: no caustic path exists"},
         description="grey Lambertian sphere (albedo 0.8): the irradiance the map gives"),
     "glossy-sphere": ObjectSpec(
         "glossy-sphere", "sphere", "glossy", (0.9, 0.9, 0.9), 0.15,
-        bounces={"diffuse_bounces": 1, "glossy_bounces": 2, "transmission_bounces": 0,
+        bounces={"diffuse_bounces": 0, "glossy_bounces": 2, "transmission_bounces": 0,
                  "transparent_max_bounces": 0, "volume_bounces": 0, "caustics_reflective": True,
                  "caustics_refractive": False},
-        reasons={"glossy_bounces": "2: the sphere mirrors the glossy plane, which mirrors the map",
-                 "diffuse_bounces": "1: the sphere's reflection of the plane's direct light",
+        reasons={"glossy_bounces": "2: the map's light off the metal sphere onto the glossy plane and to "
+                                   "the camera (the sphere itself, convex, sees only the map)",
+                 "diffuse_bounces": "0: no diffuse lobe on the object, the plane is glossy",
                  "caustics_reflective": "the metal sphere focuses the map's light onto the plane"},
         description="metallic sphere (roughness 0.15): the map's detail, its lights' positions"),
     "suzanne": ObjectSpec(
         "suzanne", "suzanne", "diffuse", (0.8, 0.8, 0.8), 1.0,
-        bounces={"diffuse_bounces": 3, "glossy_bounces": 0, "transmission_bounces": 0,
+        bounces={"diffuse_bounces": 2, "glossy_bounces": 0, "transmission_bounces": 0,
                  "transparent_max_bounces": 0, "volume_bounces": 0, "caustics_reflective": False,
                  "caustics_refractive": False},
         reasons={"glossy_bounces": "a Diffuse BSDF has no glossy lobe",
-                 "diffuse_bounces": "3: the mesh's concavities (eyes, ears) light each other",
+                 "diffuse_bounces": "2: the mesh's concavities (eyes, ears) light each other",
                  "caustics_reflective": "no glossy lobe on the object"},
         description="Blender's Suzanne, diffuse grey, turned to face the camera"),
 }
@@ -283,6 +285,10 @@ def add_shadow_catcher(scene, point, radius: float, floor_z: float):
     mesh.materials.append(mat)
     obj = bpy.data.objects.new("catcher", mesh)
     obj.is_shadow_catcher = True
+    # the map at the point already holds the floor under it: the object sees the map there, not
+    # the plane (a white glossy plane reflecting the map's lights onto the object counted the
+    # floor's light twice: the diffuse sphere came out 30 % brighter than physically in the room)
+    obj.visible_diffuse = obj.visible_glossy = obj.visible_transmission = obj.visible_shadow = False
     obj.pass_index = PLANE_PASS_INDEX
     scene.collection.objects.link(obj)
     return obj

@@ -37,6 +37,22 @@ def test_home_index_reads_the_generator_index(tiny_dataset):
         home_index(tiny_dataset, "h0000")  # a home, but not a generator's name
 
 
+def test_the_sun_added_to_a_map_gives_its_irradiance():
+    from cuboidmaps.datasets.synthetic.plan import SMALL, generate_home
+    from cuboidmaps.datasets.synthetic.truth_job import add_sun
+
+    plan = next(p for p in (generate_home(0, i, SMALL) for i in range(20)) if p.sky.sun_irradiance > 0)
+    for h, w in ((32, 64), (128, 256)):
+        m = add_sun(np.zeros((h, w, 3), np.float32), plan, 0.92)
+        d = cv.equirect_directions(h, w).astype(np.float64)
+        omega = cv.solid_angles(h, w)[:, None]
+        # irradiance on a surface facing the sun: the sum of radiance x solid angle x cosine
+        e = (m * (omega * np.clip(cv.dot3(d, plan.sky.sun_direction), 0, None))[..., None]).sum(axis=(0, 1))
+        want = 0.92 * plan.sky.sun_irradiance * np.asarray(plan.sky.sun_colour)
+        assert np.allclose(e, want, rtol=1e-2 if w == 64 else 2e-3)
+    assert add_sun(np.zeros((4, 8, 3), np.float32), plan, 0.0).max() == 0
+
+
 @pytest.fixture(scope="module")
 def one_home(tmp_path_factory):
     """One home of the tiny preset at 64 x 32, 8 spp (the cheapest that still has its rooms)."""
@@ -51,7 +67,8 @@ def test_true_map_at_a_panorama_centre_is_that_panorama(one_home, tmp_path):
     pano = one_home / schema.HOMES_DIR / "home0000" / schema.PANOS_DIR / "pano00"
     pose = schema.load_pose(pano)
     items = [{"id": "at-pano00", "home": "home0000", "point": pose[:3, 3].tolist()}]
-    maps = true_envmaps(one_home, items, tmp_path / "maps", width=64, samples=8, progress=False)
+    # the panoramas do not show the sun's disc (the generator hides the sun lamp from cameras)
+    maps = true_envmaps(one_home, items, tmp_path / "maps", width=64, samples=8, progress=False, sun=False)
     truth = hdrio.read_rgb(maps["at-pano00"])
     assert truth.shape == (32, 64, 3)
     rgb = hdrio.read_rgb(pano / schema.RGB_EXR)
@@ -63,7 +80,7 @@ def test_true_map_at_a_panorama_centre_is_that_panorama(one_home, tmp_path):
     assert rec["resolution"] == [64, 32] and rec["cycles"]["samples"] == 8
     # cached: a whole earlier map is reused; another sample count renders again
     before = maps["at-pano00"].stat().st_mtime_ns
-    again = true_envmaps(one_home, items, tmp_path / "maps", width=64, samples=8, progress=False)
+    again = true_envmaps(one_home, items, tmp_path / "maps", width=64, samples=8, progress=False, sun=False)
     assert again["at-pano00"].stat().st_mtime_ns == before
 
 

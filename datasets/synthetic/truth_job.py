@@ -43,12 +43,52 @@ def _scene(seed, index, plan_config, width, height, samples, hdr_scale, object_n
     return plan, settings, scene
 
 
+def sun_transmittance(scene, plan, point) -> float:
+    """The fraction of the sun's light that reaches `point` (3,) straight: 0 behind a wall, 1
+    through an open window, 1 - reflectance per glazed pane, 0 when overcast. Rays cast with
+    Blender's BVH (`scene.ray_cast`), stepping through the transparent surfaces they meet."""
+    import bpy
+    from mathutils import Vector
+
+    if plan.sky.sun_irradiance <= 0:
+        return 0.0
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    origin, direction, t = Vector([float(c) for c in point]), Vector(plan.sky.sun_direction).normalized(), 1.0
+    for _ in range(16):
+        hit, loc, _, face, obj, _ = scene.ray_cast(depsgraph, origin, direction)
+        if not hit:
+            return t
+        mesh = obj.data
+        mat = plan.materials.get(mesh.materials[mesh.polygons[face].material_index].name)
+        if mat is None or mat.kind not in ("opening", "thin_glass"):
+            return 0.0
+        if mat.kind == "thin_glass":
+            t *= 1.0 - mat.reflectance
+        origin = loc + direction * 1e-4
+    return 0.0
+
+
+def add_sun(rgb: np.ndarray, plan, transmittance: float) -> np.ndarray:
+    """Add the sun's disc to a world-aligned equirect (H, W, 3) in stored units, in place: its
+    irradiance (sun_irradiance x sun_colour x transmittance, stored units on a surface facing it)
+    spread over the one pixel its direction falls in (radiance = irradiance / the pixel's solid
+    angle), so a surface lit by the map receives the sun's irradiance. Returns rgb."""
+    if transmittance <= 0:
+        return rgb
+    h, w = rgb.shape[:2]
+    x, y = cv.direction_to_pixel(np.asarray(plan.sky.sun_direction), h, w)
+    i, j = min(int(y), h - 1), int(x) % w
+    omega = float(cv.solid_angles(h, w)[i])
+    rgb[i, j] += (np.asarray(plan.sky.sun_colour) * (plan.sky.sun_irradiance * transmittance / omega)).astype(np.float32)
+    return rgb
+
+
 def render_envmaps(dataset: str, index: int, seed: int, plan_config: dict, hdr_scale: float, items: list[dict],
-                   out_dir: str, width: int, samples: int) -> dict:
+                   out_dir: str, width: int, samples: int, sun: bool = True) -> dict:
     """Job: the true world-aligned equirect at each item's point -> out_dir/<id>.exr (and
-    <id>.json: digest, settings). The sun is not in it: the generator's sun lamp is invisible to
-    cameras (a window shows the sky, as in the panoramas), and Cycles does not show a sun lamp to
-    camera rays anyway. Returns {"results": {id: exr path}}."""
+    <id>.json: digest, settings, the sun's transmittance). The generator's sun lamp is invisible to
+    cameras (a window shows the sky, as in the panoramas), so with `sun` the sun's disc is added
+    to the render where the sun reaches the point (`add_sun`). Returns {"results": {id: path}}."""
     plan, settings, scene = _scene(seed, index, plan_config, width, width // 2, samples, hdr_scale)
     ids = rj._light_ids(plan)
     out = Path(out_dir)
@@ -58,12 +98,14 @@ def render_envmaps(dataset: str, index: int, seed: int, plan_config: dict, hdr_s
         rj._point_camera(scene, cv.pose_from_position_yaw(it["point"], 0.0))  # world-aligned: yaw 0
         scene.cycles.seed = item_seed(seed, index, it["id"], 3000)
         rgb, _, _, seconds = rj._render(scene, out / f".render-{os.getpid()}.exr", ids)
-        exr = hdrio.write_rgb(out / f"{it['id']}.exr", rgb)
+        sun_t = sun_transmittance(scene, plan, it["point"]) if sun else 0.0
+        exr = hdrio.write_rgb(out / f"{it['id']}.exr", add_sun(rgb, plan, sun_t))
         schema.write_json(out / f"{it['id']}.json", {
             "id": it["id"], "home": it["home"], "point": it["point"], "digest": it["digest"], "seconds": round(seconds, 4),
             "resolution": [width, width // 2], "seed": scene.cycles.seed, "hdr_scale": hdr_scale,
             "frame": "world-aligned equirect (centre column = world +x, top row = +z)",
-            "sun": "not in the map (invisible to cameras, as in the panoramas)", "cycles": settings["cycles"], "reasons": settings["reasons"]})
+            "sun": {"added": bool(sun), "transmittance": round(sun_t, 4),
+                    "irradiance": plan.sky.sun_irradiance, "direction": list(plan.sky.sun_direction)}, "cycles": settings["cycles"], "reasons": settings["reasons"]})
         res[it["id"]] = str(exr)
     return {"results": res}
 

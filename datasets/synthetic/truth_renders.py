@@ -101,14 +101,14 @@ def _run_per_home(dataset: Path, gen: dict, by_home: dict, target: str, out_dir:
 
 
 def true_envmaps(dataset, items: list[dict], out_dir, *, width: int = 256, samples: int = 64,
-                 executor: str = "local", workers: int = 2, progress: bool = True) -> dict[str, Path]:
+                 executor: str = "local", workers: int = 2, progress: bool = True, sun: bool = True) -> dict[str, Path]:
     """The true environment map at each item's point: {id: out_dir/<id>.exr}, each (width / 2,
     width, 3) float32, world-aligned equirect (cuboidmaps.conventions: the centre column looks
     along world +x), stored units, rendered in the generator's scene of the item's home with
     the synthetic renders' Cycles settings at `samples` spp. items: [{"id", "home", "point":
-    [x, y, z] world metres}]. The sun's disc is not in a map (the generator hides its sun lamp
-    from cameras, as the panoramas show it): an object lit by a true map of a sunny home misses
-    the direct sunlight that `true_insertions` gives it (docs/rendering.md).
+    [x, y, z] world metres}]. sun: add the sun's disc where the sun reaches the point (the
+    generator hides its sun lamp from cameras, as the panoramas show it; without the disc an
+    object lit by the map misses the direct sunlight `true_insertions` gives it; docs/rendering.md).
     out_dir/<id>.json records what made each map (its digest)."""
     root = Path(dataset)
     gen = generator_identity(root)
@@ -124,7 +124,7 @@ def true_envmaps(dataset, items: list[dict], out_dir, *, width: int = 256, sampl
     for it in items:
         home_index(root, it["home"])
         it["digest"] = provenance.config_digest({**it, "dataset": ident, "width": width, "samples": samples,
-                                                 "version": TRUTH_VERSION})
+                                                 "sun": bool(sun), "version": TRUTH_VERSION})
         exr, js = out / f"{it['id']}.exr", out / f"{it['id']}.json"
         v, probs = schema.read_json(js) if js.is_file() else (None, ["missing"])
         if not probs and isinstance(v, dict) and v.get("digest") == it["digest"] and exr.is_file():
@@ -132,7 +132,7 @@ def true_envmaps(dataset, items: list[dict], out_dir, *, width: int = 256, sampl
         else:
             todo.setdefault(it["home"], []).append(it)
     if todo:
-        done = _run_per_home(root, gen, todo, ENVMAP_TARGET, out, {"width": width, "samples": samples},
+        done = _run_per_home(root, gen, todo, ENVMAP_TARGET, out, {"width": width, "samples": samples, "sun": bool(sun)},
                              executor=executor, workers=workers, progress=progress, desc="true envmaps")
         paths.update({k: Path(v) for k, v in done.items()})
     return {it["id"]: paths[it["id"]] for it in items}
