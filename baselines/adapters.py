@@ -234,7 +234,7 @@ def lighthouse_to_world_map(img: np.ndarray, yaw: float, height: int, width: int
 def input_yaw(query: Query) -> float:
     """World azimuth of the input (crop) camera's view: the source pose applied to the crop's
     (yaw, pitch), projected on the horizontal."""
-    fwd, _, _ = geometry._view_basis(float(query.pair["yaw"]), float(query.pair["pitch"]))
+    fwd, _, _ = geometry.view_basis(float(query.pair["yaw"]), float(query.pair["pitch"]))
     w = cv.rotate(fwd, query.pose[:3, :3])
     return math.atan2(float(w[1]), float(w[0]))
 
@@ -283,7 +283,7 @@ def crop_camera(query: Query) -> tuple[np.ndarray, np.ndarray, float, int]:
     """The input crop's pinhole camera: (centre (3,) world, basis (3, 3) rows right, up, forward
     in the world, horizontal fov radians, size S) from the pair's yaw, pitch, fov, crop_size
     and the source pose (geometry.perspective_directions' convention)."""
-    fwd, right, up = geometry._view_basis(float(query.pair["yaw"]), float(query.pair["pitch"]))
+    fwd, right, up = geometry.view_basis(float(query.pair["yaw"]), float(query.pair["pitch"]))
     R = query.pose[:3, :3]
     basis = np.stack([cv.rotate(right, R), cv.rotate(up, R), cv.rotate(fwd, R)])
     return query.pose[:3, 3].astype(np.float64), basis, float(query.pair["fov"]), int(query.pair["crop_size"])

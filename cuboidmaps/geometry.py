@@ -47,7 +47,9 @@ def lift_depth(depth: np.ndarray, camera_to_world=None) -> np.ndarray:
 
 
 # ---------------------------------------------------------------- perspective views
-def _view_basis(yaw: float, pitch: float):
+def view_basis(yaw: float, pitch: float):
+    """(forward, right, up) world unit vectors (3,) of a pinhole view at yaw (from +x towards +y)
+    and pitch (up from the horizon), radians: the frame of every perspective crop and camera."""
     cy, sy, cp, sp = math.cos(yaw), math.sin(yaw), math.cos(pitch), math.sin(pitch)
     fwd = np.array([cp * cy, cp * sy, sp])
     right = np.array([sy, -cy, 0.0])
@@ -61,7 +63,7 @@ def _perspective_rays(yaw, pitch, fov, height, width, dtype, rows=None):
         raise ValueError(f"fov must be in (0, pi) radians, got {fov}")
     if int(height) != height or int(width) != width or height < 1 or width < 1:
         raise ValueError(f"crop size must be positive integers, got {height}x{width}")
-    fwd, right, up = _view_basis(yaw, pitch)
+    fwd, right, up = view_basis(yaw, pitch)
     t = math.tan(fov / 2)
     a = ((2.0 * (np.arange(width) + 0.5) / width - 1.0) * t).astype(dtype)
     b = ((1.0 - 2.0 * (np.arange(height) + 0.5) / height) * t * height / width).astype(dtype)

@@ -145,7 +145,7 @@ def test_lighthouse_default_yaw_is_the_input_camera(tmp_path, queries):
     out = create("lighthouse", root=str(tmp_path)).predict(q)
     yaw = ad.input_yaw(q)
     # the crop looks through the passageway: the source pose times the crop's view direction
-    fwd, _, _ = ad.geometry._view_basis(float(q.pair["yaw"]), float(q.pair["pitch"]))
+    fwd, _, _ = ad.geometry.view_basis(float(q.pair["yaw"]), float(q.pair["pitch"]))
     wf = q.pose[:3, :3] @ fwd
     assert abs(math.atan2(wf[1], wf[0]) - yaw) < 1e-9
     assert world_of_argmax(out) @ np.array([math.cos(yaw), math.sin(yaw), 0]) > math.cos(math.radians(3))
