@@ -155,7 +155,7 @@ def check_camera(camera) -> dict:
 def camera_basis(yaw: float, pitch: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(forward, right, up) unit vectors (3,) of the pinhole view: the basis
     `geometry.perspective_directions` uses (one definition of a view, geometry's)."""
-    return geometry._view_basis(float(yaw), float(pitch))
+    return geometry.view_basis(float(yaw), float(pitch))
 
 
 def blender_camera_matrix(camera: dict) -> np.ndarray:
