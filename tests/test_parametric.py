@@ -183,3 +183,14 @@ def test_heldout_scores_of_the_truth_are_zero(tiny_pairs):
     s = heldout_scores(lambda q: dest_pano_envmap(q, 32, 64), *tiny_pairs, split="test", scale=1000.0)
     assert s["queries"] == 2 and s["log_l1"] == 0.0 and s["floor_irradiance_rel_err"] == 0.0
     assert s["constant_log_l1"] > 0.0
+
+
+def test_resumed_run_ends_with_the_weights_of_a_straight_run(tiny_pairs, tmp_path):
+    import torch
+    _train("parametric-lights", tiny_pairs, tmp_path / "resumed")
+    _, resumed = _train("parametric-lights", tiny_pairs, tmp_path / "resumed", epochs=2)
+    _, straight = _train("parametric-lights", tiny_pairs, tmp_path / "straight", epochs=2)
+    assert resumed["final_loss"] == straight["final_loss"] and resumed["epochs"] == 2
+    wa = torch.load(tmp_path / "resumed/checkpoints/epoch_0002.pt", weights_only=True)["model"]
+    wb = torch.load(tmp_path / "straight/checkpoints/epoch_0002.pt", weights_only=True)["model"]
+    assert all(torch.equal(wa[k], wb[k]) for k in wa)
