@@ -14,7 +14,8 @@ import pytest
 from cuboidmaps import conventions as cv
 from cuboidmaps import geometry, hdrio, insertion, schema
 from cuboidmaps.errors import CuboidmapsError
-from cuboidmaps.metrics.render import OBJECTS, background_view, composite, darken_shadow, render_insertions
+from cuboidmaps.metrics.render import (OBJECTS, background_view, composite, darken_shadow, query_jobs,
+                                       render_insertions)
 
 CAM = {"position": [0.0, -3.0, 1.0], "yaw": math.pi / 2, "pitch": -0.2, "fov": 0.6}
 
@@ -106,6 +107,22 @@ def test_background_view_is_the_panorama_seen_by_the_camera(tiny_dataset):
     assert np.allclose(view, crop, rtol=1e-4, atol=1e-5)
     with pytest.raises(CuboidmapsError, match="no panorama"):
         background_view(tiny_dataset, "h0000", "nope", cam, 16, 12)
+
+
+def test_query_jobs_from_queries_rows(tiny_dataset, tmp_path):
+    pose = schema.load_pose(tiny_dataset / schema.HOMES_DIR / "h0000" / schema.PANOS_DIR / "k1")
+    row = {"query_id": "q7", "home": "h0000", "dest_pano": "k1", "point_x": 5.5, "point_y": 2.0, "point_z": 0.1,
+           "floor_z": 0.0, "object_radius": 0.1, "cam_x": pose[0, 3], "cam_y": pose[1, 3], "cam_z": pose[2, 3],
+           "cam_yaw": 1.4, "cam_pitch": -0.7, "cam_fov": 1.0}
+    env = _job(tmp_path)["envmap"]
+    jobs = query_jobs(tiny_dataset, [row], {("b-method", "q7"): env, ("a-method", "q7"): env}, tmp_path / "r",
+                      objects=("diffuse-sphere", "suzanne"), width=16, height=12, samples=4)
+    assert [j["id"] for j in jobs] == ["q7.a-method.diffuse-sphere", "q7.a-method.suzanne",
+                                       "q7.b-method.diffuse-sphere", "q7.b-method.suzanne"]
+    assert len(insertion.check_jobs(jobs)) == 4 and jobs[0]["hdr_scale"] == 1.0
+    assert hdrio.read_rgb(jobs[0]["background"]).shape == (12, 16, 3)
+    with pytest.raises(CuboidmapsError, match="no such query"):
+        query_jobs(tiny_dataset, [row], {("m", "q8"): env}, tmp_path / "r")
 
 
 # ---------------------------------------------------------------- Cycles (slow, tiny)

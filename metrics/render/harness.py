@@ -107,3 +107,42 @@ def save_background(path, view: np.ndarray) -> str:
     """Write a background view as a float32 EXR (atomically); returns the path as str."""
     os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
     return str(hdrio.write_rgb(path, view))
+
+
+#: The demo's render size and samples (docs/rendering.md, `cuboidmaps bench render`).
+DEMO_WIDTH, DEMO_HEIGHT, DEMO_SAMPLES = 160, 120, 32
+
+
+def query_camera(row) -> dict:
+    """The camera dict of a queries.parquet row (contract 2: cam_x/y/z, cam_yaw, cam_pitch, cam_fov)."""
+    return {"position": [float(row["cam_x"]), float(row["cam_y"]), float(row["cam_z"])],
+            "yaw": float(row["cam_yaw"]), "pitch": float(row["cam_pitch"]), "fov": float(row["cam_fov"])}
+
+
+def query_jobs(dataset, queries, maps: dict, out_dir, *, objects=("diffuse-sphere",), width: int = DEMO_WIDTH,
+               height: int = DEMO_HEIGHT, samples: int = DEMO_SAMPLES) -> list[dict]:
+    """Contract-7 jobs for queries.parquet rows (a DataFrame or a list of dicts) and the maps to
+    light them with: maps {(method, query_id): EXR path}. Job ids are "<query_id>.<method>.<object>";
+    each query's background view is written once to out_dir/backgrounds/<query_id>.exr (reused
+    when it exists); hdr_scale is the dataset's. Jobs of one query and object are neighbours, so
+    a batch swaps only the world map between methods."""
+    rows = queries.to_dict("records") if hasattr(queries, "to_dict") else list(queries)
+    by_id = {str(r["query_id"]): r for r in rows}
+    hdr_scale = float(schema.load_dataset_meta(dataset).hdr_scale)
+    bg_dir = Path(out_dir) / "backgrounds"
+    jobs = []
+    for (method, qid), path in sorted(maps.items(), key=lambda kv: (str(kv[0][1]), str(kv[0][0]))):
+        if str(qid) not in by_id:
+            raise CuboidmapsError(None, "maps", f"map for query {qid!r} ({method}): no such query")
+        r = by_id[str(qid)]
+        cam = query_camera(r)
+        bg = bg_dir / f"{qid}.exr"
+        if not bg.is_file():
+            save_background(bg, background_view(dataset, r["home"], r["dest_pano"], cam, width, height))
+        for obj in objects:
+            jobs.append({"id": f"{qid}.{method}.{obj}", "envmap": str(path), "object": obj,
+                         "point": [float(r["point_x"]), float(r["point_y"]), float(r["point_z"])],
+                         "radius": float(r["object_radius"]), "floor_z": float(r["floor_z"]), "camera": cam,
+                         "background": str(bg), "width": width, "height": height, "samples": samples,
+                         "hdr_scale": hdr_scale})
+    return jobs
