@@ -207,7 +207,7 @@ def test_missing_files_are_named_and_the_rest_converted(scene, tmp_path):
     assert rep["homes"] == ["scene_00000"] and rep["panoramas"] == 1
     msgs = [f"{p['path']}: {p['message']}" for p in rep["skipped"]]
     assert any("1/panorama/full/rgb_rawlight.png: file not found" in m for m in msgs)
-    assert any(m.startswith(str(broken / s3d.ANNOTATION)) and "scene scene_00001 skipped" in m for m in msgs)
+    assert any(m.startswith(str(broken / s3d.ANNOTATION)) and "home scene_00001 skipped" in m for m in msgs)
     assert validate_dataset(out) == []
     assert json.loads((out / cm.REPORT_JSON).read_text())["skipped"] == rep["skipped"]
 

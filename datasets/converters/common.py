@@ -12,11 +12,13 @@ from __future__ import annotations
 import math
 import os
 import shutil
+import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import cv2
 import numpy as np
+from tqdm import tqdm
 
 from cuboidmaps import conventions as cv
 from cuboidmaps import hdrio, schema
@@ -285,6 +287,17 @@ def dataset_meta(name: str, source: str, *, depth_source: str, options: dict, ld
             "converter": {"name": f"cuboidmaps convert {source}", "version": 1, "options": options}}
 
 
+def begin(out: Path, source: str, *, depth_source: str, options: dict, notes: list[str]) -> Report:
+    """Start (or resume) a conversion into `out`: dataset.json (start_dataset) and the report
+    with the source's standing notes."""
+    meta = dataset_meta(out.name, source, depth_source=depth_source, options=options)
+    start_dataset(out, meta)
+    report = Report(source=source)
+    for n in notes:
+        report.note(n)
+    return report
+
+
 def home_done(out: Path, home_id: str) -> bool:
     return (out / schema.HOMES_DIR / home_id / schema.HOME_JSON).is_file()
 
@@ -317,6 +330,38 @@ def write_home(out: Path, home: dict, panoramas: dict) -> None:
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
+
+
+def read_source_json(path: Path, what: str):
+    """Decode a source's annotation file; CuboidmapsError naming it (and `what` it holds) when
+    it is missing or not JSON."""
+    if not path.is_file():
+        raise CuboidmapsError(path, "", f"file not found ({what})")
+    data, probs = schema.read_json(path)
+    if probs:
+        raise CuboidmapsError.from_problems(probs)
+    return data
+
+
+def convert_all(items: list[Path], out: Path, report: Report, convert_one, *, progress: bool) -> dict:
+    """The loop every converter runs: each source folder (home id = its name) is converted by
+    `convert_one(folder, home_id) -> (home.json dict, panoramas)` and written, or kept from an
+    earlier run, or skipped with its problems in the report. Returns the written report."""
+    for folder in tqdm(items, desc=report.source, unit="home", disable=not progress, file=sys.stderr):
+        hid = folder.name
+        if home_done(out, hid):
+            report.resumed.append(hid)
+            continue
+        try:
+            home, panos = convert_one(folder, hid)
+            write_home(out, home, panos)
+        except CuboidmapsError as e:
+            for p in e.problems:
+                report.skip(p.path, p.field, f"{p.message} (home {hid} skipped)")
+            continue
+        report.homes.append(hid)
+        report.panoramas += len(panos)
+    return write_report(out, report)
 
 
 def write_report(out: Path, report: Report) -> dict:

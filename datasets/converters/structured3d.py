@@ -14,11 +14,9 @@ docs/converters.md.
 """
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 import numpy as np
-from tqdm import tqdm
 
 from cuboidmaps import conventions as cv
 from cuboidmaps import schema
@@ -62,38 +60,17 @@ def convert(src, out, *, setting: str = "full", light: str = "raw", progress: bo
         raise UsageError(None, "--light", f"expected one of {', '.join(LIGHTS)}, got {light!r}")
     src, out = Path(src), Path(out)
     scenes = find_scenes(src)
-    meta = cm.dataset_meta(out.name, SOURCE, depth_source="rendered",
-                           options={"setting": setting, "light": light})
-    cm.start_dataset(out, meta)
-    report = cm.Report(source=SOURCE)
-    report.note("rgb: 8-bit sRGB renders decoded to linear [0, 1] (LDR: lamps clip at 1.0)")
-    report.note("depth: Structured3D's millimetre depth along the ray; 0 (no reading) becomes inf")
-    for scene in tqdm(scenes, desc="structured3d", unit="scene", disable=not progress, file=sys.stderr):
-        hid = scene.name
-        if cm.home_done(out, hid):
-            report.resumed.append(hid)
-            continue
-        try:
-            home, panos = convert_scene(scene, hid, setting=setting, light=light, report=report)
-            cm.write_home(out, home, panos)
-        except CuboidmapsError as e:
-            for p in e.problems:
-                report.skip(p.path, p.field, f"{p.message} (scene {hid} skipped)")
-            continue
-        report.homes.append(hid)
-        report.panoramas += len(panos)
-    return cm.write_report(out, report)
+    report = cm.begin(out, SOURCE, depth_source="rendered", options={"setting": setting, "light": light},
+                      notes=["rgb: 8-bit sRGB renders decoded to linear [0, 1] (LDR: lamps clip at 1.0)",
+                             "depth: Structured3D's millimetre depth along the ray; 0 (no reading) becomes inf"])
+    return cm.convert_all(scenes, out, report, lambda scene, hid: convert_scene(
+        scene, hid, setting=setting, light=light, report=report), progress=progress)
 
 
 # ---------------------------------------------------------------- the annotation
 def _annotation(scene: Path) -> dict:
     path = scene / ANNOTATION
-    if not path.is_file():
-        raise CuboidmapsError(path, "", "file not found (Structured3D's structure annotation: floor plan, "
-                                        "rooms, doors and windows)")
-    ann, probs = schema.read_json(path)
-    if probs:
-        raise CuboidmapsError.from_problems(probs)
+    ann = cm.read_source_json(path, "Structured3D's structure annotation: floor plan, rooms, doors and windows")
     missing = [k for k in ("junctions", "planes", "semantics", "planeLineMatrix", "lineJunctionMatrix")
                if not isinstance(ann, dict) or k not in ann]
     if missing:
