@@ -38,12 +38,12 @@ def _batches(jobs: list[dict], workers: int) -> list[list[int]]:
 
 
 def run_batched(jobs: list[dict], digests: list[str], out_dir: Path, target: str, batches: list[list[int]], *,
-                executor: str, workers: int, progress: bool, desc: str, extra: dict | None = None) -> list[dict]:
-    """Run `target(jobs=..., digests=..., out_dir=..., **extra)` per batch through the executor;
+                executor: str, workers: int, progress: bool, desc: str) -> list[dict]:
+    """Run `target(jobs=..., digests=..., out_dir=...)` per batch through the executor;
     returns the result dicts in the jobs' order. A failed batch is reported after the others
     finished (CuboidmapsError naming its jobs)."""
     todo = [ex.Job(f"batch{b:04d}", target, {"jobs": [jobs[i] for i in idx], "digests": [digests[i] for i in idx],
-                                               "out_dir": str(out_dir), **(extra or {})})
+                                               "out_dir": str(out_dir)})
             for b, idx in enumerate(batches)]
     results = ex.run_jobs(todo, executor=executor, workers=workers, progress=progress, desc=desc)
     by_id, problems = {}, []
@@ -70,6 +70,15 @@ def render_insertions(jobs: list[dict], out_dir, *, executor: str = "local", wor
     (reused from an earlier run)}. Outputs go to out_dir/<id>/."""
     jobs = insertion.check_jobs(jobs)
     ex.check_options(executor, workers, 0)
+    sizes = {}
+    for i, j in enumerate(jobs):
+        if j["background"] is not None:
+            if j["background"] not in sizes:
+                sizes[j["background"]] = hdrio.exr_size(j["background"])
+            if sizes[j["background"]] != (j["height"], j["width"]):
+                raise CuboidmapsError(j["background"], f"jobs[{i}].background",
+                                      f"is {sizes[j['background']][1]}x{sizes[j['background']][0]}, the job renders "
+                                      f"{j['width']}x{j['height']}")
     out = Path(out_dir)
     digests = [insertion.job_digest(j, "harness") for j in jobs]
     done = {}
