@@ -203,6 +203,8 @@ def test_train_predict_deterministic_resume_and_refusal(tiny_pairs, tmp_path):
     runs = [tmp_path / "a", tmp_path / "b"]
     summaries = [nim.NIPlusPlus.train(root, pairs, r, TINY) for r in runs]
     assert summaries[0]["epochs"] == 1 and summaries[0]["train_queries"] == 10
+    assert summaries[0]["test_queries"] == 2 and np.isfinite(summaries[0]["test_log_l1"])
+    assert summaries[0]["test_log_l1"] == summaries[1]["test_log_l1"]
     weights = [torch.load(training.checkpoint_path(r, 1), weights_only=True)["model"] for r in runs]
     assert all(torch.equal(weights[0][k], weights[1][k]) for k in weights[0])
     queries = to_query_objects(make_queries(root, pairs, split="test", per_pair=1), root, pairs)
@@ -224,3 +226,12 @@ def test_train_predict_deterministic_resume_and_refusal(tiny_pairs, tmp_path):
     with pytest.raises(CuboidmapsError, match="options.mesh_rows"):
         nim.NIPlusPlus.train(root, pairs, runs[0], dict(TINY, mesh_rows=8))
     assert len(list((runs[0] / "warps").iterdir())) == 1
+
+
+def test_warp_bench_asks_for_a_dataset():
+    from argparse import Namespace
+
+    from cuboidmaps.baselines.ni import bench
+
+    with pytest.raises(UsageError, match="--dataset"):
+        bench.run(Namespace(name="warp", json=False, quick=True, dataset=None, pairs=None))

@@ -27,6 +27,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+from cuboidmaps import conventions as cv
 from cuboidmaps import provenance
 from cuboidmaps.errors import CuboidmapsError, UsageError
 from cuboidmaps.schema import read_json
@@ -171,11 +172,14 @@ class NIPlusPlus(Method):
             return {"loss": total / max(batches, 1)}
 
         res = training.run_training(run_dir, config, build, train_epoch, epochs=epochs, seed=seed, progress=progress)
+        # the training targets' mean radiance (linear RGB), for the held-out comparison below
+        mean_rgb = net.decode(ys).mean(dim=(0, 2, 3)).numpy()
+        held_out = held_out_log_l1(cls.load(run_dir), training_queries(dataset, pairs_dir, "test"), mean_rgb)
         return {"epochs": res["epochs"], "train_seconds": round(res["train_seconds"], 3),
                 "warp_seconds": round(warp_seconds, 3), "train_queries": len(queries),
                 "train_warp_coverage": round(float(np.mean(coverage)), 4),
                 "loss_first": res["history"][0]["loss"], "loss_last": res["history"][-1]["loss"],
-                "run": str(run_dir)}
+                **held_out, "run": str(run_dir)}
 
     # -------------------------------------------------- loading and predicting
     @classmethod
@@ -286,6 +290,31 @@ def warp_cache(queries: list[Query], run_dir: Path, opts: Mapping[str, Any], *, 
     x, m = net.network_input(torch.from_numpy(np.stack(xs)), torch.from_numpy(np.stack(ms)))
     y = net.encode(torch.from_numpy(np.stack(ys)).permute(0, 3, 1, 2))
     return x, m, y, cov
+
+
+def log_l1(pred: np.ndarray, truth: np.ndarray) -> float:
+    """Solid-angle-weighted mean |log1p(pred) - log1p(truth)| (mean over RGB) of two (H, W, 3)
+    maps: the network's loss without the hole weighting, in natural-log units."""
+    w = cv.solid_angles(*truth.shape[:2])[:, None]
+    d = np.abs(np.log1p(np.maximum(pred, 0)) - np.log1p(np.maximum(truth, 0))).mean(axis=-1)
+    return float((d * w).sum() / (w.sum() * truth.shape[1]))
+
+
+def held_out_log_l1(model: "NIPlusPlus", queries: list[Query], mean_rgb: np.ndarray) -> dict:
+    """At the test split's destination cameras (never used to train or choose anything): the
+    mean log_l1 of ni++ against the true map, beside the same warp with its holes filled by the
+    training targets' mean colour (what the network adds) and the mean colour alone.
+    Empty when the split has no pairs."""
+    if not queries:
+        return {}
+    scores = {"test_log_l1": [], "test_log_l1_warp_mean_fill": [], "test_log_l1_mean": []}
+    for q in queries:
+        truth = dest_pano_envmap(q, *OUTPUT)
+        w = model.warp(q)
+        scores["test_log_l1"].append(log_l1(model.predict(q), truth))
+        scores["test_log_l1_warp_mean_fill"].append(log_l1(np.where(w.mask[..., None], w.rgb, mean_rgb), truth))
+        scores["test_log_l1_mean"].append(log_l1(np.broadcast_to(mean_rgb, truth.shape), truth))
+    return {k: round(float(np.mean(v)), 4) for k, v in scores.items()} | {"test_queries": len(queries)}
 
 
 def augment(x, m, y, gen: torch.Generator):
