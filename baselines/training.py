@@ -244,6 +244,8 @@ def run_training(run_dir: str | os.PathLike, config: dict,
         if ck["config_digest"] != digest:
             raise CuboidmapsError(done[last], "config_digest", "checkpoint of another config than config.json")
     write_json(run_dir / CONFIG_JSON, {**cfg, "epochs": epochs, "code_version": provenance.code_version()})
+    for stale in (run_dir / CHECKPOINT_DIR).glob(".epoch_*.tmp"):  # a save killed half-way
+        stale.unlink()
     with _TorchSettings(cfg["threads"]):
         _seed_all(seed)
         model, optimizer, scheduler = build(cfg)

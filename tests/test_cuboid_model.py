@@ -262,3 +262,21 @@ def test_demo_stages_train_and_predict(tiny_pairs, tmp_path, monkeypatch):
     assert pr["files"] == ["predict/maps.png"]
     idx = pd.read_parquet(out / "predict" / "cuboid" / "predictions.parquet")
     assert (idx["status"] == "ok").all() and (idx["representation"] != "").all()
+
+
+def test_pareto_front_known_points():
+    from cuboidmaps.baselines.cuboid.bench import pareto
+    pts = [(10.0, 0.5), (20.0, 0.6), (30.0, 0.55), (5.0, 0.4), (20.0, 0.6), (40.0, 0.7)]
+    # (30, 0.55) is beaten by (20, 0.6); equal points do not dominate each other
+    assert pareto(pts) == [True, True, False, True, True, True]
+
+
+def test_hdr_and_ldr_crops_read_at_input_size(tiny_pairs):
+    _, pairs = tiny_pairs
+    row = pd.read_parquet(pairs / "pairs.parquet").iloc[0]
+    ldr = data.read_crop(pairs, row["crop_ldr"], "ldr", 64)
+    hdr = data.read_crop(pairs, row["crop_hdr"], "hdr", 64)
+    assert ldr.shape == hdr.shape == (3, 64, 64) and ldr.dtype == np.uint8 and hdr.dtype == np.float32
+    assert np.isfinite(hdr).all() and hdr.min() >= 0 and hdr.max() > 0
+    with pytest.raises(CuboidmapsError, match="crop_hdr"):
+        data.read_crop(pairs, "crops/none.exr", "hdr", 64)

@@ -1,8 +1,8 @@
 """`cuboidmaps bench train` and `cuboidmaps bench train-sweep`: what training the cuboid model costs.
 
-train: the demo options (input 128 px, batch 20, 2 threads) on a dataset (`--dataset`, with
+train: the demo options (input 128 px, batch 20, one thread) on a dataset (`--dataset`, with
     `--pairs`; default: a generated analytic dataset, no Blender), 3 epochs; the first is left
-    out of the figures (one-off allocations). Figures: train_images_per_s (wall), 
+    out of the figures (one-off allocations). Figures: train_images_per_s (wall),
     train_images_per_cpu_s (per CPU second of the process, all threads: on a shared machine wall
     time also counts other people's work), data_wait_fraction (time a step waited for its batch
     over the step's whole time; target <= 0.1), epoch_s at demo scale (the dataset's training
