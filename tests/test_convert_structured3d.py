@@ -22,7 +22,8 @@ from cuboidmaps.validate import validate_dataset
 H, W = 32, 64
 ROOM_A = ((0.0, 0.0, 0.0), (4.0, 3.0, 2.8))
 ROOM_B = ((4.1, 0.0, 0.0), (7.1, 3.0, 2.8))
-CAMERAS = {"0": (2.0, 1.5, 1.5), "1": (5.6, 1.5, 1.4)}
+#: off-centre, so that a half turn or a mirror image of the panorama has other depths
+CAMERAS = {"0": (1.2, 1.0, 1.5), "1": (5.0, 2.1, 1.4)}
 #: a ceiling panel in room 0 (x 1.5..2.5, y 1.1..1.9), linear value 5: clipped to 255 in the PNG
 PANEL = ((1.5, 1.1), (2.5, 1.9))
 
@@ -170,9 +171,10 @@ def test_convert_validates_and_keeps_the_geometry(scene, tmp_path):
     door_px = (np.abs(p[..., 0] - 4.0) < 1e-6) & (p[..., 1] > 1.0) & (p[..., 1] < 1.9) & (p[..., 2] < 2.1)
     expect = np.where(door_px, t2, t)
     assert np.mean(np.abs(depth - expect) < 2e-3) > 0.97
-    # a quarter turn off would fail: the check can tell orientations apart
-    turned = np.roll(expect, W // 4, axis=1)
-    assert np.mean(np.abs(depth - turned) < 2e-3) < 0.6
+    assert np.abs(depth - expect).max() < 1e-3  # millimetre steps
+    # a quarter or half turn, or a mirror image, would fail: the check tells them apart
+    for wrong in (np.roll(expect, W // 4, axis=1), np.roll(expect, W // 2, axis=1), expect[:, ::-1]):
+        assert np.abs(depth - wrong).mean() > 0.2  # measured: 0.35 (mirror) to 0.60 m (half turn)
     rgb = hdrio.read_rgb(pd / "rgb.exr")
     assert float(rgb.max()) == pytest.approx(1.0) and float(rgb.min()) >= 0
 
@@ -187,7 +189,7 @@ def test_label_runs_on_the_converted_scene(scene, tmp_path):
     labels = json.loads((out / "derived/labels/homes/scene_00000/labels.json").read_text())
     lit = {r: [f for f, v in room["faces"].items() if v["light"] and v["light"]["present"]]
            for r, room in labels["rooms"].items()}
-    # measured: the LDR panel and window clip at 1.0 = 5.0x the panorama's median; the relative profile's
+    # measured: the LDR panel and window clip at 1.0 = 5.2x the panorama's median; the relative profile's
     # light threshold is 12x, so labelling finds no light on an LDR Structured3D render
     assert lit == {"r0": [], "r1": []}
 
