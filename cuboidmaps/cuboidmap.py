@@ -60,6 +60,9 @@ DEFAULT_MARGIN_M = 0.01
 MIN_MARGIN_M = 1e-6
 #: Lights may overhang their face by this much (metres, rounding) and still count as on it.
 FACE_TOLERANCE_M = 1e-6
+#: Largest magnitude a field may hold: maps are float32, so a value finite in float64 but
+#: beyond float32 (e.g. a strength of 1e39) would render as inf / NaN.
+FLOAT32_MAX = float(np.finfo(np.float32).max)
 
 #: Face -> (normal axis, outward sign) in the cuboid-local frame.
 FACE_NORMAL = {"floor": (2, -1), "ceiling": (2, 1), "wall_xmin": (0, -1), "wall_xmax": (0, 1),
@@ -257,8 +260,8 @@ class CuboidMap:
 
     def clamp_point(self, point, margin: float = DEFAULT_MARGIN_M) -> np.ndarray:
         """The point a map is rendered from: the nearest point (world, (3,) float64) of the box
-        shrunk by m = min(margin, 0.25 * the smallest half extent), at least MIN_MARGIN_M, on
-        every side.
+        shrunk by m = min(max(margin, MIN_MARGIN_M), 0.25 * the smallest half extent) on every
+        side (the cap keeps the point strictly inside however small the box).
 
         A cuboid map models a space seen from inside; a point outside it (or on a face, where
         the map is singular) sees it from the nearest point that is inside. Raises
@@ -571,6 +574,9 @@ class _Checker:
         if not math.isfinite(x):
             self.bad(fld, f"must be finite, got {x}")
             return None
+        if abs(x) > FLOAT32_MAX:
+            self.bad(fld, f"{x:g} is beyond float32 range (|x| <= {FLOAT32_MAX:.4g}); maps are float32")
+            return None
         if positive and x <= 0:
             self.bad(fld, f"must be > 0, got {x:g}")
             return None
@@ -778,7 +784,10 @@ def _effective_margin(half: np.ndarray, margin: float) -> float:
     if isinstance(margin, bool) or not isinstance(margin, (int, float, np.integer, np.floating)) \
             or not (math.isfinite(margin) and margin >= 0):
         raise CuboidmapsError(None, "margin", f"must be a finite number >= 0, got {_short(margin)}")
-    return max(min(float(margin), 0.25 * float(half.min())), MIN_MARGIN_M)
+    # a quarter of the smallest half extent caps it (the clamped point stays strictly inside
+    # however small the box); the floor applies only where the box leaves room for it
+    quarter = 0.25 * float(half.min())
+    return min(max(float(margin), MIN_MARGIN_M), quarter)
 
 
 def _check_size(height, width) -> None:
@@ -839,6 +848,7 @@ def render_envmap(cmap: CuboidMap, point, height: int, width: int, *, yaw: float
     _draw_ambient(out, amb, p, half, psi, ux, uy, H, W)
     for lt in cmap.lights:
         _draw_light(out, lt, p, half, rot, ux, uy, H, W)
+    _check_finite_map(out, "envmap")
     return out.reshape(H, W, 3)
 
 
@@ -1189,7 +1199,9 @@ def render_envmap_reference(cmap: CuboidMap, point, height: int, width: int, *, 
                       & (np.abs(hit[..., ta] - lt.center[1]) <= lt.extent[1] / 2))
             val[inside] = lt.strength
         out[i0:i1] = val.mean(axis=(2, 3))
-    return out.astype(np.float32)
+    out = out.astype(np.float32)
+    _check_finite_map(out, "envmap")
+    return out
 
 
 # ---------------------------------------------------------------- blending (thesis §3.4.2)
@@ -1223,14 +1235,20 @@ def blend_envmaps(maps: Sequence[np.ndarray], distances) -> np.ndarray:
     w = blend_weights(distances)
     if len(maps) != w.size:
         raise CuboidmapsError(None, "maps", f"{len(maps)} maps for {w.size} distances")
-    shape = maps[0].shape
+    shape = maps[0].shape if maps else ()
     if len(shape) != 3 or shape[2] != 3 or any(m.shape != shape for m in maps):
         raise CuboidmapsError(None, "maps", f"expected maps of one shape (H, W, 3), got "
                                             f"{[m.shape for m in maps]}")
+    for i, m in enumerate(maps):
+        if not np.issubdtype(m.dtype, np.number) or np.issubdtype(m.dtype, np.complexfloating):
+            raise CuboidmapsError(None, f"maps[{i}]", f"expected real numbers, got dtype {m.dtype}")
+        if not np.isfinite(m).all():
+            raise CuboidmapsError(None, f"maps[{i}]", "has non-finite values (NaN or inf); a blend would spread them")
     out = np.zeros(shape, dtype=np.float32)
     for wi, m in zip(w, maps):
         if wi:
             out += np.float32(wi) * m.astype(np.float32, copy=False)
+    _check_finite_map(out, "blend")
     return out
 
 
@@ -1241,7 +1259,22 @@ def blend_at(point, positions, maps: Sequence[np.ndarray]) -> np.ndarray:
     point a cuboid map was rendered at); maps: N (H, W, 3) maps. Returns (H, W, 3) float32.
     """
     p = _check_point(point)
-    pos = np.asarray(positions, dtype=np.float64).reshape(-1, 3)
+    try:
+        pos = np.asarray(positions, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise CuboidmapsError(None, "positions", f"expected (N, 3) world metres, got {_short(positions)}") from None
+    if pos.ndim != 2 or pos.shape[1] != 3:  # never reshape: a (3, 2) array is not 2 positions
+        raise CuboidmapsError(None, "positions", f"expected shape (N, 3) world metres, got shape {pos.shape}")
     if not np.all(np.isfinite(pos)):
         raise CuboidmapsError(None, "positions", f"must be finite, got {pos.tolist()}")
+    if len(pos) != len(maps):
+        raise CuboidmapsError(None, "positions", f"{len(pos)} positions for {len(maps)} maps")
     return blend_envmaps(maps, np.linalg.norm(pos - p, axis=1))
+
+
+def _check_finite_map(m: np.ndarray, what: str) -> None:
+    """Raise CuboidmapsError if a produced map holds NaN or inf: no caller ever gets (or writes)
+    a non-finite map. Field validation keeps values within float32, so this is a last guard."""
+    lo, hi = float(m.min()), float(m.max())  # two reductions; NaN propagates through both
+    if not (math.isfinite(lo) and math.isfinite(hi)):
+        raise CuboidmapsError(None, what, "the map would hold non-finite values (NaN or inf); refused")
