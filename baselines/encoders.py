@@ -171,6 +171,17 @@ def load_training_set(dataset: Path, pairs_dir: Path, crop_size: int, height: in
                        np.stack([i.frame.axes for i in ins]), np.stack(targets).astype(np.float32))
 
 
+def mirror_map(envmap: np.ndarray, axes: np.ndarray) -> np.ndarray:
+    """A world-aligned map (H, W, 3) of the scene mirrored about the vertical plane of a
+    passageway frame's y and z (axes (3, 3), columns x, y, z): out(w) = envmap(M w) with
+    M = I - 2 x x^T (bilinear). float32."""
+    from cuboidmaps import geometry
+    x = np.asarray(axes, dtype=np.float64)[:, 0]
+    m = np.eye(3) - 2.0 * np.outer(x, x)
+    d = cv.rotate(cv.equirect_directions(envmap.shape[0], envmap.shape[1], dtype=np.float64), m)
+    return geometry.sample_directions(np.asarray(envmap, dtype=np.float32), d).astype(np.float32)
+
+
 def radiance_scale(targets: np.ndarray) -> float:
     """The median over maps of each map's mean radiance (solid-angle weighted, channels
     averaged): the unit the networks' outputs and the log-space losses are expressed in."""
@@ -221,9 +232,12 @@ def grid_weights(height: int, width: int) -> torch.Tensor:
 CROP_METHOD_INPUTS = ("ldr_crop", "pose", "passageway", "point")
 #: options both share, with their defaults: epochs; crop_size (pixels, the CNN's input);
 #: train_height / train_width (the target maps' size in training); batch; lr (Adam) halved every
-#: lr_step epochs; width (the CNN's first channel count); threads (torch intra-op threads)
+#: lr_step epochs; width (the CNN's first channel count); threads (torch intra-op threads);
+#: flip (each training sample mirrored with probability 1/2, `CropMethod.flip`)
 COMMON_OPTIONS = {"epochs": 40, "crop_size": 64, "train_height": 32, "train_width": 64, "batch": 16, "lr": 1e-3,
-                  "lr_step": 20, "width": 16, "threads": 1}
+                  "lr_step": 20, "width": 16, "threads": 1, "flip": False}
+
+
 def crop_method_info(description: str, reference: str) -> MethodInfo:
     """The MethodInfo both baselines share: trainable, the crop-method inputs, 128 x 256 maps."""
     return MethodInfo(inputs=CROP_METHOD_INPUTS, trains=True, output=(128, 256), description=description,
@@ -287,6 +301,23 @@ class CropMethod(Method):
         return out, epochs, seed
 
     @classmethod
+    def flip(cls, batch: dict[str, torch.Tensor], mask: torch.Tensor) -> dict[str, torch.Tensor]:
+        """The batch with the samples where mask (B,) bool is True mirrored about the passageway
+        frame's y-z plane: the crop flipped left-right (the mirrored scene seen from the mirrored
+        camera, whose up stays z), every frame x coordinate negated, and the targets mirrored by
+        `flip_targets`."""
+        out = dict(batch)
+        out["crop"] = torch.where(mask[:, None, None, None], batch["crop"].flip(3), batch["crop"])
+        sign = torch.ones_like(batch["extra"])
+        sign[:, 0::3] = torch.where(mask, -1.0, 1.0)[:, None]  # x of each (x, y, z) in the extras
+        out["extra"] = batch["extra"] * sign
+        return cls.flip_targets(out, mask)
+
+    @classmethod
+    def flip_targets(cls, batch: dict[str, torch.Tensor], mask: torch.Tensor) -> dict[str, torch.Tensor]:
+        raise NotImplementedError  # pragma: no cover - interface
+
+    @classmethod
     def extras(cls, cameras: torch.Tensor, points: torch.Tensor) -> torch.Tensor:
         parts = {"camera": cameras, "point": points}
         return torch.cat([parts[k] for k in cls.extra_inputs], dim=1)
@@ -322,7 +353,10 @@ class CropMethod(Method):
             total = 0.0
             for start in range(0, n, bs):
                 idx = order[start:start + bs]
-                loss = cls.loss(model, {k: v[idx] for k, v in data.items()}, cfg)
+                batch = {k: v[idx] for k, v in data.items()}
+                if cfg["options"]["flip"]:
+                    batch = cls.flip(batch, torch.rand(len(idx), generator=generator) < 0.5)
+                loss = cls.loss(model, batch, cfg)
                 optimizer.zero_grad(set_to_none=True)
                 loss.backward()
                 optimizer.step()

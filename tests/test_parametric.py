@@ -194,3 +194,29 @@ def test_resumed_run_ends_with_the_weights_of_a_straight_run(tiny_pairs, tmp_pat
     wa = torch.load(tmp_path / "resumed/checkpoints/epoch_0002.pt", weights_only=True)["model"]
     wb = torch.load(tmp_path / "straight/checkpoints/epoch_0002.pt", weights_only=True)["model"]
     assert all(torch.equal(wa[k], wb[k]) for k in wa)
+
+
+def test_mirror_map_moves_a_lobe_to_its_mirror_direction():
+    from cuboidmaps.baselines.encoders import mirror_map, passageway_frame
+    f = passageway_frame(((0.0, 0.0), (1.0, 1.0)), (0.5, 0.5, 0.0), (1.0, 0.0, 1.0))
+    axis = np.array([0.6, 0.0, 0.8])
+    m = sg.render_sg_map([axis], [60.0], [[1.0, 1.0, 1.0]], 64, 128)
+    mm = mirror_map(m, f.axes)
+    x = f.axes[:, 0]
+    want = axis - 2 * (axis @ x) * x
+    i, j = np.unravel_index(int(mm[..., 0].argmax()), (64, 128))
+    assert cv.pixel_to_direction(j + 0.5, i + 0.5, 64, 128) @ want > math.cos(math.radians(4.0))
+
+
+def test_flip_mirrors_crop_extras_and_targets(tiny_pairs, tmp_path):
+    import torch
+    from cuboidmaps.baselines import method as mt
+    cls, _ = _train("parametric-lights", tiny_pairs, tmp_path / "r", flip=True)
+    batch = {"crop": torch.rand(2, 3, 4, 4), "extra": torch.rand(2, 3), "point": torch.rand(2, 3),
+             "target": torch.zeros(2, 5, 3), "target_mirrored": torch.ones(2, 5, 3)}
+    out = cls.flip(dict(batch), torch.tensor([True, False]))
+    assert torch.equal(out["crop"][0], batch["crop"][0].flip(2)) and torch.equal(out["crop"][1], batch["crop"][1])
+    assert out["extra"][0, 0] == -batch["extra"][0, 0] and torch.equal(out["extra"][1], batch["extra"][1])
+    assert out["point"][0, 0] == -batch["point"][0, 0] and out["point"][0, 1] == batch["point"][0, 1]
+    assert out["target"][0].max() == 1 and out["target"][1].max() == 0
+    assert mt.get("local-sh").train(*tiny_pairs, tmp_path / "sh", {"epochs": 1, "flip": True})["epochs"] == 1

@@ -95,3 +95,25 @@ def test_order_below_two_is_a_usage_error(tiny_pairs, tmp_path):
     from cuboidmaps.errors import UsageError
     with pytest.raises(UsageError, match="order"):
         LocalSH.train(*tiny_pairs, tmp_path / "r", {"epochs": 1, "order": 1})
+
+
+def test_mirror_signs_are_the_coefficients_of_the_mirrored_function():
+    rng = np.random.default_rng(2)
+    c = rng.normal(size=(16, 3))
+    frame = cv.pose_from_position_yaw((0, 0, 0), 0.7)[:3, :3]
+    # f in the frame; its mirror about the frame's y-z plane: f(-x, y, z)
+    d = cv.equirect_directions(32, 64, dtype=np.float64)
+    mirrored = sh.basis(d * np.array([-1.0, 1.0, 1.0]), 3) @ c
+    np.testing.assert_allclose(sh.project(mirrored, 3), sh.mirror_x_signs(3)[:, None] * c, atol=5e-3)
+
+
+def test_mirror_map_and_sh_signs_agree():
+    from cuboidmaps.baselines.encoders import mirror_map
+    from cuboidmaps.baselines.sh.method import frame_yaw
+    axes = cv.pose_from_position_yaw((0, 0, 0), 0.7)[:3, :3]
+    rng = np.random.default_rng(3)
+    world = sh.frame_to_world_z(rng.normal(size=(9, 3)), frame_yaw(axes))
+    m = sh.reconstruct(world, 64, 128)
+    in_frame = sh.frame_to_world_z(sh.project(mirror_map(m, axes), 2), -frame_yaw(axes))
+    expect = sh.mirror_x_signs(2)[:, None] * sh.frame_to_world_z(sh.project(m, 2), -frame_yaw(axes))
+    np.testing.assert_allclose(in_frame, expect, atol=2e-2 * np.abs(expect).max())

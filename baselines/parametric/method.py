@@ -17,7 +17,7 @@ import numpy as np
 import torch
 
 from ..encoders import (COMMON_DEMO_OPTIONS, COMMON_OPTIONS, CropMethod, CropNet, TrainingSet, crop_method_info,
-                        grid_weights, irradiance_matrix, log_irradiance_loss, log_map_loss)
+                        grid_weights, irradiance_matrix, log_irradiance_loss, log_map_loss, mirror_map)
 from ..method import Query
 from . import lights as lt
 
@@ -41,9 +41,20 @@ class ParametricLights(CropMethod):
     @classmethod
     def targets(cls, tset: TrainingSet, cfg: Mapping[str, Any]) -> dict[str, torch.Tensor]:
         n = len(tset.ids)
+        mirrored = np.stack([mirror_map(t, ax) for t, ax in zip(tset.targets, tset.axes)]) if cfg["options"]["flip"] \
+            else tset.targets
         return {"target": torch.from_numpy(tset.targets.reshape(n, -1, 3)),
+                "target_mirrored": torch.from_numpy(mirrored.reshape(n, -1, 3)),
                 "point": torch.from_numpy(tset.points),
                 "axes": torch.from_numpy(tset.axes.astype(np.float32))}
+
+    @classmethod
+    def flip_targets(cls, batch, mask):
+        """Mirrored samples: the mirrored true map, the point's frame x negated."""
+        batch["target"] = torch.where(mask[:, None, None], batch["target_mirrored"], batch["target"])
+        batch["point"] = batch["point"] * torch.stack([torch.where(mask, -1.0, 1.0), torch.ones_like(mask, dtype=torch.float32),
+                                                       torch.ones_like(mask, dtype=torch.float32)], dim=1)
+        return batch
 
     @classmethod
     def loss(cls, model, batch, cfg) -> torch.Tensor:

@@ -117,6 +117,17 @@ def frame_to_world_z(coefficients, yaw: float) -> np.ndarray:
     return out
 
 
+def mirror_x_signs(order: int) -> np.ndarray:
+    """((order+1)^2,) float64 of +-1: the coefficients of f(-x, y, z) are these times f's
+    (azimuth phi -> pi - phi: cos(m phi) takes (-1)^m, sin(m phi) takes -(-1)^m)."""
+    out = np.ones(n_coefficients(order))
+    for l in range(order + 1):
+        for m in range(1, l + 1):
+            out[l * l + l + m] = (-1.0) ** m
+            out[l * l + l - m] = -((-1.0) ** m)
+    return out
+
+
 @functools.lru_cache(maxsize=4)
 def world_basis(height: int, width: int, order: int) -> np.ndarray:
     """(H * W, (order+1)^2) float64 basis at a world-aligned equirect's pixel centres (cached:

@@ -79,7 +79,20 @@ class LocalSH(CropMethod):
         coef = np.stack([sh.frame_to_world_z(sh.project(t, o["order"]), -frame_yaw(ax))
                          for t, ax in zip(tset.targets, tset.axes)]) / scale
         coef = torch.from_numpy(coef.astype(np.float32))
-        return {"coef": coef, "sphere": torch.matmul(_sphere_matrix(o["sphere_size"], o["order"]), coef)}
+        mat = _sphere_matrix(o["sphere_size"], o["order"])
+        mirrored = coef * torch.from_numpy(sh.mirror_x_signs(o["order"]).astype(np.float32))[None, :, None]
+        return {"coef": coef, "sphere": torch.matmul(mat, coef), "sphere_mirrored": torch.matmul(mat, mirrored)}
+
+    @classmethod
+    def flip_targets(cls, batch, mask):
+        """Mirrored samples: coefficients of the mirrored map (exact signs, sh.mirror_x_signs)
+        and the sphere they render."""
+        order = int(round(math.sqrt(batch["coef"].shape[1]))) - 1
+        signs = torch.from_numpy(sh.mirror_x_signs(order).astype(np.float32))
+        sign = torch.where(mask[:, None], signs[None, :], torch.ones_like(signs)[None, :])
+        batch["coef"] = batch["coef"] * sign[:, :, None]
+        batch["sphere"] = torch.where(mask[:, None, None], batch["sphere_mirrored"], batch["sphere"])
+        return batch
 
     @classmethod
     def coefficients(cls, raw: torch.Tensor, order: int) -> torch.Tensor:
