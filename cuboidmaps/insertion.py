@@ -366,7 +366,8 @@ JOB_DEFAULTS = {"hdr_scale": 1.0, "denoise": False, "white": None, "seed": SEED,
 FILES = {"composite": "composite.exr", "png": "composite.png", "mask": "mask.png", "object_exr": "object.exr",
          "shadow_exr": "shadow.exr"}
 RESULT_JSON = "result.json"
-_SAFE_ID = set("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789-_.")
+#: Characters a job id may hold (it names a folder): method names such as "ni++" included.
+_SAFE_ID = set("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789-_.+")
 
 
 def check_jobs(jobs, *, need_envmap: bool = True) -> list[dict]:
@@ -393,7 +394,7 @@ def check_jobs(jobs, *, need_envmap: bool = True) -> list[dict]:
         j = {**JOB_DEFAULTS, **job}
         jid = str(j["id"])
         if not jid or not set(jid) <= _SAFE_ID or jid.startswith("."):
-            bad("id", f"{jid!r}: use letters, digits, '-', '_' and '.' (it names a folder)")
+            bad("id", f"{jid!r}: use letters, digits, '-', '_', '.' and '+' (it names a folder)")
         elif jid in seen:
             bad("id", f"{jid!r} repeated")
         seen.add(jid)

@@ -67,7 +67,7 @@ def test_check_jobs_names_each_bad_field(tmp_path):
     bg = hdrio.write_rgb(tmp_path / "bg.exr", np.ones((10, 10, 3), np.float32))
     with pytest.raises(CuboidmapsError, match="is 10x10, the job renders 32x24"):
         render_insertions([_job(tmp_path, background=str(bg))], tmp_path / "out", progress=False)
-    ok = insertion.check_jobs([_job(tmp_path)])[0]
+    ok = insertion.check_jobs([_job(tmp_path, id="ni++.q0.suzanne")])[0]
     assert ok["hdr_scale"] == 1.0 and ok["seed"] == insertion.SEED and ok["camera"]["fov"] == 0.6
 
 

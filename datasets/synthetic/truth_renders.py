@@ -70,7 +70,7 @@ def _check_items(items) -> list[dict]:
             continue
         jid = str(it["id"])
         if not jid or not set(jid) <= insertion._SAFE_ID or jid.startswith(".") or jid in seen:
-            problems.append(Problem(None, f"{where}.id", f"{jid!r}: repeated, or not letters, digits, '-', '_', '.'"))
+            problems.append(Problem(None, f"{where}.id", f"{jid!r}: repeated, or not letters, digits, '-', '_', '.', '+'"))
         seen.add(jid)
         try:
             pt = [float(c) for c in it["point"]]
