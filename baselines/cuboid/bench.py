@@ -44,17 +44,13 @@ SWEEP_THREADS = 1
 
 
 def _inputs(args, folder: Path, homes: int) -> tuple[Path, Path, Path, bool]:
-    """(dataset, pairs, labels, given): --dataset / --pairs, else an analytic dataset built in
-    folder. Labels: the folder beside pairs holding bins.json (the demo's layout and the CLI's
-    DATASET/derived/), else DATASET/derived/labels."""
+    """(dataset, pairs, labels, given): --dataset / --pairs (labels: data.default_labels_dir),
+    else an analytic dataset built in folder."""
     ds = getattr(args, "dataset", None)
     if ds:
         root = Path(ds)
         pairs = Path(getattr(args, "pairs", None) or root / "derived" / "pairs")
-        labels = pairs.parent / "labels"
-        if not (labels / "bins.json").is_file():
-            labels = root / "derived" / "labels"
-        return root, pairs, labels, True
+        return root, pairs, data.default_labels_dir(root, pairs), True
     from cuboidmaps.labeling import label_stage, pair_stage
     from cuboidmaps.testing import make_tiny_dataset
     root = make_tiny_dataset(folder / "ds", homes=homes)

@@ -92,6 +92,16 @@ class LabelSpace:
         return self.classes[parameter]
 
 
+def default_labels_dir(dataset: str | Path, pairs_dir: str | Path) -> Path:
+    """The labels folder that goes with a pairs folder: the one beside it holding bins.json
+    (DATASET/derived/labels beside DATASET/derived/pairs; the demo's out/labels beside
+    out/pairs), else DATASET/derived/labels."""
+    beside = Path(pairs_dir).parent / "labels"
+    if (beside / lbins.BINS_JSON).is_file():
+        return beside
+    return Path(dataset) / "derived" / "labels"
+
+
 def load_label_space(labels_dir: str | Path) -> LabelSpace:
     """bins.json of a labels folder (labeling.bins parses and checks it; the kernel's Bins
     takes the values); CuboidmapsError naming the file and field for a bad one."""

@@ -43,7 +43,9 @@ def train_stage(ctx) -> dict:
         cls = mt.get(name)
         if not cls.info.trains:
             continue
-        options = {**cls.demo_options.get(ctx.preset, {}), "seed": ctx.seed, "labels": str(Path(ctx.out) / "labels")}
+        # no "labels" option: not every method takes one; the cuboid model finds ctx.out/labels
+        # beside ctx.out/pairs (data.default_labels_dir)
+        options = {**cls.demo_options.get(ctx.preset, {}), "seed": ctx.seed}
         run = out / name
         try:
             summary = cls.train(ctx.dataset, Path(ctx.out) / "pairs", run, options)

@@ -44,7 +44,7 @@ DEFAULTS: dict[str, Any] = {
     "flip": 0.5,              # probability of a horizontal flip (left / right labels swap); 0 = off
     "class_weights": "none",  # "none" or "balanced" (n / (k (count + 1)) per task, training labels)
     "weights": None,          # a torchvision ResNet-18 checkpoint for the trunk (None: from scratch)
-    "labels": None,           # labels folder with bins.json (None: DATASET/derived/labels)
+    "labels": None,           # labels folder with bins.json (None: data.default_labels_dir)
     "threads": training.DEFAULT_THREADS,
     "workers": 0,             # DataLoader worker processes (crops are in memory: 0 is fastest here)
 }
@@ -189,7 +189,7 @@ class CuboidMethod(Method):
         figures = bool(options.get("figures", True))
         opts = check_options({k: v for k, v in options.items() if k not in ("progress", "figures")})
         dataset, pairs_dir, run_dir = Path(dataset), Path(pairs_dir), Path(run_dir)
-        labels_dir = Path(opts["labels"]) if opts["labels"] else dataset / "derived" / "labels"
+        labels_dir = Path(opts["labels"]) if opts["labels"] else data.default_labels_dir(dataset, pairs_dir)
         space = data.load_label_space(labels_dir)
         size, kind = opts["input_size"], opts["input"]
         train_ds = data.PairsDataset(pairs_dir, space, split="train", size=size, input_kind=kind)
@@ -223,6 +223,7 @@ class CuboidMethod(Method):
         return {"mean_accuracy": ev["mean_accuracy"], "majority_mean_accuracy": ev["majority_mean_accuracy"],
                 "easy_mean_accuracy": ev["easy_mean_accuracy"], "hard_mean_accuracy": ev["hard_mean_accuracy"],
                 "epochs": res["epochs"], "train_seconds": round(res["train_seconds"], 3),
+                "train_cpu_seconds": round(sum(h.get("cpu_seconds", 0.0) for h in res["history"]), 3),
                 "table": ev["table"], "run": str(run_dir), "train_pairs": len(train_ds), "test_pairs": len(test_ds),
                 "test_easy": ev["n_easy"], "test_hard": ev["n_hard"], "files": ev["files"]}
 
