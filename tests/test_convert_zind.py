@@ -17,6 +17,7 @@ import pytest
 
 from cuboidmaps import cli, conventions as cv, hdrio, schema
 from cuboidmaps.datasets.converters import zind
+from cuboidmaps.errors import UsageError
 from cuboidmaps.validate import validate_dataset
 
 H, W = 32, 64
@@ -186,3 +187,13 @@ def test_missing_image_is_named_and_the_rest_converted(home, tmp_path, capsys):
     (miss,) = [p for p in rep["skipped"] if p["path"].endswith("floor_01_partial_room_02_pano_2.jpg")]
     assert miss["message"].startswith("file not found")
     assert cli.main(["convert", "zind", str(tmp_path / "empty"), "--out", str(tmp_path / "x")]) == 2
+
+
+def test_raw_layout_makes_a_room_per_partial_room(home, tmp_path):
+    out = tmp_path / "ds"
+    rep = zind.convert(home, out, layout="raw", progress=False)
+    assert rep["panoramas"] == 2 and validate_dataset(out) == []
+    rooms = schema.load_home(out / "homes" / "000").rooms()
+    assert sorted(rooms) == ["floor_01_partial_room_01", "floor_01_partial_room_02"]
+    with pytest.raises(UsageError, match="other options"):
+        zind.convert(home, out, layout="complete", progress=False)
