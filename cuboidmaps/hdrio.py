@@ -158,6 +158,12 @@ def read_channel(path: str | os.PathLike, name: str) -> np.ndarray:
 
 
 # ---------------------------------------------------------------- writing
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
 def write_exr(path: str | os.PathLike, channels: dict[str, np.ndarray], *, half: bool = False,
               compression: str = "zip", parts: dict[str, dict[str, np.ndarray]] | None = None) -> Path:
     """Write an EXR atomically (temporary file in the same folder, then rename).
@@ -206,6 +212,9 @@ def write_exr(path: str | os.PathLike, channels: dict[str, np.ndarray], *, half:
         else:
             ex = [OpenEXR.Part(dict(header), ch, name=name) for name, ch in prepared.items()]
             OpenEXR.File(ex).write(tmp)
+        # mkstemp makes the file private (0600); a written image is as readable as any other
+        # file the user makes (a study kit or leaderboard is served from a static host)
+        os.chmod(tmp, 0o666 & ~_umask())
         os.replace(tmp, p)
     except BaseException:
         if os.path.exists(tmp):

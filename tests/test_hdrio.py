@@ -133,3 +133,14 @@ def test_shape_checks_on_write(tmp_path):
         hdrio.write_rgb(tmp_path / "a.exr", np.zeros((4, 4)))
     with pytest.raises(ValueError, match="differs"):
         hdrio.write_exr(tmp_path / "a.exr", {"R": np.zeros((4, 4)), "G": np.zeros((4, 5))})
+
+
+def test_written_files_get_the_users_default_mode(tmp_path):
+    import os
+    import stat
+    old = os.umask(0o022)
+    try:
+        p = hdrio.write_rgb(tmp_path / "a.exr", np.ones((2, 3, 3), np.float32))
+    finally:
+        os.umask(old)
+    assert stat.S_IMODE(os.stat(p).st_mode) == 0o644
