@@ -219,6 +219,8 @@ def test_cli_resumes_and_refuses_other_options(scene, tmp_path, capsys):
     assert cli.main(["convert", "structured3d", str(scene), "--out", str(out), "--json"]) == 1  # front door skipped
     first = json.loads(capsys.readouterr().out)
     assert first["homes"] == ["scene_00000"]
+    assert cli.main(["validate", str(out)]) == 0
+    capsys.readouterr()
     assert cli.main(["convert", "structured3d", str(scene), "--out", str(out), "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["resumed"] == ["scene_00000"]
     assert cli.main(["convert", "structured3d", str(scene), "--out", str(out), "--setting", "empty"]) == 2

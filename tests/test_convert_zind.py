@@ -183,7 +183,7 @@ def test_missing_image_is_named_and_the_rest_converted(home, tmp_path, capsys):
     out = tmp_path / "ds"
     assert cli.main(["convert", "zind", str(home), "--out", str(out), "--json"]) == 1
     rep = json.loads(capsys.readouterr().out)
-    assert rep["panoramas"] == 1 and validate_dataset(out) == []
+    assert rep["panoramas"] == 1 and cli.main(["validate", str(out)]) == 0
     (miss,) = [p for p in rep["skipped"] if p["path"].endswith("floor_01_partial_room_02_pano_2.jpg")]
     assert miss["message"].startswith("file not found")
     assert cli.main(["convert", "zind", str(tmp_path / "empty"), "--out", str(tmp_path / "x")]) == 2
