@@ -31,7 +31,8 @@ SETTINGS = ("full", "simple", "empty")
 LIGHTS = ("raw", "cold", "warm")
 MM = 1e-3  # Structured3D's unit (annotation, camera_xyz, depth) in metres
 NOT_ROOMS = ("door", "window", "outwall")
-ROOM_KINDS = {"corridor": "corridor", "storage": "closet", "cloakroom": "closet"}
+#: metadata/room_types.txt names -> the format's kinds (the rest are rooms)
+ROOM_KINDS = {"corridor": "corridor", "store room": "closet"}
 #: Panorama frame -> Structured3D world: its panoramas are in world axes (visualize_mesh.py
 #: projects world-minus-camera vectors with xyz_2_coorxy, no rotation), whose frame is
 #: LayoutNet's; the kernel's named converter gives the rotation.
