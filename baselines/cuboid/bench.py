@@ -7,7 +7,8 @@ train: the demo options (input 128 px, batch 20, one thread) on a dataset (`--da
     time also counts other people's work), data_wait_fraction (time a step waited for its batch
     over the step's whole time; target <= 0.1), epoch_s at demo scale (the dataset's training
     pairs when one is given, else the demo preset's 214) and projected to the thesis's 11750
-    training pairs, preload_s_per_crop (reading and resizing a crop once, before training).
+    training pairs, wall (epoch_s, epoch_s_thesis) and CPU (epoch_cpu_s, epoch_cpu_s_thesis: a
+    free core's wall time on one thread), preload_s_per_crop (reading and resizing a crop once, before training).
 train-sweep: test mean accuracy against training seconds for epochs {1, 2, 5, 10, 20} and input
     sizes {128, 224} (`--dataset` required: the demo dataset). One 20-epoch run per size; epoch
     e's checkpoint of it is exactly an e-epoch run (the learning-rate schedule and the batches
@@ -85,6 +86,7 @@ def run_train(args) -> dict:
             "data_wait_fraction": round(wait / (wait + step), 5), "data_wait_target": 0.1,
             "epoch_s": round(n_demo / ips, 2), "epoch_s_demo_pairs": n_demo,
             "epoch_s_thesis": round(THESIS_TRAIN_PAIRS / ips, 1), "thesis_train_pairs": THESIS_TRAIN_PAIRS,
+            "epoch_cpu_s": round(n_demo * cpu / images, 2), "epoch_cpu_s_thesis": round(THESIS_TRAIN_PAIRS * cpu / images, 1),
             "preload_s_per_crop": round(preload, 5),
             "preload_s_thesis": round(preload * THESIS_TRAIN_PAIRS, 1),
             "input_size": full["input_size"], "batch_size": full["batch_size"], "threads": full["threads"],

@@ -168,11 +168,12 @@ class CuboidMethod(Method):
                                   "(size, per-face ambient and lights) from the crop; rendered at the point",
                       reference="K. Joseph, SFU 2021, §3.3.2-3.4")
     #: Demo budgets (docs/training.md), chosen by time alone (never by test accuracy): tiny is a
-    #: smoke run; demo is 15 epochs at 128 px, about 9 CPU seconds an epoch on one thread for the
-    #: demo's 214 training pairs, so within 3 minutes on 2 cores. One thread: on a shared machine
-    #: two threads spin waiting for each other (measured: 3.6x the CPU per step at load 13).
+    #: smoke run; demo is 12 epochs at 128 px: `cuboidmaps bench train` measured 10.2 CPU seconds
+    #: an epoch on one thread for the demo's 214 training pairs, so about 2 minutes of training
+    #: and well within 3 on 2 cores. One thread: on a shared machine two threads spin waiting for
+    #: each other (measured: 3.6x the CPU per step at load 13).
     demo_options = {"tiny": {"epochs": 1, "input_size": 64, "threads": 1},
-                    "demo": {"epochs": 15, "input_size": 128, "threads": 1}}
+                    "demo": {"epochs": 12, "input_size": 128, "threads": 1}}
 
     def __init__(self, model: net.CuboidNet, config: dict, bins: Bins, run_dir: Path | None = None):
         self.model = model.eval()
