@@ -1,5 +1,7 @@
 """NI++ (baselines/ni): the mesh warp against analytic box rooms, the z-buffer, the seam and the
 poles, the cleaning of stretched triangles, the partial convolutions, and train + predict."""
+from pathlib import Path
+
 import numpy as np
 import pytest
 import torch
@@ -205,6 +207,7 @@ def test_train_predict_deterministic_resume_and_refusal(tiny_pairs, tmp_path):
     assert summaries[0]["epochs"] == 1 and summaries[0]["train_queries"] == 10
     assert summaries[0]["test_queries"] == 2 and np.isfinite(summaries[0]["test_log_l1"])
     assert summaries[0]["test_log_l1"] == summaries[1]["test_log_l1"]
+    assert summaries[0]["files"] == [str(runs[0] / "eval" / nim.HELD_OUT_PNG)] and Path(summaries[0]["files"][0]).is_file()
     weights = [torch.load(training.checkpoint_path(r, 1), weights_only=True)["model"] for r in runs]
     assert all(torch.equal(weights[0][k], weights[1][k]) for k in weights[0])
     queries = to_query_objects(make_queries(root, pairs, split="test", per_pair=1), root, pairs)

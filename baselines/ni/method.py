@@ -30,6 +30,7 @@ import torch.nn.functional as F
 from cuboidmaps import conventions as cv
 from cuboidmaps import provenance
 from cuboidmaps.errors import CuboidmapsError, UsageError
+from cuboidmaps import schema
 from cuboidmaps.schema import read_json
 
 from .. import training
@@ -47,6 +48,9 @@ DEFAULTS: dict[str, Any] = {
 }
 #: Options that shape the warps (their digest names the warp cache folder).
 WARP_KEYS = ("mesh_rows", "mesh_cols", "stretch", "net_height")
+#: The held-out figure (RUN/eval/): true map | warp | ni++ for the first FIGURE_ROWS test pairs.
+HELD_OUT_PNG = "held_out.png"
+FIGURE_ROWS = 6
 #: Sources kept in memory at prediction (mesh and downsampled panorama): a pair's queries share one.
 SOURCE_CACHE = 8
 
@@ -174,7 +178,9 @@ class NIPlusPlus(Method):
         res = training.run_training(run_dir, config, build, train_epoch, epochs=epochs, seed=seed, progress=progress)
         # the training targets' mean radiance (linear RGB), for the held-out comparison below
         mean_rgb = net.decode(ys).mean(dim=(0, 2, 3)).numpy()
-        held_out = held_out_log_l1(cls.load(run_dir), training_queries(dataset, pairs_dir, "test"), mean_rgb)
+        held_out = held_out_log_l1(cls.load(run_dir), training_queries(dataset, pairs_dir, "test"), mean_rgb,
+                                   figure=run_dir / "eval" / HELD_OUT_PNG,
+                                   white=schema.load_dataset_meta(dataset).thresholds.light_min)
         return {"epochs": res["epochs"], "train_seconds": round(res["train_seconds"], 3),
                 "warp_seconds": round(warp_seconds, 3), "train_queries": len(queries),
                 "train_warp_coverage": round(float(np.mean(coverage)), 4),
@@ -300,21 +306,37 @@ def log_l1(pred: np.ndarray, truth: np.ndarray) -> float:
     return float((d * w).sum() / (w.sum() * truth.shape[1]))
 
 
-def held_out_log_l1(model: "NIPlusPlus", queries: list[Query], mean_rgb: np.ndarray) -> dict:
+def held_out_log_l1(model: "NIPlusPlus", queries: list[Query], mean_rgb: np.ndarray, *,
+                    figure: Path | None = None, white: float = 1.0) -> dict:
     """At the test split's destination cameras (never used to train or choose anything): the
     mean log_l1 of ni++ against the true map, beside the same warp with its holes filled by the
-    training targets' mean colour (what the network adds) and the mean colour alone.
+    training targets' mean colour (what the network adds) and the mean colour alone. With
+    `figure`, a PNG of the first FIGURE_ROWS queries (true map | warp, holes black | ni++),
+    tone-mapped with the dataset's white point, whose path is returned under "files".
     Empty when the split has no pairs."""
     if not queries:
         return {}
+    from cuboidmaps.labeling.model_inputs import tone_map
+
     scores = {"test_log_l1": [], "test_log_l1_warp_mean_fill": [], "test_log_l1_mean": []}
+    rows = []
     for q in queries:
         truth = dest_pano_envmap(q, *OUTPUT)
         w = model.warp(q)
-        scores["test_log_l1"].append(log_l1(model.predict(q), truth))
+        pred = model.predict(q)
+        scores["test_log_l1"].append(log_l1(pred, truth))
         scores["test_log_l1_warp_mean_fill"].append(log_l1(np.where(w.mask[..., None], w.rgb, mean_rgb), truth))
         scores["test_log_l1_mean"].append(log_l1(np.broadcast_to(mean_rgb, truth.shape), truth))
-    return {k: round(float(np.mean(v)), 4) for k, v in scores.items()} | {"test_queries": len(queries)}
+        if len(rows) < FIGURE_ROWS:
+            rows.append(np.concatenate([tone_map(m, white) for m in (truth, w.rgb, pred)], axis=1))
+    out = {k: round(float(np.mean(v)), 4) for k, v in scores.items()} | {"test_queries": len(queries)}
+    if figure is not None:
+        figure.parent.mkdir(parents=True, exist_ok=True)
+        tmp = figure.with_name(f".{figure.name}.tmp.png")
+        cv2.imwrite(str(tmp), np.concatenate(rows, axis=0)[..., ::-1])
+        tmp.replace(figure)
+        out["files"] = [str(figure)]
+    return out
 
 
 def augment(x, m, y, gen: torch.Generator):
