@@ -29,7 +29,7 @@ class ParametricLights(CropMethod):
         "spherical Gaussians at the point",
         "Gardner et al. 2019, Deep Parametric Indoor Lighting Estimation; Zhan et al. 2021, EMLight")
     #: every option and its default (`cuboidmaps train ... --option KEY=VALUE`)
-    defaults = {**COMMON_OPTIONS, "n_lights": 3, "irradiance_weight": 1.0}
+    defaults = {**COMMON_OPTIONS, "n_lights": 3, "irradiance_weight": 1.0, "flip": True}
     demo_options = COMMON_DEMO_OPTIONS
     extra_inputs = ("camera",)
 
