@@ -137,7 +137,9 @@ def test_lights_sit_on_their_faces_within_the_thesis_range():
                     for sid, f in zip(o.spaces, o.faces):
                         if sid == s.id and f == li.face:
                             assert li.u1 <= o.lo - lo or li.u0 >= o.hi - lo or li.v1 <= o.bottom or li.v0 >= o.top
-    assert kinds == {"panel", "spot", "wall_lamp"}
+    # the standard homes also carry the harder fixtures (PlanConfig.extra_fixtures), the small ones not
+    assert kinds == {"panel", "spot", "wall_lamp", "small_spot", "strip", "shaded_lamp"}
+    assert {li.kind for p in SMALLS for li in p.lights} <= {"panel", "spot", "wall_lamp"}
     temps = [li.temperature_k for p in ALL for li in p.lights]
     assert min(temps) < 3300 and max(temps) > 5000  # warm and cool
     unlit = sum(1 for p in ALL for s in p.spaces if not any(li.space == s.id for li in p.lights))

@@ -51,7 +51,16 @@ SEAL = 1e-3
 #: Ceiling fixtures hang this far (metres) below the ceiling, wall lamps stand this far off the wall.
 FIXTURE_OFFSET = 0.01
 WALL_FACES = ("wall_xmin", "wall_xmax", "wall_ymin", "wall_ymax")
-_STREAMS = ("layout", "passageways", "windows", "materials", "lights", "sky", "cameras", "furniture")
+#: Streams are seeded by their index here: a new one goes at the end, so that adding it leaves every
+#: earlier stream's draws (and so the homes of configurations that do not use it) unchanged.
+_STREAMS = ("layout", "passageways", "windows", "materials", "lights", "sky", "cameras", "furniture",
+            "fixtures")
+#: The harder fixtures (PlanConfig.extra_fixtures): small downlights (side in metres: a few
+#: pixels at the demo's 256-pixel width), ceiling strips (length, width in metres) and shaded
+#: wall lamps (a dim, warm fabric shade: strength just above the thesis's 15000 light_min).
+SMALL_DOWNLIGHT_SIDE = (0.04, 0.08)
+STRIP_SIZE = ((0.8, 2.0), (0.03, 0.06))
+SHADED_LAMP_STRENGTH = (15500.0, 19000.0)
 
 
 # ---------------------------------------------------------------- configuration
@@ -68,7 +77,10 @@ class PlanConfig:
     glossy_home_prob: chance that a home has glossy floors (then each floor is glossy w.p. 1/2);
     furniture_prob: chance that a home is a harder variant with furniture boxes;
     overcast_prob: chance of an overcast sky (no sun);
-    max_panos_per_space: most panoramas in one space.
+    max_panos_per_space: most panoramas in one space;
+    extra_fixtures: also place the harder fixtures (`_extra_fixtures`: small downlights, ceiling
+      strips, shaded wall lamps) from their own random stream. False by default so that a
+      configuration stored before the field existed still reads as the homes it made.
     """
 
     footprint_w: tuple[float, float] = (8.0, 15.0)
@@ -82,6 +94,7 @@ class PlanConfig:
     furniture_prob: float = 0.35
     overcast_prob: float = 0.3
     max_panos_per_space: int = 3
+    extra_fixtures: bool = False
 
     def to_json(self) -> dict:
         return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(self).items()}
@@ -94,7 +107,7 @@ class PlanConfig:
 #: Small homes (2..4 spaces) for tests, and the standard homes of the demo and paper presets.
 SMALL = PlanConfig(footprint_w=(6.0, 9.0), footprint_d=(4.6, 6.5), max_spaces=3, corridor_prob=0.0,
                    closet_prob=0.35, max_panos_per_space=2)
-STANDARD = PlanConfig()
+STANDARD = PlanConfig(extra_fixtures=True)
 
 
 # ---------------------------------------------------------------- the plan
@@ -175,7 +188,8 @@ class Material:
 
 @dataclass(frozen=True)
 class Light:
-    """An emissive fixture (kind "panel", "spot" or "wall_lamp") on `face` of `space`: the
+    """An emissive fixture (kind "panel", "spot", "wall_lamp", or with PlanConfig.extra_fixtures
+    "small_spot", "strip", "shaded_lamp") on `face` of `space`: the
     rectangle [u0, u1] x [v0, v1] in the face's own coordinates (see `face_frame`), strength in
     stored units (the mean of its pixels' three channels), colour with channel mean 1."""
 
@@ -716,6 +730,61 @@ def _lights(rng, spaces: list[Space], openings: list[Opening]) -> list[Light]:
     return out
 
 
+def _extra_fixtures(rng, spaces: list[Space], openings: list[Opening], out: list[Light]) -> None:
+    """Append the harder fixtures to `out` (ids continue after the plain ones, which keep theirs):
+    per room or corridor, w.p. 0.5 one to three small downlights on the ceiling; per room w.p.
+    0.35 a strip along a ceiling edge; per room w.p. 0.3 a shaded lamp on a wall. Nothing is
+    placed where it would touch another fixture or an opening (10 cm gap)."""
+    def add(kind, s, face, u0, u1, v0, v1, strength, temp):
+        out.append(Light(id=f"l{len(out)}", kind=kind, space=s.id, face=face, u0=_r(u0), u1=_r(u1), v0=_r(v0),
+                         v1=_r(v1), strength=_r(strength, 1),
+                         colour=tuple(_r(c, 4) for c in blackbody_rgb(temp)), temperature_k=temp))
+
+    def holes(s, face):
+        got = [(li.u0, li.u1, li.v0, li.v1) for li in out if li.space == s.id and li.face == face]
+        if face != "ceiling":
+            lo = s.wall_extent(face)[0]
+            got += [(o.lo - lo, o.hi - lo, o.bottom, o.top) for o in openings
+                    for sid, f in zip(o.spaces, o.faces) if sid == s.id and f == face]
+        return got
+
+    for s in spaces:
+        w, d, h = s.size
+        if s.kind in ("room", "corridor") and rng.random() < 0.5:
+            temp = _temperature(rng)
+            for _ in range(int(rng.integers(1, 4))):
+                side = _uni(rng, *SMALL_DOWNLIGHT_SIDE)
+                for _try in range(10):
+                    cu, cv_ = _uni(rng, 0.3, w - 0.3), _uni(rng, 0.3, d - 0.3)
+                    r = (cu - side / 2, cu + side / 2, cv_ - side / 2, cv_ + side / 2)
+                    if _rect_free(*r, holes(s, "ceiling")):
+                        add("small_spot", s, "ceiling", *r, _uni(rng, 30000.0, LIGHT_STRENGTH[1]), temp)
+                        break
+        if s.kind == "room" and rng.random() < 0.35:
+            (l_lo, l_hi), (w_lo, w_hi) = STRIP_SIZE
+            along_u = rng.random() < 0.5
+            long_ = w if along_u else d
+            length = min(_uni(rng, l_lo, l_hi), long_ - 0.6)
+            width = _uni(rng, w_lo, w_hi)
+            c = _uni(rng, 0.3 + length / 2, long_ - 0.3 - length / 2)
+            off = 0.3 if rng.random() < 0.5 else (d if along_u else w) - 0.3 - width
+            r = (c - length / 2, c + length / 2, off, off + width) if along_u else (off, off + width, c - length / 2,
+                                                                                   c + length / 2)
+            if length > 0.3 and _rect_free(*r, holes(s, "ceiling")):
+                add("strip", s, "ceiling", *r, _uni(rng, 25000.0, LIGHT_STRENGTH[1]), _temperature(rng))
+        if s.kind == "room" and rng.random() < 0.3:
+            face = WALL_FACES[int(rng.integers(4))]
+            lo, hi = s.wall_extent(face)
+            lw, lh = _uni(rng, 0.25, 0.4), _uni(rng, 0.2, 0.3)
+            vc = _uni(rng, 1.2, min(1.7, h - 0.4))
+            for _try in range(10):
+                uc = _uni(rng, 0.3 + lw / 2, (hi - lo) - 0.3 - lw / 2)
+                r = (uc - lw / 2, uc + lw / 2, vc - lh / 2, vc + lh / 2)
+                if _rect_free(*r, holes(s, face)):
+                    add("shaded_lamp", s, face, *r, _uni(rng, *SHADED_LAMP_STRENGTH), _snap(_uni(rng, 2600, 3000), 50))
+                    break
+
+
 def _sky(rng, cfg: PlanConfig) -> Sky:
     overcast = rng.random() < cfg.overcast_prob
     if overcast:
@@ -878,6 +947,8 @@ def generate_home(seed: int, index: int, cfg: PlanConfig = STANDARD) -> HomePlan
     windows = _windows(g["windows"], spaces, W, D, te, glazed)
     materials = _materials(g["materials"], spaces, passages, windows, cfg)
     lights = _lights(g["lights"], spaces, passages + windows)
+    if cfg.extra_fixtures:
+        _extra_fixtures(g["fixtures"], spaces, passages + windows, lights)
     for li in lights:
         materials[li.id] = Material("emission", colour=li.colour, strength=li.strength)
     sky = _sky(g["sky"], cfg)
