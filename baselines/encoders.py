@@ -1,6 +1,8 @@
 """What the small trainable baselines share: the passageway frame, a query's network inputs, a
-small CNN over the LDR crop, the training set of destination-camera targets, and the train /
-load scaffolding around the project's one training loop (`baselines.training.run_training`).
+small CNN over the LDR crop, the training set of destination-camera targets, the losses (log map,
+irradiance on six axis normals), mirroring a sample (`flip`), the train / load scaffolding
+around the project's one training loop (`baselines.training.run_training`), and held-out
+figures (`heldout_scores`).
 
 Used by `parametric-lights` (baselines/parametric) and `local-sh` (baselines/sh).
 
