@@ -1,4 +1,4 @@
-"""`cuboidmaps convert structured3d|zind SRC --out DATASET [--json]`.
+"""`cuboidmaps convert structured3d|zind|matterport3d SRC --out DATASET [--json]`.
 
 Converts a public dataset's homes into the raw format; `cuboidmaps validate DATASET` then
 passes. What could not be converted (a missing or unexpected file, a door on one room only) is
@@ -18,11 +18,12 @@ from cuboidmaps.errors import UsageError
 CONVERTERS = {
     "structured3d": "cuboidmaps.datasets.converters.structured3d",
     "zind": "cuboidmaps.datasets.converters.zind",
+    "matterport3d": "cuboidmaps.datasets.converters.matterport3d",
 }
 
 
 def register(sub) -> None:
-    p = sub.add_parser("convert", help="convert Structured3D / ZInD into the raw format",
+    p = sub.add_parser("convert", help="convert Structured3D / ZInD / Matterport3D into the raw format",
                        description=__doc__.split("\n\n")[0])
     p.add_argument("source", choices=tuple(CONVERTERS), help="which dataset SRC holds")
     p.add_argument("src", metavar="SRC", help="the source folder (one home / scene, or a folder of them)")
@@ -34,6 +35,7 @@ def register(sub) -> None:
     p.add_argument("--assume-camera-height", type=float, default=None, metavar="METRES",
                    help="zind: convert floors whose scale_meters_per_coordinate is null at this assumed "
                         "camera height (default: such floors are skipped)")
+    p.add_argument("--width", type=int, default=1024, help="matterport3d: equirect width in pixels (even)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=main)
 
@@ -42,6 +44,8 @@ def options_for(args) -> dict:
     """The options of the chosen source from the parsed flags."""
     if args.source == "structured3d":
         return {"setting": args.setting, "light": args.light}
+    if args.source == "matterport3d":
+        return {"width": args.width}
     if args.assume_camera_height is not None and not args.assume_camera_height > 0:
         raise UsageError(None, "--assume-camera-height", f"must be > 0 metres, got {args.assume_camera_height}")
     return {"layout": args.layout, "assume_camera_height": args.assume_camera_height}
