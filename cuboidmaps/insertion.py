@@ -51,6 +51,9 @@ class ObjectSpec:
     bounces: dict = field(hash=False)
     reasons: dict = field(hash=False)
     description: str = ""
+    #: the denoiser by default (a job may say otherwise), and why: `cuboidmaps bench render`
+    denoise: bool = False
+    denoise_reason: str = ""
 
 
 #: The objects the harness and the truth renders insert, by name (contract 7).
@@ -65,7 +68,9 @@ OBJECTS: dict[str, ObjectSpec] = {
                  "diffuse_bounces": "0: a convex object lit by a map sees only the map (the plane is "
                                     "invisible to indirect rays): direct light is exact",
                  "caustics_reflective": "no glossy lobe on the object: no caustic path exists"},
-        description="grey Lambertian sphere (albedo 0.8): the irradiance the map gives"),
+        description="grey Lambertian sphere (albedo 0.8): the irradiance the map gives",
+        denoise=True, denoise_reason="halves the object's error at 32 spp (7.0 % -> 3.9 % relative RMSE against "
+                                     "512 spp; 64 spp without it: 4.8 % at 1.8 times the time)"),
     "glossy-sphere": ObjectSpec(
         "glossy-sphere", "sphere", "glossy", (0.9, 0.9, 0.9), 0.15,
         bounces={"diffuse_bounces": 0, "glossy_bounces": 2, "transmission_bounces": 0,
@@ -75,7 +80,9 @@ OBJECTS: dict[str, ObjectSpec] = {
                                    "the camera (the sphere itself, convex, sees only the map)",
                  "diffuse_bounces": "0: no diffuse lobe on the object, the plane is glossy",
                  "caustics_reflective": "the metal sphere focuses the map's light onto the plane"},
-        description="metallic sphere (roughness 0.15): the map's detail, its lights' positions"),
+        description="metallic sphere (roughness 0.15): the map's detail, its lights' positions",
+        denoise=False, denoise_reason="buys nothing on a mirror-like sphere (6.8 % -> 6.6 % at 32 spp) for 1.6 "
+                                      "times the time"),
     "suzanne": ObjectSpec(
         "suzanne", "suzanne", "diffuse", (0.8, 0.8, 0.8), 1.0,
         bounces={"diffuse_bounces": 2, "glossy_bounces": 0, "transmission_bounces": 0,
@@ -84,7 +91,9 @@ OBJECTS: dict[str, ObjectSpec] = {
         reasons={"glossy_bounces": "a Diffuse BSDF has no glossy lobe",
                  "diffuse_bounces": "2: the mesh's concavities (eyes, ears) light each other",
                  "caustics_reflective": "no glossy lobe on the object"},
-        description="Blender's Suzanne, diffuse grey, turned to face the camera"),
+        description="Blender's Suzanne, diffuse grey, turned to face the camera",
+        denoise=False, denoise_reason="little on the mesh's detail (9.4 % -> 8.4 % at 32 spp) for 1.8 times "
+                                      "the time"),
 }
 
 
@@ -115,7 +124,9 @@ def object_settings(name: str, samples: int, *, denoise: bool) -> dict:
     reasons.update({
         "use_adaptive_sampling": "off: every map of a query gets the same samples (common random numbers)",
         "sample_clamp_indirect": "0 (off): HDR kept, a bright light's reflection is not clipped",
-        "use_denoising": "OpenImageDenoise with albedo and normal guides" if denoise else "off",
+        "use_denoising": ("OpenImageDenoise with albedo and normal guides" if denoise else "off")
+                         + (f" (the object's default: {spec.denoise_reason})" if denoise == spec.denoise else
+                            " (asked by the job)"),
         "transparent_max_bounces": "no transparent surfaces",
     })
     return {"cycles": cyc, "reasons": reasons}
@@ -360,9 +371,9 @@ SEED = 0
 JOB_KEYS = ("id", "envmap", "object", "point", "radius", "floor_z", "camera", "background", "width", "height",
             "samples")
 #: Optional job keys and their defaults: hdr_scale (stored units per Cycles unit: dataset.json's),
-#: denoise (OpenImageDenoise on the object's colour), white (PNG white point; None = from the
+#: denoise (OpenImageDenoise on the object's colour; None = the object's default), white (PNG white point; None = from the
 #: background), seed (Cycles seed), home (true_insertions: the home the object goes into).
-JOB_DEFAULTS = {"hdr_scale": 1.0, "denoise": False, "white": None, "seed": SEED, "home": None}
+JOB_DEFAULTS = {"hdr_scale": 1.0, "denoise": None, "white": None, "seed": SEED, "home": None}
 FILES = {"composite": "composite.exr", "png": "composite.png", "mask": "mask.png", "object_exr": "object.exr",
          "shadow_exr": "shadow.exr"}
 RESULT_JSON = "result.json"
@@ -428,7 +439,9 @@ def check_jobs(jobs, *, need_envmap: bool = True) -> list[dict]:
             bad("camera", str(e))
             continue
         j.update(id=jid, point=pt, radius=float(j["radius"]), floor_z=float(j["floor_z"]), camera=cam,
-                 hdr_scale=float(j["hdr_scale"]), denoise=bool(j["denoise"]), seed=int(j["seed"]),
+                 hdr_scale=float(j["hdr_scale"]), seed=int(j["seed"]),
+                 denoise=bool(getattr(OBJECTS.get(j["object"]), "denoise", False)) if j["denoise"] is None
+                 else bool(j["denoise"]),
                  envmap=None if j.get("envmap") is None else str(j["envmap"]),
                  background=None if j["background"] is None else str(j["background"]))
         out.append(j)

@@ -185,11 +185,10 @@ def test_same_jobs_same_renders_and_whole_outputs_reused(two_renders):
     tmp, jobs, res = two_renders
     again = render_insertions(jobs, tmp / "again", executor="local", workers=1, progress=False)
     for a, b in zip(res, again):
-        for k in ("mask", "shadow_exr"):
-            assert open(a[k], "rb").read() == open(b[k], "rb").read(), k
+        assert open(a["mask"], "rb").read() == open(b["mask"], "rb").read()
         # Cycles lighting from a world texture is not bit-stable from run to run: a few pixels
-        # of the object differ in the last bits (1e-7 relative, docs/rendering.md)
-        for k in ("composite", "object_exr"):
+        # differ in the last bits (1e-7 relative, docs/rendering.md)
+        for k in ("composite", "object_exr", "shadow_exr"):
             x, y = (next(iter(hdrio.read_exr(r[k]).values())) for r in (a, b))
             x, y = next(iter(x.values())), next(iter(y.values()))
             assert np.allclose(x, y, rtol=1e-5, atol=0), k

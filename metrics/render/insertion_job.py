@@ -99,6 +99,9 @@ def render_batch(jobs: list[dict], digests: list[str], out_dir: str) -> dict:
         obj = comb.copy()
         obj[..., :3] *= np.float32(job["hdr_scale"])
         alpha = comb[..., 3]
+        # the denoiser smears the object's colour over pixels it does not cover (alpha 0): the
+        # object is premultiplied, so there it is nothing
+        obj[alpha <= 0] = 0.0
         if job["background"] is not None:
             bg = hdrio.read_rgb(job["background"])
             if bg.shape != (h, w, 3):
