@@ -28,6 +28,8 @@ STAGES: list[tuple[str, str]] = [
     ("envmap", "cuboidmaps.envmap:demo_stage"),
     ("train", "cuboidmaps.baselines.cuboid.demo_stage:train_stage"),
     ("predict", "cuboidmaps.baselines.cuboid.demo_stage:predict_stage"),
+    ("evaluate", "cuboidmaps.metrics.evaluate:demo_stage"),
+    ("leaderboard", "cuboidmaps.metrics.leaderboard:demo_stage"),
     ("study", "cuboidmaps.userstudy.demo_stage:run"),
     # keep "index" last: it links what every stage before it wrote
     ("index", "cuboidmaps.metrics.leaderboard.demo_index:demo_stage"),

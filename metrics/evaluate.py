@@ -473,7 +473,8 @@ def _assemble(out, sources, items, phys_rows, qrows, failures, settings, ident, 
 #: fraction of their resolution. `cuboidmaps evaluate` itself defaults to the full settings.
 DEMO_PRESETS = {
     "tiny": {"max_queries": 4, "method_options": {GROUND_TRUTH: {"samples": 8}},
-             "settings": Settings(objects=("diffuse-sphere",), width=64, height=48, samples=4, sphere_scale=0.1)},
+             # no sphere protocols in the tiny preset: their Blender children cost more than the rest of it
+             "settings": Settings(objects=("diffuse-sphere",), width=64, height=48, samples=4, spheres=False)},
     "demo": {"max_queries": 8, "method_options": {GROUND_TRUTH: {"samples": 32}},
              "settings": Settings(objects=("diffuse-sphere", "glossy-sphere"), width=160, height=120, samples=16,
                                   sphere_scale=0.25)},
@@ -501,8 +502,12 @@ def demo_stage(ctx) -> dict:
     preset = DEMO_PRESETS.get(ctx.preset, DEMO_PRESETS["demo"])
     pairs_dir = Path((ctx.results.get("pair") or {}).get("pairs_dir") or ctx.out / "pairs")
     names, made = demo_methods(ctx)
+    # the predict stage's queries, when it ran (its folders answer exactly those)
+    qrel = (ctx.results.get("predict") or {}).get("queries")
+    qpath = ctx.out / qrel if qrel and (ctx.out / qrel).is_file() else None
     out = ctx.out / "evaluate"
-    res = evaluate(ctx.dataset, pairs_dir, names, out, predictions=made, max_queries=preset["max_queries"],
+    res = evaluate(ctx.dataset, pairs_dir, names, out, predictions=made, queries_path=qpath,
+                   max_queries=preset["max_queries"],
                    method_options=preset["method_options"],
                    settings=preset["settings"], seed=ctx.seed, executor="local", workers=ctx.workers)
     return {"results": _rel(out, ctx.out), "methods": [m["name"] for m in res["methods"]],
