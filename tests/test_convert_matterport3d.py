@@ -130,10 +130,11 @@ def test_convert_validates_and_keeps_the_geometry(house, tmp_path):
         o, d = geometry.equirect_rays(32, 64, pose, dtype=np.float64)
         _, expect = trace(o, d, ROOM_A if region == 0 else ROOM_B)
         rel = np.abs(depth - expect) / expect
-        # measured: median 0.0 %, 95th percentile 3 % (nearest-pixel depth of 48 px views; the
-        # worst pixels are at the door's edge, where the neighbour room's depth is picked)
-        assert np.median(rel) < 0.01 and np.quantile(rel, 0.95) < 0.06
-        # a quarter turn or a mirror image is far off (measured mean 0.35 to 0.53 m)
+        # measured: median 0.5 %, 95th percentile 1.9 % (the point the nearest pixel of a 48 px
+        # view measured, up to half a pixel off the equirect's ray; the worst pixels are at the
+        # door's edge, where the neighbour room's depth is picked)
+        assert np.median(rel) < 0.01 and np.quantile(rel, 0.95) < 0.04
+        # a quarter turn or a mirror image is far off (measured mean 0.36 to 0.54 m)
         for wrong in (np.roll(expect, 16, axis=1), expect[:, ::-1]):
             assert np.abs(depth - wrong).mean() > 0.2
     # the ceiling panel is where it is: straight up from pano0 (under its centre) is bright
@@ -164,3 +165,28 @@ def test_missing_depth_image_is_named_and_the_rest_converted(house, tmp_path, ca
     (miss,) = [p for p in rep["skipped"] if p["path"].endswith("pano1_d0_1.png")]
     assert miss["message"].startswith("file not found") and "pano1 skipped" in miss["message"]
     assert cli.main(["convert", "matterport3d", str(house), "--out", str(tmp_path / "x"), "--width", "63"]) == 2
+
+
+def test_equirect_from_six_cube_views_round_trips():
+    """Six 90+ degree views of a scene given as a function of direction (a smooth colour, and a
+    sphere of radius 2 m around the centre: z depth = 2 cos(angle off the axis)) come back as
+    the equirect of the same function; the sphere's distance along every ray is exactly 2."""
+    side, centre = 40, np.array([0.3, -0.2, 1.1])
+    focal = (side / 2) / np.tan(np.radians(50))
+    k = np.array([[focal, 0, (side - 1) / 2], [0, focal, (side - 1) / 2], [0, 0, 1]])
+    j, i = np.meshgrid(np.arange(side), np.arange(side))
+
+    def colour(d):
+        return (0.3 + 0.2 * d[..., [0, 1, 2]] ** 2 + 0.1 * d[..., [1, 2, 0]]).astype(np.float32)
+
+    views = []
+    for look, up in CAMERAS:
+        m = camera_to_world(look, up, centre)
+        cam = np.stack([(j - k[0, 2]) / focal, ((side - 1 - i) - k[1, 2]) / focal, -np.ones_like(j, float)], -1)
+        d = cam @ m[:3, :3].T
+        d /= np.linalg.norm(d, axis=-1, keepdims=True)
+        views.append((colour(d), (2.0 * (d @ np.asarray(look, float))).astype(np.float32), k, m))
+    rgb, depth = mp.equirect_from_views(views, centre, 24, 48)
+    assert np.isfinite(depth).all() and depth == pytest.approx(2.0, abs=1e-5)
+    want = colour(cv.equirect_directions(24, 48, dtype=np.float64))
+    assert np.abs(rgb - want).max() < 0.01

@@ -124,8 +124,8 @@ def equirect_from_views(views, centre, height: int, width: int):
     camera_to_world (4, 4))], cameras looking along their -z with +y up, pixel rows counted
     from the bottom (data_organization.md). Each equirect pixel's direction
     (conventions.equirect_directions) goes to the image, among those whose frame holds it,
-    whose optical axis is nearest it; colour is sampled bilinearly, depth at the nearest pixel
-    and turned into the distance from `centre` along the ray. Returns (rgb (H, W, 3) float32,
+    whose optical axis is nearest it; colour is sampled bilinearly; depth is the distance from
+    `centre` to the point the nearest depth pixel measured (on that pixel's ray). Returns (rgb (H, W, 3) float32,
     depth (H, W) float32: inf where no image covers the direction or its depth is 0)."""
     d = cv.equirect_directions(height, width, dtype=np.float64)
     centre = np.asarray(centre, dtype=np.float64)
@@ -146,10 +146,15 @@ def equirect_from_views(views, centre, height: int, width: int):
         x, row, _ = _project(views[v], d[mine])
         xs, rs = x.astype(np.float32), row.astype(np.float32)
         rgb[mine] = cv2.remap(img, xs[None], rs[None], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)[0]
-        z = zimg[np.rint(rs).astype(int), np.rint(xs).astype(int)].astype(np.float64)
+        # depth: the point the nearest depth pixel measured, on that pixel's own ray (camera
+        # frame (x', y', -1) * z), so a z reading becomes exactly the point it stands for
+        jc, ic = np.rint(xs).astype(int), np.rint(rs).astype(int)
+        z = zimg[ic, jc].astype(np.float64)
+        k = views[v][2]
+        ray = np.stack([(jc - k[0, 2]) / k[0, 0], ((zimg.shape[0] - 1 - ic) - k[1, 2]) / k[1, 1],
+                        -np.ones_like(z)], axis=-1)
         m = np.asarray(m, dtype=np.float64)
-        along = cv.dot3(d[mine], -m[:3, 2])  # cosine between the ray and the optical axis
-        pts = m[:3, 3] + d[mine] * (z / along)[:, None]
+        pts = m[:3, 3] + cv.rotate(ray * z[:, None], m[:3, :3])
         depth[mine] = np.where(z > 0, np.linalg.norm(pts - centre, axis=-1), np.inf).astype(np.float32)
     return rgb, depth
 
