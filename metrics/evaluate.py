@@ -476,7 +476,7 @@ DEMO_PRESETS = {
              # no sphere protocols in the tiny preset: their Blender children cost more than the rest of it
              "settings": Settings(objects=("diffuse-sphere",), width=64, height=48, samples=4, spheres=False)},
     "demo": {"max_queries": 8, "method_options": {GROUND_TRUTH: {"samples": 32}},
-             "settings": Settings(objects=("diffuse-sphere", "glossy-sphere"), width=160, height=120, samples=16,
+             "settings": Settings(objects=("diffuse-sphere", "glossy-sphere"), width=128, height=96, samples=16,
                                   sphere_scale=0.25)},
 }
 
