@@ -115,3 +115,18 @@ def test_evaluate_records_resume_and_same_values(tiny_pairs, tmp_path):
 
     board = leaderboard.write_leaderboard(out, resamples=100)
     assert {r["method"] for r in board["tables"][0]["rows"]} == {"ground-truth", "source-panorama", "cuboid-gt"}
+
+
+def test_evaluate_command_usage_errors_write_nothing(tiny_pairs, tmp_path, capsys):
+    from cuboidmaps.cli import main
+
+    dataset, pairs = tiny_pairs
+    out = tmp_path / "results"
+    base = ["evaluate", str(dataset), "--pairs", str(pairs), "--out", str(out)]
+    assert main(base + ["--methods", "sorce-panorama"]) == 2
+    assert "did you mean source-panorama" in capsys.readouterr().err
+    assert main(base + ["--methods", "source-panorama", "--objects", "teapot"]) == 2
+    assert main(base + ["--predictions", "ground-truth"]) == 2
+    assert main(base + ["--method-option", "samples=3"]) == 2
+    assert main(["evaluate", str(tmp_path / "nowhere"), "--out", str(out)]) == 2
+    assert not out.exists()
