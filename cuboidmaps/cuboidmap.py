@@ -846,8 +846,12 @@ def render_envmap(cmap: CuboidMap, point, height: int, width: int, *, yaw: float
     amb = np.array([cmap.ambient[f] for f in cv.FACE_NAMES], dtype=np.float64)
     out = np.empty((H, 3 * W), dtype=np.float32)  # flat (H, W*3): contiguous loops, no 3-wide inner loops
     _draw_ambient(out, amb, p, half, psi, ux, uy, H, W)
-    for lt in cmap.lights:
-        _draw_light(out, lt, p, half, rot, ux, uy, H, W)
+    _corner_columns(out, amb, p, half, rot, H, W)
+    exact: list = []
+    for lt in _face_pieces(cmap):
+        _draw_light(out, lt, p, half, rot, ux, uy, H, W, amb[cv.FACE_NAMES.index(lt.face)], exact)
+    if exact:
+        _apply_exact(out, exact, W)
     _check_finite_map(out, "envmap")
     return out.reshape(H, W, 3)
 
@@ -967,6 +971,71 @@ def _draw_ambient(out, amb, p, half, psi, ux, uy, H, W) -> None:
         blk += wall
 
 
+#: Walls of _WALLS_CCW: outward normal azimuth (local) and which half extent / point coordinate
+#: give the distance from the point to the wall's plane.
+_WALL_NORMAL_AZ = np.array([0.0, 0.5 * np.pi, np.pi, 1.5 * np.pi])
+
+
+def _ramp_integral(alpha, beta, xa, xb):
+    """Integral over x in [xa, xb] of clip(alpha + beta x, 0, 1) (float64 arrays broadcasting):
+    the area of a pixel row above a straight boundary over a range of the pixel's width."""
+    def prim(z):  # an antiderivative of clip(z, 0, 1)
+        zc = np.clip(z, 0.0, 1.0)
+        return 0.5 * zc * zc + np.maximum(z - 1.0, 0.0)
+
+    flat = np.abs(beta) < 1e-9
+    b = np.where(flat, 1.0, beta)
+    slanted = (prim(alpha + b * xb) - prim(alpha + b * xa)) / b
+    level = np.clip(alpha + beta * 0.5 * (xa + xb), 0.0, 1.0) * (xb - xa)
+    return np.where(flat, level, slanted)
+
+
+def _corner_columns(out, amb, p, half, rot, H, W) -> None:
+    """Redraw the four pixel columns that hold a wall corner, exactly (out (H, 3W) float32):
+    each column is split at the corner's azimuth into the two walls' parts; in each part the
+    ceiling and floor boundaries are straight lines (value and slope at the part's middle) and
+    a pixel takes ceiling x its area above the ceiling line + floor x its area below the floor
+    line + that wall x the rest. `_draw_ambient` draws one boundary per column, which is wrong
+    by up to the kink's area where the ceiling line bends at the corner."""
+    a, b, c = (float(x) for x in half)
+    px, py, pz = (float(x) for x in p)
+    cx = np.array([a, a, -a, -a]) - px  # start corners of _WALLS_CCW, as in _wall_colours
+    cy = np.array([-b, b, b, -b]) - py
+    kap = np.arctan2(cy, cx)
+    xpos = np.mod((0.5 - (kap - rot) / (2 * np.pi)) * W, W)
+    cols = np.minimum(np.floor(xpos).astype(np.int64), W - 1)
+    if len(set(cols.tolist())) < 4:  # two corners in one column: a wall narrower than a pixel
+        return
+    xc = xpos - cols
+    dist = np.array([a - px, b - py, a + px, b + py])
+    dpsi = 2 * np.pi / W
+    # parts: corner k's column, left of the corner (larger azimuth: wall k) and right (wall k-1)
+    wall = np.concatenate([np.arange(4), (np.arange(4) - 1) % 4])
+    col = np.concatenate([cols, cols])
+    xa = np.concatenate([np.zeros(4), xc])
+    xb = np.concatenate([xc, np.ones(4)])
+    xm = 0.5 * (xa + xb)
+    psi_m = (0.5 - col / W) * 2 * np.pi + rot - xm * dpsi
+    ang = psi_m - _WALL_NORMAL_AZ[wall]
+    r = dist[wall] / np.cos(ang)
+    dr = r * np.tan(ang)
+    rows = np.arange(H, dtype=np.float64)[:, None]
+    ceil_area = floor_area = None
+    for dz in (c - pz, -c - pz):
+        yb = H * (0.5 - np.arctan2(dz, r) / np.pi)
+        slope = -(2.0 * H / W) * dz * dr / (r * r + dz * dz)
+        if dz > 0:  # rows above the ceiling line: clip(yb(x) - i)
+            ceil_area = _ramp_integral(yb - slope * xm - rows, slope, xa, xb)
+        else:       # rows below the floor line: clip(i + 1 - yb(x))
+            floor_area = _ramp_integral(rows + 1.0 - (yb - slope * xm), -slope, xa, xb)
+    wall_rgb = amb[_WALL_IDX][wall]  # (8, 3)
+    part = (ceil_area[..., None] * amb[1] + floor_area[..., None] * amb[0]
+            + ((xb - xa)[None, :] - ceil_area - floor_area)[..., None] * wall_rgb)  # (H, 8, 3)
+    val = part[:, :4] + part[:, 4:]
+    for k in range(4):
+        out[:, 3 * cols[k]:3 * cols[k] + 3] = val[:, k]
+
+
 def _clip_row(i: int, H: int) -> int:
     return max(0, min(H, int(i)))
 
@@ -1043,16 +1112,23 @@ def _light_region(lt: Light, p, half, rot, H, W):
     return (i0, i1), [(s0, W), (0, s0 + j1 - j0 - W)]
 
 
-def _draw_light(out, lt: Light, p, half, rot, ux, uy, H, W) -> None:
-    """Composite one light rectangle over `out` (H, 3W) float32 in place.
+def _draw_light(out, lt: Light, p, half, rot, ux, uy, H, W, amb_face, exact: list) -> None:
+    """Add one light rectangle to `out` (H, 3W) float32 in place: out += coverage x (strength -
+    ambient of its face), where the coverage is the fraction of the pixel's rays that leave the
+    box through the rectangle. Adding (not compositing "over") is exact for any set of
+    rectangles that do not overlap (`_face_pieces` cuts overlapping ones apart): abutting
+    lights sum to their union and a light reaching a face edge meets the neighbour face's
+    coverage.
 
     For the pixels of its region: the hit point (s, t) of each pixel-centre ray on the face's
     plane and its derivatives along the pixel's x and y (analytic, from the separable equirect
-    directions), hence the footprint per face axis; coverage = product of the two axes'
-    box-filtered interval coverages; zero for rays that leave away from the plane. Rows whose
-    every footprint lies inside the rectangle along t skip the per-pixel work: on a wall their
-    coverage is the per-column s coverage, and the polar cap wholly inside a ceiling / floor
-    light is filled."""
+    directions): the footprint is a parallelogram in face coordinates. Where it crosses edges of
+    one axis only, the coverage is the exact 1-D box-filtered coverage of that axis (the other
+    is 0 or 1); where it crosses both (near a corner, or a light smaller than a pixel) the exact
+    area of parallelogram and rectangle (`_exact_cover`, for all lights at once: those pixels
+    are appended to `exact` and corrected by `_apply_exact`). Zero for rays that leave away from
+    the plane. Rows whose every footprint lies inside the rectangle along t skip the per-pixel
+    work, and the polar cap wholly inside a ceiling / floor light is filled."""
     (i0, i1), slices = _light_region(lt, p, half, rot, H, W)
     if i1 <= i0:
         return
@@ -1064,6 +1140,7 @@ def _draw_light(out, lt: Light, p, half, rot, ux, uy, H, W) -> None:
     cs, ct = lt.center
     hs, ht = lt.extent[0] / 2, lt.extent[1] / 2
     rgb = np.asarray(lt.strength, dtype=np.float32)
+    drgb = (np.asarray(lt.strength, dtype=np.float64) - amb_face).astype(np.float32)
     f32 = np.float32
     if n == 2:  # only rows on the face's side of the horizon
         i0, i1 = (i0, min(i1, H // 2)) if sgn > 0 else (max(i0, (H + 1) // 2), i1)
@@ -1095,9 +1172,17 @@ def _draw_light(out, lt: Light, p, half, rot, ux, uy, H, W) -> None:
             es += f32(p[0] - cs)
             et = np.multiply.outer(r_, cy)
             et += f32(p[1] - ct)
+            both = _both_axes(es, et, hs, ht, np.multiply.outer(a_, ay) + np.multiply.outer(b_, ax),
+                              np.multiply.outer(a_, ax) + np.multiply.outer(b_, ay))
+            if both is not None:  # footprints over a corner: keep what the exact area needs
+                ri, cj = both
+                ex_in = (es[ri, cj], et[ri, cj], ra[e0 + ri] * -uy[j0 + cj], ra[e0 + ri] * ux[j0 + cj],
+                         rb[e0 + ri] * ux[j0 + cj], rb[e0 + ri] * uy[j0 + cj])
             cov = _interval_cov(es, f32(hs), np.multiply.outer(a_, ay), np.multiply.outer(b_, ax))
             cov *= _interval_cov(et, f32(ht), np.multiply.outer(a_, ax), np.multiply.outer(b_, ay))
-            _composite(out[i0 + e0:i0 + e1, 3 * j0:3 * j1], rgb, cov)
+            if both is not None:
+                exact.append((i0 + e0 + ri, j0 + cj, cov[ri, cj], drgb, hs, ht) + ex_in)
+            _add_light(out[i0 + e0:i0 + e1, 3 * j0:3 * j1], drgb, cov)
         return
     ctt = cos_t[i0:i1]
     tt = tan_t[i0:i1]
@@ -1133,9 +1218,9 @@ def _draw_light(out, lt: Light, p, half, rot, ux, uy, H, W) -> None:
             b = a + (int(np.argmin(inner[a:])) if not inner[a:].all() else inner.size - a)
             if inner[b:].any():  # not one run: no shortcut
                 a = b = 0
-        rgbt = np.tile(rgb, j1 - j0)
         if b > a:
-            _composite(out[i0 + a:i0 + b, 3 * j0:3 * j1], rgb, np.broadcast_to(cov_s, (b - a, j1 - j0)), rgbt)
+            _add_light(out[i0 + a:i0 + b, 3 * j0:3 * j1], drgb, np.broadcast_to(cov_s, (b - a, j1 - j0)))
+        part_s = (cov_s > _EDGE_EPS) & (cov_s < 1 - _EDGE_EPS)  # columns over an s edge
         for r0, r1 in ((0, a), (b, i1 - i0)) if b > a else ((0, i1 - i0),):
             if r1 <= r0:
                 continue
@@ -1143,29 +1228,188 @@ def _draw_light(out, lt: Light, p, half, rot, ux, uy, H, W) -> None:
             et += f32(p[2] - ct)
             gx = np.multiply.outer((np.abs(tt[r0:r1]) * (ad * dpsi)).astype(f32), gxc.astype(f32))
             gy = np.multiply.outer((ad * dth / (ctt[r0:r1] * ctt[r0:r1])).astype(f32), gyc.astype(f32))
+            both = None
+            if part_s.any():
+                near_t = np.abs(np.abs(et) - f32(ht)) < gx + gy  # footprints over a t edge
+                near_t &= part_s[None, :]
+                if near_t.any():
+                    both = np.nonzero(near_t)
+                    ri, cj = both
+                    et_b = et[ri, cj].astype(np.float64)
             cov = _interval_cov(et, f32(ht), gx, gy)
             cov *= cov_s[None, :]
-            _composite(out[i0 + r0:i0 + r1, 3 * j0:3 * j1], rgb, cov, rgbt)
+            if both is not None:
+                # signed derivatives of (s, t) along the column and the row (module docstring
+                # of _exact_cover); an overall sign per vector does not matter
+                g1s = delta * inv2[cj] * dpsi
+                g1t = g1s * tt[r0 + ri] * um[cj]
+                g2t = delta * inv[cj] * dth / (ctt[r0 + ri] * ctt[r0 + ri])
+                exact.append((i0 + r0 + ri, j0 + cj, cov[ri, cj], drgb, hs, ht,
+                              es[cj], et_b, g1s, g1t, np.zeros_like(g1s), g2t))
+            _add_light(out[i0 + r0:i0 + r1, 3 * j0:3 * j1], drgb, cov)
 
 
-def _composite(view, rgb, cov, rgbt=None) -> None:
-    """view (rows, 3 cols) += cov * (rgb - view) in place; cov (rows, cols) in [0, 1]."""
-    if rgbt is None:
-        rgbt = np.tile(rgb, view.shape[1] // 3)
-    tmp = rgbt[None, :] - view
-    tmp *= np.repeat(cov, 3, axis=1)
-    view += tmp
+def _face_pieces(cmap: CuboidMap) -> tuple[Light, ...]:
+    """The lights as rectangles that do not overlap, with what is seen: where lights on a face
+    overlap, a later one covers an earlier one (the drawing order of `CuboidMap.lights`), so the
+    face is cut along every edge into a grid of cells, each cell takes the last light over it,
+    and equal neighbours are merged again (runs along s, then equal runs along t). Faces whose
+    lights do not overlap keep them as they are. Cached on the (immutable) map."""
+    got = cmap.__dict__.get("_pieces")
+    if got is not None:
+        return got
+    by_face: dict[str, list[Light]] = {}
+    for lt in cmap.lights:
+        by_face.setdefault(lt.face, []).append(lt)
+    out: list[Light] = []
+    for face, lts in by_face.items():
+        boxes = [(lt.center[0] - lt.extent[0] / 2, lt.center[0] + lt.extent[0] / 2,
+                  lt.center[1] - lt.extent[1] / 2, lt.center[1] + lt.extent[1] / 2) for lt in lts]
+        overlap = any(min(p[1], q[1]) > max(p[0], q[0]) and min(p[3], q[3]) > max(p[2], q[2])
+                      for i, p in enumerate(boxes) for q in boxes[i + 1:])
+        if not overlap:
+            out.extend(lts)
+            continue
+        ss = sorted({x for b in boxes for x in b[:2]})
+        ts = sorted({x for b in boxes for x in b[2:]})
+        runs_prev: dict[tuple, list] = {}
+        merged: list[list] = []  # [s0, s1, t0, t1, strength]
+        for k in range(len(ts) - 1):
+            tm = 0.5 * (ts[k] + ts[k + 1])
+            row, cur = [], None
+            for i in range(len(ss) - 1):
+                sm = 0.5 * (ss[i] + ss[i + 1])
+                val = None
+                for lt, b in zip(lts, boxes):
+                    if b[0] <= sm <= b[1] and b[2] <= tm <= b[3]:
+                        val = lt.strength
+                if cur is not None and cur[2] == val and cur[1] == ss[i]:
+                    cur[1] = ss[i + 1]
+                else:
+                    cur = [ss[i], ss[i + 1], val]
+                    row.append(cur)
+            runs = {}
+            for s0, s1, val in row:
+                if val is None:
+                    continue
+                key = (s0, s1, val)
+                prev = runs_prev.get(key)
+                if prev is not None and prev[3] == ts[k]:
+                    prev[3] = ts[k + 1]
+                    runs[key] = prev
+                else:
+                    piece = [s0, s1, ts[k], ts[k + 1], val]
+                    merged.append(piece)
+                    runs[key] = piece
+            runs_prev = runs
+        out.extend(Light(face, ((s0 + s1) / 2, (t0 + t1) / 2), (s1 - s0, t1 - t0), val)
+                   for s0, s1, t0, t1, val in merged)
+    pieces = tuple(out)
+    object.__setattr__(cmap, "_pieces", pieces)  # not a field: equality and JSON ignore it
+    return pieces
+
+
+#: A 1-D coverage within this of 0 or 1 counts as not crossing an edge of that axis.
+_EDGE_EPS = 1e-6
+
+
+def _both_axes(es, et, hs, ht, fw_s, fw_t):
+    """Indices (rows, cols) of the pixels whose footprint (half extents fw_s / 2, fw_t / 2
+    along s and t, or bounds of them) reaches an edge of both axes, or None: the pixels where a
+    product of 1-D coverages is not the area."""
+    near = np.abs(np.abs(es) - np.float32(hs)) < fw_s
+    if not near.any():
+        return None
+    near &= np.abs(np.abs(et) - np.float32(ht)) < fw_t
+    if not near.any():
+        return None
+    return np.nonzero(near)
+
+
+def _exact_cover(es, et, g1s, g1t, g2s, g2t, hs, ht) -> np.ndarray:
+    """Exact coverage in [0, 1] of the rectangle |s| <= hs, |t| <= ht by pixel footprints
+    {(es, et) + X g1 + Y g2 : X, Y in [-1/2, 1/2]} (parallelograms; (M,) arrays, float64;
+    hs, ht scalars or (M,)): the area of parallelogram and rectangle over the parallelogram's area.
+
+    The parallelogram is clipped against the rectangle's sides with a fixed number of vertices
+    (each edge emits its start projected onto the side and its crossing, or a duplicate where it
+    has none: collinear detours add no area), then the shoelace formula. Only the two sides
+    nearest the footprint's centre are clipped unless the footprint reaches a far side too
+    (a light narrower than a pixel), where all four are. A degenerate footprint (area ~0)
+    takes the point coverage of its centre."""
+    es, et = np.asarray(es, np.float64), np.asarray(et, np.float64)
+    g1s, g1t, g2s, g2t = (np.asarray(g, np.float64) for g in (g1s, g1t, g2s, g2t))
+    hs = np.broadcast_to(np.asarray(hs, np.float64), es.shape)
+    ht = np.broadcast_to(np.asarray(ht, np.float64), es.shape)
+    vs = np.stack([es - 0.5 * (g1s + g2s), es + 0.5 * (g1s - g2s), es + 0.5 * (g1s + g2s), es - 0.5 * (g1s - g2s)], 1)
+    vt = np.stack([et - 0.5 * (g1t + g2t), et + 0.5 * (g1t - g2t), et + 0.5 * (g1t + g2t), et - 0.5 * (g1t - g2t)], 1)
+    sig_s = np.where(es >= 0, 1.0, -1.0)[:, None]
+    sig_t = np.where(et >= 0, 1.0, -1.0)[:, None]
+    far = bool(((-sig_s * vs).max(1) > hs).any() or ((-sig_t * vt).max(1) > ht).any())
+    sides = [(0, hs[:, None], sig_s), (1, ht[:, None], sig_t)]
+    if far:
+        sides += [(0, hs[:, None], -sig_s), (1, ht[:, None], -sig_t)]
+    for axis, lim, sign in sides:
+        u, w = (vs, vt) if axis == 0 else (vt, vs)
+        n = u.shape[1]
+        nxt = np.r_[1:n, 0]
+        d = sign * u - lim                       # > 0 outside the side
+        u2, w2, d2 = u[:, nxt], w[:, nxt], d[:, nxt]
+        out_p, out_q = d > 0, d2 > 0
+        cross = out_p != out_q
+        f = d / np.where(cross, d - d2, 1.0)
+        edge = sign * lim
+        nu = np.empty((u.shape[0], 2 * n))
+        nw = np.empty((u.shape[0], 2 * n))
+        nu[:, 0::2] = np.where(out_p, edge, u)   # the start, projected onto the side if outside
+        nw[:, 0::2] = w
+        nu[:, 1::2] = np.where(cross, u + f * (u2 - u), np.where(out_q, edge, u2))
+        nw[:, 1::2] = np.where(cross, w + f * (w2 - w), w2)
+        vs, vt = (nu, nw) if axis == 0 else (nw, nu)
+    nxt = np.r_[1:vs.shape[1], 0]
+    area = 0.5 * np.abs((vs * vt[:, nxt] - vs[:, nxt] * vt).sum(1))
+    foot = np.abs(g1s * g2t - g1t * g2s)
+    ok = foot > 1e-300
+    point = ((np.abs(es) <= hs) & (np.abs(et) <= ht)).astype(np.float64)
+    return np.clip(np.where(ok, area / np.where(ok, foot, 1.0), point), 0.0, 1.0).astype(np.float32)
+
+
+def _apply_exact(out, exact: list, W: int) -> None:
+    """Replace the product coverage of the pixels `_draw_light` deferred by the exact one, for
+    every light in one `_exact_cover` call: out += (exact - product) x (strength - ambient).
+    exact: tuples (rows, cols, product coverage, drgb (3,), hs, ht, es, et, g1s, g1t, g2s, g2t)."""
+    n = [len(e[0]) for e in exact]
+    cat = [np.concatenate([np.broadcast_to(np.asarray(e[k], np.float64), (m,)) for e, m in zip(exact, n)])
+           for k in (4, 5, 6, 7, 8, 9, 10, 11)]
+    cov = _exact_cover(cat[2], cat[3], cat[4], cat[5], cat[6], cat[7], cat[0], cat[1])
+    rows = np.concatenate([e[0] for e in exact])
+    cols = np.concatenate([e[1] for e in exact])
+    prod = np.concatenate([e[2] for e in exact])
+    drgb = np.repeat(np.stack([e[3] for e in exact]), n, axis=0)
+    flat = out.reshape(-1, 3)
+    np.add.at(flat, rows * W + cols, (cov - prod)[:, None] * drgb)
+
+
+def _add_light(view, drgb, cov) -> None:
+    """view (rows, 3 cols) += cov * drgb in place; cov (rows, cols) in [0, 1], drgb (3,) the
+    light's strength minus its face's ambient."""
+    tmp = np.repeat(cov, 3, axis=1).reshape(view.shape[0], -1, 3)
+    tmp *= drgb
+    view += tmp.reshape(view.shape)
 
 
 # ---------------------------------------------------------------- reference (slow) rendering
 def render_envmap_reference(cmap: CuboidMap, point, height: int, width: int, *, yaw: float = 0.0,
-                            supersample: int = 1, margin: float = DEFAULT_MARGIN_M) -> np.ndarray:
+                            supersample: int = 1, margin: float = DEFAULT_MARGIN_M,
+                            region: tuple[int, int, int, int] | None = None) -> np.ndarray:
     """The definition `render_envmap` approximates, by brute force: (H, W, 3) float32.
 
     Each pixel averages supersample x supersample rays on a regular sub-pixel grid (1 = the
     pixel centre only, as a point-sampling renderer sees it); each ray leaves the box through
     the face `geometry.ray_box` finds and takes its ambient, or the strength of the last light
-    whose rectangle contains the exit point. Same point clamping as `render_envmap`. Slow
+    whose rectangle contains the exit point. Same point clamping as `render_envmap`. region:
+    (i0, i1, j0, j1) renders only rows [i0, i1) and columns [j0, j1) of the map (returned as
+    (i1 - i0, j1 - j0, 3)): a dense supersample of a few pixels. Slow
     (O(H W s^2) numpy work); a test oracle and a reference, not for production.
     """
     _check_size(height, width)
@@ -1178,13 +1422,19 @@ def render_envmap_reference(cmap: CuboidMap, point, height: int, width: int, *, 
     H, W, s = int(height), int(width), int(supersample)
     amb = np.array([cmap.ambient[f] for f in cv.FACE_NAMES], dtype=np.float64)
     sub = (np.arange(s) + 0.5) / s
-    out = np.zeros((H, W, 3), dtype=np.float64)
+    if region is None:
+        r0, r1, c0, c1 = 0, H, 0, W
+    else:
+        r0, r1, c0, c1 = (int(x) for x in region)
+        if not (0 <= r0 < r1 <= H and 0 <= c0 < c1 <= W):
+            raise CuboidmapsError(None, "region", f"expected 0 <= i0 < i1 <= {H}, 0 <= j0 < j1 <= {W}, got {region}")
+    out = np.zeros((r1 - r0, c1 - c0, 3), dtype=np.float64)
     rot = float(yaw) - cmap.yaw
     cam_rot = np.array([[math.cos(rot), -math.sin(rot), 0.0], [math.sin(rot), math.cos(rot), 0.0], [0, 0, 1.0]])
-    xs = np.arange(W)[None, :, None, None] + sub[None, None, None, :]
-    chunk = max(1, 65536 // (W * s * s))
-    for i0 in range(0, H, chunk):
-        i1 = min(H, i0 + chunk)
+    xs = np.arange(c0, c1)[None, :, None, None] + sub[None, None, None, :]
+    chunk = max(1, 65536 // ((c1 - c0) * s * s))
+    for i0 in range(r0, r1, chunk):
+        i1 = min(r1, i0 + chunk)
         ys = np.arange(i0, i1)[:, None, None, None] + sub[None, None, :, None]
         X, Y = np.broadcast_arrays(xs, ys)
         d = cv.pixel_to_direction(X, Y, H, W) @ cam_rot.T  # panorama frame -> cuboid-local
@@ -1198,7 +1448,7 @@ def render_envmap_reference(cmap: CuboidMap, point, height: int, width: int, *, 
             inside = ((face == fi) & (np.abs(hit[..., sa] - lt.center[0]) <= lt.extent[0] / 2)
                       & (np.abs(hit[..., ta] - lt.center[1]) <= lt.extent[1] / 2))
             val[inside] = lt.strength
-        out[i0:i1] = val.mean(axis=(2, 3))
+        out[i0 - r0:i1 - r0] = val.mean(axis=(2, 3))
     out = out.astype(np.float32)
     _check_finite_map(out, "envmap")
     return out
