@@ -59,8 +59,41 @@ def srgb8(lin):
     return np.round(np.where(c <= 0.0031308, 12.92 * c, 1.055 * c ** (1 / 2.4) - 0.055) * 255).astype(np.uint8)
 
 
-def write_house(root: Path) -> Path:
+K1 = -0.05  # the raw HDR cameras' radial distortion in the fixture
+
+
+def write_raw_hdr(h: Path, name: str, ci: int, m_undistorted, centre, room) -> None:
+    """The raw HDR image of one camera (JPEG XR, linear float, unclipped: the panel reads 5),
+    its intrinsics (with K1) and camera-to-global pose (x right, y down, z look), ray-cast
+    through the inverse of data_organization.md's distortion."""
+    import imagecodecs
+
+    c, y = ci // 3, ci % 3
+    m = m_undistorted.copy()
+    m[:3, :3] = m_undistorted[:3, :3] @ np.diag([1.0, -1.0, -1.0])
+    half = (SIDE - 1) / 2
+    j, i = np.meshgrid(np.arange(SIDE), np.arange(SIDE))
+    dx, dy = (j - half) / FOCAL, (i - half) / FOCAL
+    nx, ny = dx.copy(), dy.copy()
+    for _ in range(30):  # undistort: n = d / (1 + k1 |n|^2), a contraction for small k1
+        s = 1 + K1 * (nx * nx + ny * ny)
+        nx, ny = dx / s, dy / s
+    ray = np.stack([nx, ny, np.ones_like(nx)], -1) @ m[:3, :3].T
+    ray /= np.linalg.norm(ray, axis=-1, keepdims=True)
+    rgb, _ = trace(np.asarray(centre), ray, room)
+    (h / "matterport_hdr_images" / f"{name}_j{c}_{y}.jxr").write_bytes(
+        imagecodecs.jpegxr_encode(rgb.astype(np.float32), level=1.0))
+    (h / "matterport_camera_intrinsics" / f"{name}_intrinsics_{c}.txt").write_text(
+        f"{SIDE} {SIDE} {FOCAL} {FOCAL} {half} {half} {K1} 0 0 0 0\n")
+    (h / "matterport_camera_poses" / f"{name}_pose_{c}_{y}.txt").write_text(
+        "\n".join(" ".join(f"{v:.9g}" for v in row) for row in m) + "\n")
+
+
+def write_house(root: Path, *, hdr: bool = False) -> Path:
     h = root / HOUSE
+    if hdr:
+        for sub in ("matterport_hdr_images", "matterport_camera_intrinsics", "matterport_camera_poses"):
+            (h / sub).mkdir(parents=True)
     for sub in ("house_segmentations", "undistorted_camera_parameters", "undistorted_color_images",
                 "undistorted_depth_images"):
         (h / sub).mkdir(parents=True)
@@ -97,6 +130,8 @@ def write_house(root: Path) -> Path:
             cv2.imwrite(str(h / "undistorted_color_images" / cn), cv2.cvtColor(srgb8(rgb), cv2.COLOR_RGB2BGR),
                         [cv2.IMWRITE_JPEG_QUALITY, 98])
             conf.append(f"scan {dn} {cn} " + " ".join(f"{v:.9g}" for v in m.ravel()))
+            if hdr:
+                write_raw_hdr(h, name, ci, m, centre, room)
     (h / "house_segmentations" / f"{HOUSE}.house").write_text("\n".join(lines) + "\n")
     (h / "undistorted_camera_parameters" / f"{HOUSE}.conf").write_text("\n".join(conf) + "\n")
     return h
@@ -190,3 +225,30 @@ def test_equirect_from_six_cube_views_round_trips():
     assert np.isfinite(depth).all() and depth == pytest.approx(2.0, abs=1e-5)
     want = colour(cv.equirect_directions(24, 48, dtype=np.float64))
     assert np.abs(rgb - want).max() < 0.01
+
+
+def test_hdr_colour_keeps_the_lamp_and_labelling_finds_it(tmp_path):
+    """With --hdr the colour comes from the raw JPEG XR images through their distortion: the
+    ceiling panel reads its true 5.0 (the JPEGs clip it at 1.0), and labelling finds it."""
+    from cuboidmaps.labeling import label_stage
+
+    house = write_house(tmp_path / "src", hdr=True)
+    out = tmp_path / "ds"
+    rep = mp.convert(house, out, width=64, hdr=True, progress=False)
+    assert rep["panoramas"] == 2 and validate_dataset(out) == []
+    assert schema.load_dataset_meta(out).ldr is False
+    pd = out / "homes" / HOUSE / "panos" / "pano0"
+    rgb = hdrio.read_rgb(pd / "rgb.exr")
+    o, d = geometry.equirect_rays(32, 64, schema.load_pose(pd), dtype=np.float64)
+    want, _ = trace(o, d, ROOM_A)
+    panel = want.min(axis=-1) > 4.0
+    # measured: the panel's median pixel 5.0 (2.5 at its bilinear edges), walls within 0.02 % (median)
+    assert np.median(rgb[panel]) == pytest.approx(5.0, rel=0.01)
+    assert np.median(np.abs(rgb[~panel] - want[~panel]) / want[~panel]) < 0.01
+    label_stage.label_dataset(out, progress=False)
+    labels = json.loads((out / f"derived/labels/homes/{HOUSE}/labels.json").read_text())
+    light = labels["rooms"]["region0"]["faces"]["ceiling"]["light"]
+    # measured: strength 4.97, centred at (0.495, 0.498) of the ceiling (truly 0.5, 0.5)
+    assert light["present"] and light["strength_scalar"] == pytest.approx(5.0, rel=0.1)
+    assert light["position"] == pytest.approx([0.5, 0.5], abs=0.03)
+    assert not labels["rooms"]["region1"]["faces"]["ceiling"]["light"]["present"]

@@ -36,6 +36,7 @@ def register(sub) -> None:
                    help="zind: convert floors whose scale_meters_per_coordinate is null at this assumed "
                         "camera height (default: such floors are skipped)")
     p.add_argument("--width", type=int, default=1024, help="matterport3d: equirect width in pixels (even)")
+    p.add_argument("--hdr", action="store_true", help="matterport3d: colour from the raw HDR images (JPEG XR)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=main)
 
@@ -45,7 +46,7 @@ def options_for(args) -> dict:
     if args.source == "structured3d":
         return {"setting": args.setting, "light": args.light}
     if args.source == "matterport3d":
-        return {"width": args.width}
+        return {"width": args.width, "hdr": args.hdr}
     if args.assume_camera_height is not None and not args.assume_camera_height > 0:
         raise UsageError(None, "--assume-camera-height", f"must be > 0 metres, got {args.assume_camera_height}")
     return {"layout": args.layout, "assume_camera_height": args.assume_camera_height}

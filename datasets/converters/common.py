@@ -287,10 +287,11 @@ def dataset_meta(name: str, source: str, *, depth_source: str, options: dict, ld
             "converter": {"name": f"cuboidmaps convert {source}", "version": 1, "options": options}}
 
 
-def begin(out: Path, source: str, *, depth_source: str, options: dict, notes: list[str]) -> Report:
+def begin(out: Path, source: str, *, depth_source: str, options: dict, notes: list[str],
+          ldr: bool = True) -> Report:
     """Start (or resume) a conversion into `out`: dataset.json (start_dataset) and the report
     with the source's standing notes."""
-    meta = dataset_meta(out.name, source, depth_source=depth_source, options=options)
+    meta = dataset_meta(out.name, source, depth_source=depth_source, options=options, ldr=ldr)
     start_dataset(out, meta)
     report = Report(source=source)
     for n in notes:

@@ -44,19 +44,23 @@ def find_houses(src: Path) -> list[Path]:
     return houses
 
 
-def convert(src, out, *, width: int = 1024, progress: bool = True) -> dict:
-    """Convert every house of SRC into the dataset `out` (equirects `width` x width / 2);
-    returns the report (also written to out/convert_report.json)."""
+def convert(src, out, *, width: int = 1024, hdr: bool = False, progress: bool = True) -> dict:
+    """Convert every house of SRC into the dataset `out` (equirects `width` x width / 2), colour
+    from the tone-mapped JPEGs, or with `hdr` from the raw HDR images (matterport_hdr_images,
+    JPEG XR); returns the report (also written to out/convert_report.json)."""
     if int(width) != width or width < 4 or width % 2:
         raise UsageError(None, "--width", f"must be an even number >= 4, got {width}")
     src, out = Path(src), Path(out)
     houses = find_houses(src)
-    report = cm.begin(out, SOURCE, depth_source="sensor", options={"width": int(width)},
-                      notes=["rgb: Matterport's tone-mapped 8-bit images decoded as sRGB to linear [0, 1] (LDR); "
-                             "the HDR .jxr images are not read (no JPEG XR decoder)",
+    colour_note = ("rgb: the raw HDR images (JPEG XR, linear, unknown absolute scale) resampled through "
+                   "their cameras' distortion" if hdr else
+                   "rgb: Matterport's tone-mapped 8-bit images decoded as sRGB to linear [0, 1] (LDR)")
+    report = cm.begin(out, SOURCE, depth_source="sensor", options={"width": int(width), "hdr": bool(hdr)},
+                      ldr=not hdr,
+                      notes=[colour_note,
                              "depth: the depth cameras' z distance turned into distance along the ray; "
                              "0 (no reading) and directions no image covers become inf"])
-    return cm.convert_all(houses, out, report, lambda hdir, hid: convert_house(hdir, hid, width=int(width),
+    return cm.convert_all(houses, out, report, lambda hdir, hid: convert_house(hdir, hid, width=int(width), hdr=hdr,
                                                                                report=report), progress=progress)
 
 
@@ -129,14 +133,8 @@ def equirect_from_views(views, centre, height: int, width: int):
     depth (H, W) float32: inf where no image covers the direction or its depth is 0)."""
     d = cv.equirect_directions(height, width, dtype=np.float64)
     centre = np.asarray(centre, dtype=np.float64)
-    best = np.full((height, width), -1, np.int32)
-    best_score = np.full((height, width), -np.inf)
-    for v, view in enumerate(views):
-        x, row, inside = _project(view, d)
-        score = cv.dot3(d, -np.asarray(view[3], dtype=np.float64)[:3, 2])
-        better = inside & (score > best_score)
-        best[better] = v
-        best_score[better] = score[better]
+    best = _assign(d, [(lambda dd, view=view: _project(view, dd)) for view in views],
+                   [-np.asarray(view[3], dtype=np.float64)[:3, 2] for view in views])
     rgb = np.zeros((height, width, 3), np.float32)
     depth = np.full((height, width), np.inf, np.float32)
     for v, (img, zimg, _, m) in enumerate(views):
@@ -159,6 +157,63 @@ def equirect_from_views(views, centre, height: int, width: int):
     return rgb, depth
 
 
+def _assign(d, projectors, axes) -> np.ndarray:
+    """(H, W) int32: for each direction of d (H, W, 3), the view (index into projectors, each
+    `p(d) -> (x, row, inside)`) whose frame holds it and whose optical axis (axes[i], world) is
+    nearest it; -1 where none holds it."""
+    best = np.full(d.shape[:2], -1, np.int32)
+    best_score = np.full(d.shape[:2], -np.inf)
+    for v, (proj, axis) in enumerate(zip(projectors, axes)):
+        _, _, inside = proj(d)
+        score = cv.dot3(d, axis)
+        better = inside & (score > best_score)
+        best[better] = v
+        best_score[better] = score[better]
+    return best
+
+
+def hdr_equirect(views, height: int, width: int) -> np.ndarray:
+    """The equirect colour (world axes) of Matterport's raw HDR images.
+
+    views: [(rgb (h, w, 3) float32 linear, intrinsics (width, height, fx, fy, cx, cy, k1, k2,
+    p1, p2, k3), camera_to_world (4, 4))] with matterport_camera_intrinsics' distortion and
+    matterport_camera_poses' axes (x right, y down, z look, origin top-left). Each direction
+    goes to the image whose optical axis (+z) is nearest, sampled bilinearly. Returns
+    (H, W, 3) float32; 0 where no image covers the direction."""
+    d = cv.equirect_directions(height, width, dtype=np.float64)
+    best = _assign(d, [(lambda dd, v=v: _project_distorted(v[1], v[2], dd)) for v in views],
+                   [np.asarray(v[2], dtype=np.float64)[:3, 2] for v in views])
+    rgb = np.zeros((height, width, 3), np.float32)
+    for i, (img, intr, m) in enumerate(views):
+        mine = best == i
+        if mine.any():
+            x, row, _ = _project_distorted(intr, m, d[mine])
+            rgb[mine] = cv2.remap(img, x.astype(np.float32)[None], row.astype(np.float32)[None], cv2.INTER_LINEAR,
+                                  borderMode=cv2.BORDER_REPLICATE)[0]
+    return rgb
+
+
+def _project_distorted(intr, m, d):
+    """Pixel coordinates (x, row) of world directions in a raw Matterport image and whether they
+    fall inside it: the distortion of data_organization.md's sample code (k1, k2, k3 radial,
+    p1, p2 tangential) applied to the normalised undistorted coordinates."""
+    w, h, fx, fy, cx, cy, k1, k2, p1, p2, k3 = (float(v) for v in intr)
+    c = cv.rotate(d, np.asarray(m, dtype=np.float64)[:3, :3].T)
+    front = c[..., 2] > 1e-9
+    zc = np.where(front, c[..., 2], 1.0)
+    nx, ny = c[..., 0] / zc, c[..., 1] / zc
+    rr = nx * nx + ny * ny
+    s = 1.0 + rr * k1 + rr * rr * k2 + rr * rr * rr * k3
+    dx = s * nx + p2 * (rr + 2 * nx * nx) + 2 * p1 * nx * ny
+    dy = s * ny + p1 * (rr + 2 * ny * ny) + 2 * p2 * nx * ny
+    x, row = dx * fx + cx, dy * fy + cy
+    # far off-axis directions can fold back into the frame through the polynomial: only those
+    # within the frame's undistorted field (rr below the corners') count
+    rr_max = max(((0 - cx) / fx) ** 2, ((w - 1 - cx) / fx) ** 2) + max(((0 - cy) / fy) ** 2, ((h - 1 - cy) / fy) ** 2)
+    inside = front & (rr <= 1.5 * rr_max) & (x >= 0) & (x <= w - 1) & (row >= 0) & (row <= h - 1)
+    return x, row, inside
+
+
 def _project(view, d):
     """Pixel coordinates (x, row from the top) of world directions d (..., 3) in one view's
     image, and whether they fall inside it (in front of the camera, within the pixel centres)."""
@@ -175,7 +230,7 @@ def _project(view, d):
 
 
 # ---------------------------------------------------------------- one house
-def convert_house(hdir: Path, hid: str, *, width: int, report: cm.Report):
+def convert_house(hdir: Path, hid: str, *, width: int, report: cm.Report, hdr: bool = False):
     house_path = hdir / "house_segmentations" / f"{hid}.house"
     house = parse_house(house_path)
     cams = parse_conf(hdir / "undistorted_camera_parameters" / f"{hid}.conf")
@@ -192,11 +247,13 @@ def convert_house(hdir: Path, hid: str, *, width: int, report: cm.Report):
             continue
         try:
             views = _views(hdir, p["name"], cams.get(p["name"], []))
+            rgb, depth = equirect_from_views(views, p["position"], width // 2, width)
+            if hdr:
+                rgb = hdr_equirect(_hdr_views(hdir, p["name"], cams[p["name"]]), width // 2, width)
         except CuboidmapsError as e:
             for q in e.problems:
                 report.skip(q.path, q.field, f"{q.message} (panorama {p['name']} skipped)")
             continue
-        rgb, depth = equirect_from_views(views, p["position"], width // 2, width)
         if np.isinf(depth).all():
             report.skip(house_path, f"P {p['name']}", "no depth reading covers the panorama; skipped")
             continue
@@ -302,3 +359,45 @@ def _views(hdir: Path, name: str, cams: list):
                                   f"camera-to-world is not rigid: {cv.check_rigid(m, tol=1e-4)}")
         views.append((rgb, (z.astype(np.float64) / DEPTH_UNITS_PER_M).astype(np.float32), k, m))
     return views
+
+
+def _hdr_views(hdir: Path, name: str, cams: list):
+    """The raw HDR images of a panorama, one per scan line's camera / yaw: (rgb float32 linear,
+    intrinsics (11,), camera_to_world (4, 4)). Pose and intrinsics file names are tried with
+    and without the underscore before the indices (`_pose_0_1` / `_pose0_1`)."""
+    try:
+        import imagecodecs
+    except ImportError:  # pragma: no cover - a declared dependency (requirements.lock.in)
+        raise CuboidmapsError(None, "--hdr", "needs the imagecodecs package (JPEG XR decoding)") from None
+    out = []
+    for _, depth_name, _, _ in cams:
+        cam, yaw = depth_name.rsplit("_d", 1)[1].split(".")[0].split("_")
+        path = hdir / "matterport_hdr_images" / f"{name}_j{cam}_{yaw}.jxr"
+        if not path.is_file():
+            raise CuboidmapsError(path, "", "file not found (the raw HDR image)")
+        try:
+            img = np.asarray(imagecodecs.jpegxr_decode(path.read_bytes()), dtype=np.float32)
+        except Exception as e:  # the codec raises its own error types on damage
+            raise CuboidmapsError(path, "", f"cannot be decoded as JPEG XR ({e})") from None
+        if img.ndim != 3 or img.shape[2] < 3 or not np.isfinite(img).all():
+            raise CuboidmapsError(path, "", f"expected finite RGB values, got shape {img.shape}")
+        intr = _first_file(hdir / "matterport_camera_intrinsics", (f"{name}_intrinsics_{cam}.txt",
+                                                                    f"{name}_intrinsics{cam}.txt"))
+        pose = _first_file(hdir / "matterport_camera_poses", (f"{name}_pose_{cam}_{yaw}.txt",
+                                                              f"{name}_pose{cam}_{yaw}.txt"))
+        k = cm.read_text_numbers(intr, 11)
+        m = cm.read_text_numbers(pose, 16).reshape(4, 4)
+        if (int(k[0]), int(k[1])) != img.shape[1::-1]:
+            raise CuboidmapsError(intr, "width height", f"{int(k[0])}x{int(k[1])} differs from the HDR image's "
+                                                        f"{img.shape[1]}x{img.shape[0]}")
+        if cv.check_rigid(m, tol=1e-4):
+            raise CuboidmapsError(pose, "", f"camera-to-global is not rigid: {cv.check_rigid(m, tol=1e-4)}")
+        out.append((np.maximum(img[..., :3], 0), k, m))
+    return out
+
+
+def _first_file(folder: Path, names) -> Path:
+    for n in names:
+        if (folder / n).is_file():
+            return folder / n
+    raise CuboidmapsError(folder / names[0], "", "file not found")
