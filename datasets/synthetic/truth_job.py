@@ -6,6 +6,7 @@ fixture pixels undenoised), so a true map at a panorama's centre is that panoram
 """
 from __future__ import annotations
 
+import json
 import os
 import time
 import zlib
@@ -26,7 +27,7 @@ PHYSICAL_PASS_INDEX = 32000
 
 
 def item_seed(seed: int, index: int, item_id: str, stream: int) -> int:
-    """Cycles seed of one truth render: fixed per (dataset seed, home, item id, kind)."""
+    """Cycles seed of one truth render: fixed per (dataset seed, home, item id or view, kind)."""
     ss = np.random.SeedSequence([int(seed), int(index), int(stream), zlib.crc32(item_id.encode())])
     return int(ss.generate_state(1)[0] & 0x7FFFFFFF)
 
@@ -134,17 +135,22 @@ def render_insertions(dataset: str, index: int, seed: int, plan_config: dict, hd
             o.pass_index, o.hide_render = PHYSICAL_PASS_INDEX, True
             objs.append(o)
         ids = rj._light_ids(plan)
+        rooms: dict[str, np.ndarray] = {}  # camera -> the room alone: every object of a query shares it
         for job, obj in zip(jobs, objs):
             t0 = time.perf_counter()
+            view = json.dumps(job["camera"], sort_keys=True)
             insertion.add_perspective_camera(scene, job["camera"])
-            scene.cycles.seed = item_seed(seed, index, job["id"], 4000)
+            # one seed per view: the room alone and each object's render take the same samples
+            scene.cycles.seed = item_seed(seed, index, view, 4000)
             d = out / job["id"]
             d.mkdir(parents=True, exist_ok=True)
             scratch = d / f".render-{os.getpid()}.exr"
             obj.hide_render = False
             with_obj, _, index_pass, seconds = rj._render(scene, scratch, ids)
             obj.hide_render = True
-            room, _, _, _ = rj._render(scene, scratch, ids)
+            if view not in rooms:
+                rooms[view] = rj._render(scene, scratch, ids)[0]
+            room = rooms[view]
             mask = (index_pass == PHYSICAL_PASS_INDEX).astype(np.float32)
             # the room's own light the object takes away (shadow < 1) or adds (reflections > 1)
             ratio = np.clip(with_obj / np.maximum(room, np.float32(1e-6)), 0.0, 10.0)

@@ -31,7 +31,7 @@ from .plan import GENERATOR_VERSION
 ENVMAP_TARGET = "cuboidmaps.datasets.synthetic.truth_job:render_envmaps"
 INSERTION_TARGET = "cuboidmaps.datasets.synthetic.truth_job:render_insertions"
 #: Bumped when what the truth jobs write changes (older cached outputs are then redone).
-TRUTH_VERSION = 1
+TRUTH_VERSION = 2
 _HOME = re.compile(r"^home(\d{4,})$")
 
 
