@@ -197,3 +197,20 @@ def test_raw_layout_makes_a_room_per_partial_room(home, tmp_path):
     assert sorted(rooms) == ["floor_01_partial_room_01", "floor_01_partial_room_02"]
     with pytest.raises(UsageError, match="other options"):
         zind.convert(home, out, layout="complete", progress=False)
+
+
+def test_derived_depth_sees_through_the_door_and_pairs_form(home, tmp_path):
+    from cuboidmaps.labeling import label_stage, pair_stage
+
+    out = tmp_path / "ds"
+    zind.convert(home, out, progress=False)
+    pd = out / "homes" / "000" / "panos" / "floor_01_partial_room_01_pano_1"
+    pose = schema.load_pose(pd)
+    depth = hdrio.read_depth(pd / "depth.exr")
+    x, y = cv.direction_to_pixel(pose[:3, :3].T @ (np.array([-4.05, 1.45, 1.0]) - pose[:3, 3]), H, W)
+    d = pose[:3, :3] @ cv.pixel_to_direction(int(x) + 0.5, int(y) + 0.5, H, W)
+    # through the door, the ray ends on room B's far wall x = -7.1
+    assert float(depth[int(y), int(x)]) == pytest.approx((-7.1 - pose[0, 3]) / d[0], rel=1e-4)
+    label_stage.label_dataset(out, progress=False)
+    rep = pair_stage.pair_dataset(out, progress=False)
+    assert rep["pairs"] > 0  # measured: 2 (0 before depth went through passageways)

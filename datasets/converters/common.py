@@ -126,12 +126,19 @@ def prism_depth(camera_to_world, height: int, width: int, polygon, floor_z: floa
     meets nothing (a camera outside its layout)."""
     m = np.asarray(camera_to_world, dtype=np.float64)
     d = cv.rotate(cv.equirect_directions(height, width, dtype=np.float64), m[:3, :3])
-    o = m[:3, 3]
+    return _prism_hits(m[:3, 3], d, polygon, floor_z, ceiling_z, 0.0).astype(np.float32)
+
+
+def _prism_hits(o, d, polygon, floor_z: float, ceiling_z: float, t_min) -> np.ndarray:
+    """Distance (float64, shape d.shape[:-1]) along rays o + t d (d unit, (..., 3)) to the
+    first wall, floor or ceiling of a prism beyond t_min (scalar or per ray), the ray being
+    inside the prism from t_min on; inf when no wall is met."""
     poly = np.asarray(polygon, dtype=np.float64)
     if len(poly) > 1 and np.allclose(poly[0], poly[-1]):
         poly = poly[:-1]
     hx, hy, hz = d[..., 0], d[..., 1], d[..., 2]
-    best = np.full((height, width), np.inf)
+    t_min = np.broadcast_to(np.asarray(t_min, dtype=np.float64), hx.shape)
+    best = np.full(hx.shape, np.inf)
     with np.errstate(divide="ignore", invalid="ignore"):
         for k in range(len(poly)):
             a, b = poly[k], poly[(k + 1) % len(poly)]
@@ -140,15 +147,50 @@ def prism_depth(camera_to_world, height: int, width: int, polygon, floor_z: floa
             den = hx * ey - hy * ex  # cross(h, e)
             t = (ax * ey - ay * ex) / den  # cross(a - o, e) / cross(h, e)
             s = (ax * hy - ay * hx) / den  # cross(a - o, h) / cross(h, e)
-            ok = (np.abs(den) > 1e-12) & (t > 1e-9) & (s >= 0.0) & (s <= 1.0)
+            ok = (np.abs(den) > 1e-12) & (t > t_min + 1e-9) & (s >= 0.0) & (s <= 1.0)
             best = np.where(ok & (t < best), t, best)
         t_ceiling = np.where(hz > 1e-12, (ceiling_z - o[2]) / hz, np.inf)
         t_floor = np.where(hz < -1e-12, (floor_z - o[2]) / hz, np.inf)
-    t_flat = np.where(t_ceiling > 0, t_ceiling, np.inf)
-    t_flat = np.minimum(t_flat, np.where(t_floor > 0, t_floor, np.inf))
+    t_flat = np.where(t_ceiling > t_min, t_ceiling, np.inf)
+    t_flat = np.minimum(t_flat, np.where(t_floor > t_min, t_floor, np.inf))
     # the floor / ceiling is met only inside the prism: it is nearer than the wall the ray reaches
-    best = np.minimum(best, np.where(np.isfinite(best), t_flat, np.inf))
-    return best.astype(np.float32)
+    return np.minimum(best, np.where(np.isfinite(best), t_flat, np.inf))
+
+
+def layout_depth(camera_to_world, height: int, width: int, room, rooms: dict, passageways) -> np.ndarray:
+    """Depth derived from a floor's layout: `prism_depth` in the camera's `room` (schema.Room),
+    and where a ray leaves it through a passageway's opening (schema.Passageway: within its
+    segment, half its thickness + 2 cm of its line, between bottom_z and top_z) it goes on
+    through the wall into the neighbour (`rooms`: id -> schema.Room) to that room's first wall,
+    floor or ceiling (one passageway deep). Returns (H, W) float32 metres."""
+    m = np.asarray(camera_to_world, dtype=np.float64)
+    d = cv.rotate(cv.equirect_directions(height, width, dtype=np.float64), m[:3, :3])
+    o = m[:3, 3]
+    t = _prism_hits(o, d, room.vertices, room.floor_z, room.ceiling_z, 0.0)
+    out = t.copy()
+    p = o + d * np.where(np.isfinite(t), t, 0.0)[..., None]
+    for pw in passageways:
+        if room.id not in pw.rooms:
+            continue
+        other = rooms.get(pw.rooms[1] if pw.rooms[0] == room.id else pw.rooms[0])
+        if other is None:
+            continue
+        a, b = np.asarray(pw.segment[0], dtype=np.float64), np.asarray(pw.segment[1], dtype=np.float64)
+        L = float(np.hypot(*(b - a)))
+        u = (b - a) / L
+        n = np.array([-u[1], u[0]])
+        rel = p[..., :2] - a
+        along, across = rel @ u, rel @ n
+        half = pw.thickness / 2 + schema.WALL_TOLERANCE_M
+        through = (np.isfinite(t) & (along >= 0) & (along <= L) & (np.abs(across) <= half)
+                   & (p[..., 2] >= pw.bottom_z) & (p[..., 2] <= pw.top_z))
+        if not through.any():
+            continue
+        # skip the wall's thickness: the ray goes on from where it leaves the opening's far side
+        cos_n = np.abs(d[through][:, :2] @ n)
+        t_far = t[through] + (pw.thickness + 2 * schema.WALL_TOLERANCE_M) / np.maximum(cos_n, 0.05)
+        out[through] = _prism_hits(o, d[through], other.vertices, other.floor_z, other.ceiling_z, t_far)
+    return out.astype(np.float32)
 
 
 # ---------------------------------------------------------------- doors and windows on walls

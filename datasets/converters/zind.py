@@ -9,8 +9,8 @@ Source layout (zillow/zind, data_organization.md), per home:
 SRC is one home folder or a folder of them. A room per complete room (layout_complete of its
 first primary panorama) or, with --layout raw, per partial room (layout_raw); a passageway per
 door (kind door) or opening (kind arch) that lies on walls of two rooms; a window per window.
-ZInD has no depth: each panorama's depth is derived from its room's layout (walls, floor and
-ceiling; dataset.json depth_source "derived"). Quirks and assumptions: docs/converters.md.
+ZInD has no depth: each panorama's depth is derived from the layout (its room's walls, floor and
+ceiling, and the next room through a door or opening; dataset.json depth_source "derived"). Quirks and assumptions: docs/converters.md.
 """
 from __future__ import annotations
 
@@ -63,8 +63,8 @@ def convert(src, out, *, layout: str = "complete", assume_camera_height: float |
     report = cm.begin(out, SOURCE, depth_source="derived",
                       options={"layout": layout, "assume_camera_height": assume_camera_height},
                       notes=["rgb: 8-bit sRGB panoramas decoded to linear [0, 1] (LDR: lamps and windows clip at 1.0)",
-                             "depth: derived from each room's layout (walls, floor, ceiling); no furniture, "
-                             "nothing seen through doors, openings or windows"])
+                             "depth: derived from each room's layout (walls, floor, ceiling), on through doors and "
+                             "openings into the next room; no furniture"])
     return cm.convert_all(homes, out, report, lambda hdir, hid: convert_home(
         hdir, hid, layout=LAYOUTS[layout], assume_camera_height=assume_camera_height, report=report),
         progress=progress)
@@ -194,12 +194,15 @@ def _floor(hdir, path, floor_id, groups, m, report, panos, refs):
         return None
     passageways, windows = _openings(path, floor_id, placed_rooms, room_layouts, report)
     by_id = {r.id: r for r in placed_rooms}
+    parsed_pws = [schema.Passageway(id=q["id"], kind=q["kind"], rooms=tuple(q["rooms"]),
+                                    segment=tuple(map(tuple, q["segment"])), bottom_z=q["bottom_z"],
+                                    top_z=q["top_z"], thickness=q["thickness"]) for q in passageways]
     for rid, members in groups.items():
         if rid not in by_id:
             continue
         for where, pano in members:
             try:
-                pid, pano_data = _panorama(hdir, path, where, pano, m, by_id[rid])
+                pid, pano_data = _panorama(hdir, path, where, pano, m, by_id[rid], by_id, parsed_pws)
             except CuboidmapsError as e:
                 for p in e.problems:
                     report.skip(p.path, p.field, f"{p.message} (panorama skipped)")
@@ -267,7 +270,8 @@ def _same_segment(a, b, tol: float = 0.1) -> bool:
     return bool(min(np.abs(a - b).max(), np.abs(a - b[::-1]).max()) <= tol)
 
 
-def _panorama(hdir: Path, path: Path, where: str, pano: dict, m: float, room: schema.Room):
+def _panorama(hdir: Path, path: Path, where: str, pano: dict, m: float, room: schema.Room, rooms: dict,
+              passageways: list):
     if not isinstance(pano, dict) or "image_path" not in pano:
         raise CuboidmapsError(path, f"{where}.image_path", "missing")
     if pano.get("is_inside") is False:
@@ -284,7 +288,7 @@ def _panorama(hdir: Path, path: Path, where: str, pano: dict, m: float, room: sc
     except (KeyError, TypeError, ValueError):
         raise CuboidmapsError(path, f"{where}.camera_height", "missing or not a number") from None
     pose = place.pose(cam)
-    depth = cm.prism_depth(pose, rgb.shape[0], rgb.shape[1], room.vertices, room.floor_z, room.ceiling_z)
+    depth = cm.layout_depth(pose, rgb.shape[0], rgb.shape[1], room, rooms, passageways)
     if np.isinf(depth).mean() > 0.01:
         raise CuboidmapsError(path, f"{where}.floor_plan_transformation", "the camera is not inside its room's "
                                                                            "polygon: no depth can be derived")
