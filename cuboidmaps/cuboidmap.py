@@ -979,13 +979,12 @@ _WALL_NORMAL_AZ = np.array([0.0, 0.5 * np.pi, np.pi, 1.5 * np.pi])
 def _ramp_integral(alpha, beta, xa, xb):
     """Integral over x in [xa, xb] of clip(alpha + beta x, 0, 1) (float64 arrays broadcasting):
     the area of a pixel row above a straight boundary over a range of the pixel's width."""
-    def prim(z):  # an antiderivative of clip(z, 0, 1)
-        zc = np.clip(z, 0.0, 1.0)
-        return 0.5 * zc * zc + np.maximum(z - 1.0, 0.0)
-
     flat = np.abs(beta) < 1e-9
     b = np.where(flat, 1.0, beta)
-    slanted = (prim(alpha + b * xb) - prim(alpha + b * xa)) / b
+    z = np.stack([alpha + b * xb, alpha + b * xa])
+    zc = np.clip(z, 0.0, 1.0)
+    prim = 0.5 * zc * zc + np.maximum(z - 1.0, 0.0)  # an antiderivative of clip(z, 0, 1)
+    slanted = (prim[0] - prim[1]) / b
     level = np.clip(alpha + beta * 0.5 * (xa + xb), 0.0, 1.0) * (xb - xa)
     return np.where(flat, level, slanted)
 
@@ -1019,21 +1018,24 @@ def _corner_columns(out, amb, p, half, rot, H, W) -> None:
     ang = psi_m - _WALL_NORMAL_AZ[wall]
     r = dist[wall] / np.cos(ang)
     dr = r * np.tan(ang)
-    rows = np.arange(H, dtype=np.float64)[:, None]
-    ceil_area = floor_area = None
-    for dz in (c - pz, -c - pz):
-        yb = H * (0.5 - np.arctan2(dz, r) / np.pi)
-        slope = -(2.0 * H / W) * dz * dr / (r * r + dz * dz)
-        if dz > 0:  # rows above the ceiling line: clip(yb(x) - i)
-            ceil_area = _ramp_integral(yb - slope * xm - rows, slope, xa, xb)
-        else:       # rows below the floor line: clip(i + 1 - yb(x))
-            floor_area = _ramp_integral(rows + 1.0 - (yb - slope * xm), -slope, xa, xb)
+    dzs = np.array([c - pz, -c - pz])[:, None]  # ceiling, floor
+    yb = H * (0.5 - np.arctan2(dzs, r[None, :]) / np.pi)                    # (2, 8) boundary rows
+    slope = -(2.0 * H / W) * dzs * dr[None, :] / (r[None, :] ** 2 + dzs * dzs)  # d row / d x
+    lo = _clip_row(math.floor(float((yb - np.abs(slope)).min())) - 1, H)  # rows a boundary crosses
+    hi = _clip_row(math.ceil(float((yb + np.abs(slope)).max())) + 2, H)
+    rows = np.arange(lo, hi, dtype=np.float64)[None, :, None]
+    # ceiling: clip(yb(x) - i); floor: clip(i + 1 - yb(x)); yb(x) = yb + slope (x - xm)
+    sgn = np.array([1.0, -1.0])[:, None, None]
+    alpha = sgn * ((yb - slope * xm)[:, None, :] - rows) + (sgn < 0)
+    beta = np.broadcast_to(sgn * slope[:, None, :], alpha.shape)
+    area = _ramp_integral(alpha, beta, xa, xb)
+    ceil_area, floor_area = area[0], area[1]
     wall_rgb = amb[_WALL_IDX][wall]  # (8, 3)
     part = (ceil_area[..., None] * amb[1] + floor_area[..., None] * amb[0]
             + ((xb - xa)[None, :] - ceil_area - floor_area)[..., None] * wall_rgb)  # (H, 8, 3)
     val = part[:, :4] + part[:, 4:]
     for k in range(4):
-        out[:, 3 * cols[k]:3 * cols[k] + 3] = val[:, k]
+        out[lo:hi, 3 * cols[k]:3 * cols[k] + 3] = val[:, k]
 
 
 def _clip_row(i: int, H: int) -> int:
@@ -1172,14 +1174,15 @@ def _draw_light(out, lt: Light, p, half, rot, ux, uy, H, W, amb_face, exact: lis
             es += f32(p[0] - cs)
             et = np.multiply.outer(r_, cy)
             et += f32(p[1] - ct)
-            both = _both_axes(es, et, hs, ht, np.multiply.outer(a_, ay) + np.multiply.outer(b_, ax),
-                              np.multiply.outer(a_, ax) + np.multiply.outer(b_, ay))
+            gsx, gsy = np.multiply.outer(a_, ay), np.multiply.outer(b_, ax)  # s footprint sides
+            gtx, gty = np.multiply.outer(a_, ax), np.multiply.outer(b_, ay)  # t footprint sides
+            both = _both_axes(es, et, hs, ht, gsx + gsy, gtx + gty)
             if both is not None:  # footprints over a corner: keep what the exact area needs
                 ri, cj = both
                 ex_in = (es[ri, cj], et[ri, cj], ra[e0 + ri] * -uy[j0 + cj], ra[e0 + ri] * ux[j0 + cj],
                          rb[e0 + ri] * ux[j0 + cj], rb[e0 + ri] * uy[j0 + cj])
-            cov = _interval_cov(es, f32(hs), np.multiply.outer(a_, ay), np.multiply.outer(b_, ax))
-            cov *= _interval_cov(et, f32(ht), np.multiply.outer(a_, ax), np.multiply.outer(b_, ay))
+            cov = _interval_cov(es, f32(hs), gsx, gsy)
+            cov *= _interval_cov(et, f32(ht), gtx, gty)
             if both is not None:
                 exact.append((i0 + e0 + ri, j0 + cj, cov[ri, cj], drgb, hs, ht) + ex_in)
             _add_light(out[i0 + e0:i0 + e1, 3 * j0:3 * j1], drgb, cov)
@@ -1326,6 +1329,10 @@ def _both_axes(es, et, hs, ht, fw_s, fw_t):
     return np.nonzero(near)
 
 
+#: n -> the index of each polygon vertex's successor, (n,) int (the clip's vertex counts).
+_NEXT = {n: np.roll(np.arange(n), -1) for n in (4, 8, 16, 32, 64)}
+
+
 def _exact_cover(es, et, g1s, g1t, g2s, g2t, hs, ht) -> np.ndarray:
     """Exact coverage in [0, 1] of the rectangle |s| <= hs, |t| <= ht by pixel footprints
     {(es, et) + X g1 + Y g2 : X, Y in [-1/2, 1/2]} (parallelograms; (M,) arrays, float64;
@@ -1352,7 +1359,7 @@ def _exact_cover(es, et, g1s, g1t, g2s, g2t, hs, ht) -> np.ndarray:
     for axis, lim, sign in sides:
         u, w = (vs, vt) if axis == 0 else (vt, vs)
         n = u.shape[1]
-        nxt = np.r_[1:n, 0]
+        nxt = _NEXT[n]
         d = sign * u - lim                       # > 0 outside the side
         u2, w2, d2 = u[:, nxt], w[:, nxt], d[:, nxt]
         out_p, out_q = d > 0, d2 > 0
@@ -1366,7 +1373,7 @@ def _exact_cover(es, et, g1s, g1t, g2s, g2t, hs, ht) -> np.ndarray:
         nu[:, 1::2] = np.where(cross, u + f * (u2 - u), np.where(out_q, edge, u2))
         nw[:, 1::2] = np.where(cross, w + f * (w2 - w), w2)
         vs, vt = (nu, nw) if axis == 0 else (nw, nu)
-    nxt = np.r_[1:vs.shape[1], 0]
+    nxt = _NEXT[vs.shape[1]]
     area = 0.5 * np.abs((vs * vt[:, nxt] - vs[:, nxt] * vt).sum(1))
     foot = np.abs(g1s * g2t - g1t * g2s)
     ok = foot > 1e-300

@@ -7,9 +7,14 @@ per-resolution direction tables, which are the cache the renderer keeps). The re
 ufuncs only (no BLAS, no OpenCV, no threads), so it runs on one core; cpu_over_wall checks that
 (process CPU time / wall time while timing, ~1.0 on one core).
 
-- envmap_128x256_ms (target <= 1), envmap_512x1024_ms (target <= 20): median wall ms per map;
-  `_cpu_ms` beside them: the median process CPU time per map (robust when other processes share
-  the core: report the wall figures from a run whose cpu_over_wall is about 1).
+The process is pinned to one core (os.sched_setaffinity, the first core it may use; restored
+after) for the whole run: `pinned_core` says which.
+
+- envmap_128x256_ms (target <= 1), envmap_512x1024_ms (target <= 20): median wall ms per map
+  of the two-light cuboid; five_light_128x256_ms / five_light_512x1024_ms the same for the
+  five-light one; `targets_hold` is true only if all four hold. `_cpu_ms` beside them: the
+  median process CPU time per map (robust when other processes share the core: report the
+  wall figures from a run whose cpu_over_wall is about 1).
 - the table adds an ambient-only cuboid and a five-light one (the thesis's worst case: a light on
   the ceiling and every wall).
 - reference_128x256_ms: the brute-force `render_envmap_reference` (ray_box per pixel, one ray
@@ -76,6 +81,20 @@ def _cpu_ratio(fn, seconds: float = 0.3) -> float:
 
 
 def run(args) -> dict:
+    import os
+
+    before = os.sched_getaffinity(0)
+    core = min(before)
+    os.sched_setaffinity(0, {core})
+    try:
+        rep = _run(args)
+    finally:
+        os.sched_setaffinity(0, before)
+    rep["pinned_core"] = core
+    return rep
+
+
+def _run(args) -> dict:
     import cv2
 
     cv2.setNumThreads(1)  # imported with the kernel's geometry module; the renderer never calls it
@@ -101,6 +120,8 @@ def run(args) -> dict:
     cpu = _cpu_ratio(at(512, 1024), 0.2 if quick else 0.5)
     c_small = _cpu_median(at(128, 256), rep)
     c_large = _cpu_median(at(512, 1024), max(10, rep // 10))
+    c_small_5 = _cpu_median(at(128, 256, m=five), rep)
+    c_large_5 = _cpu_median(at(512, 1024, m=five), max(10, rep // 10))
     table = [
         {"case": "128x256", "impl": "render_envmap (2 lights)", "ms": t_small * 1e3},
         {"case": "128x256", "impl": "render_envmap (ambient only)", "ms": t_small_ambient * 1e3},
@@ -116,6 +137,11 @@ def run(args) -> dict:
         "envmap_512x1024_ms_target": 20.0,
         "envmap_128x256_cpu_ms": c_small * 1e3,
         "envmap_512x1024_cpu_ms": c_large * 1e3,
+        "five_light_128x256_ms": t_small_5 * 1e3,
+        "five_light_512x1024_ms": t_large_5 * 1e3,
+        "five_light_128x256_cpu_ms": c_small_5 * 1e3,
+        "five_light_512x1024_cpu_ms": c_large_5 * 1e3,
+        "targets_hold": bool(t_small <= 1e-3 and t_small_5 <= 1e-3 and t_large <= 20e-3 and t_large_5 <= 20e-3),
         "reference_128x256_ms": t_ref * 1e3,
         "speedup_vs_reference_128x256": t_ref / t_small,
         "cpu_over_wall": cpu,

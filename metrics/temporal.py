@@ -16,6 +16,15 @@ For a sequence of maps M_0 .. M_{T-1} (one per point of a path), per step t -> t
 
 A sequence's figures are the mean (and max) over steps. `compare` puts several sequences (ours,
 a ground truth, a blend, ...) side by side; `plot` draws the per-step curves.
+
+Against a ground-truth sequence G (the true maps along the same path), the headline is the
+temporal-difference error (`temporal_difference_error`), per step t -> t+1:
+  td_map_error = sum_px,c Omega |dM - dG| / sum_px,c Omega |dG|,  dM = M_{t+1} - M_t,
+and the same over the irradiance E(n) at IRRADIANCE_NORMALS (td_irradiance_error). It compares
+the changes themselves, not their sizes: the truth scores 0; a frozen sequence (dM = 0) scores
+exactly 1; the path reversed (dM ~ -dG) about 2; the truth x 10 exactly 9. The magnitude
+ratios (map_change_ratio) are kept beside it for reference only: a frozen sequence reads as
+"steadier than the truth" there.
 """
 from __future__ import annotations
 
@@ -136,11 +145,50 @@ def frame_errors(frames: Sequence, truth: Sequence) -> dict:
             "irradiance_error_mean": float(np.mean(ie))}
 
 
+def temporal_difference_error(frames: Sequence, truth: Sequence) -> dict:
+    """Per-step error of a sequence's changes against the truth's changes (module docstring):
+    td_map_error[t] = sum Omega |dM_t - dG_t| / sum Omega |dG_t| and td_irradiance_error[t]
+    the same over irradiance (14 normals x RGB), for t = 0 .. T-2; plus their `_mean` / `_max`
+    and the pooled figures td_map_error_pooled = sum_t sum Omega |dM - dG| / sum_t sum Omega
+    |dG| (steps weighted by how much the truth changes). frames, truth: T >= 2 maps (H, W, 3)
+    each, all one shape, finite. A step where the truth does not change (dG = 0) scores 0 if
+    the frames do not change either, else inf (reported as None in the per-step lists and left
+    out of the means). Raises CuboidmapsError for mismatched lengths or shapes."""
+    if len(frames) != len(truth):
+        raise CuboidmapsError(None, "truth", f"{len(truth)} truth frames for {len(frames)} frames")
+    if len(frames) < 2:
+        raise CuboidmapsError(None, "frames", f"need at least 2 frames, got {len(frames)}")
+    ms = [_as_map(f, f"frames[{i}]").astype(np.float64) for i, f in enumerate(frames)]
+    gs = [_as_map(g, f"truth[{i}]").astype(np.float64) for i, g in enumerate(truth)]
+    for i, (m, g) in enumerate(zip(ms, gs)):
+        if m.shape != gs[0].shape or g.shape != gs[0].shape:
+            raise CuboidmapsError(None, f"frames[{i}]", f"shape {m.shape} / truth {g.shape}; all must be {gs[0].shape}")
+    om = cv.solid_angles(*gs[0].shape[:2])[:, None, None]
+    em, eg = [irradiance(m) for m in ms], [irradiance(g) for g in gs]
+    out: dict = {}
+    for key, a, b, w in (("td_map_error", ms, gs, om), ("td_irradiance_error", em, eg, 1.0)):
+        per, num_all, den_all = [], 0.0, 0.0
+        for t in range(len(a) - 1):
+            dm, dg = a[t + 1] - a[t], b[t + 1] - b[t]
+            num = float((np.abs(dm - dg) * w).sum())
+            den = float((np.abs(dg) * w).sum())
+            num_all, den_all = num_all + num, den_all + den
+            per.append((0.0 if num == 0 else None) if den == 0 else num / den)
+        vals = [x for x in per if x is not None]
+        out[key] = per
+        out[f"{key}_mean"] = float(np.mean(vals)) if vals else None
+        out[f"{key}_max"] = float(np.max(vals)) if vals else None
+        out[f"{key}_pooled"] = (0.0 if num_all == 0 else None) if den_all == 0 else num_all / den_all
+    return out
+
+
 def compare(sequences: Mapping[str, Sequence], positions=None, truth: str | None = None) -> dict:
     """Consistency of several sequences side by side: {"sequences": {name: temporal_consistency},
     "truth": name or None}; with `truth` naming one of them, each other sequence also gets
-    `vs_truth` (frame_errors) and the ratios of its mean change to the truth's
-    (`map_change_ratio`, `irradiance_change_ratio`; 1 = as steady as the truth)."""
+    `vs_truth` (frame_errors and temporal_difference_error, the headline: td_map_error_mean,
+    td_irradiance_error_mean) and, for reference only, the ratios of its mean change to the
+    truth's (`map_change_ratio`, `irradiance_change_ratio`: magnitudes only, so a frozen
+    sequence reads as steadier than the truth)."""
     if truth is not None and truth not in sequences:
         raise CuboidmapsError(None, "truth", f"no sequence named {truth!r}; have {sorted(sequences)}")
     res = {name: temporal_consistency(seq, positions) for name, seq in sequences.items()}
@@ -149,7 +197,8 @@ def compare(sequences: Mapping[str, Sequence], positions=None, truth: str | None
         for name, seq in sequences.items():
             if name == truth:
                 continue
-            res[name]["vs_truth"] = frame_errors(seq, sequences[truth])
+            res[name]["vs_truth"] = {**frame_errors(seq, sequences[truth]),
+                                     **temporal_difference_error(seq, sequences[truth])}
             for k in ("map_change", "irradiance_change"):
                 den = g[f"{k}_mean"]
                 res[name][f"{k}_ratio"] = None if den == 0 else res[name][f"{k}_mean"] / den
@@ -158,7 +207,9 @@ def compare(sequences: Mapping[str, Sequence], positions=None, truth: str | None
 
 def plot(report: dict, path: str | Path, title: str = "temporal consistency") -> Path:
     """Per-step map change and irradiance change of every sequence of a `compare` report, one
-    line each (the truth dashed), as a PNG at `path` (written atomically)."""
+    line each (the truth dashed), and with a truth a third panel: each sequence's per-step
+    temporal-difference error of the map against the truth's; a PNG at `path` (written
+    atomically)."""
     import os
     import tempfile
 
@@ -168,7 +219,8 @@ def plot(report: dict, path: str | Path, title: str = "temporal consistency") ->
     import matplotlib.pyplot as plt
 
     seqs = report["sequences"]
-    fig, axes = plt.subplots(1, 2, figsize=(10, 3.6), constrained_layout=True)
+    has_td = any("vs_truth" in r for r in seqs.values())
+    fig, axes = plt.subplots(1, 3 if has_td else 2, figsize=(15 if has_td else 10, 3.6), constrained_layout=True)
     for name, r in seqs.items():
         steps = np.arange(1, len(r["map_change"]) + 1)
         if "step_m" in r:
@@ -177,8 +229,16 @@ def plot(report: dict, path: str | Path, title: str = "temporal consistency") ->
         for ax, key in zip(axes, ("map_change", "irradiance_change")):
             ax.plot(steps, r[key], style, marker="o", ms=3,
                     label=f"{name} (mean {r[key + '_mean']:.3g})")
+        if has_td and "vs_truth" in r:
+            td = r["vs_truth"]
+            vals = [np.nan if v is None else v for v in td["td_map_error"]]
+            mean = td["td_map_error_mean"]
+            axes[2].plot(steps, vals, "-", marker="o", ms=3,
+                         label=f"{name} (mean {mean:.3g})" if mean is not None else name)
     xlabel = "path length (m)" if any("step_m" in r for r in seqs.values()) else "step"
-    for ax, what in zip(axes, ("map change (relative L1 per step)", "diffuse-sphere irradiance change")):
+    whats = ("map change (relative L1 per step)", "diffuse-sphere irradiance change",
+             f"temporal-difference error vs {report.get('truth')}")
+    for ax, what in zip(axes, whats):
         ax.set_xlabel(xlabel)
         ax.set_ylabel(what)
         ax.set_ylim(bottom=0)
