@@ -160,13 +160,13 @@ def _groups(floor_data: dict, floor_id: str, layout: str) -> dict:
 def _floor(hdir, path, floor_id, groups, m, report, panos, refs):
     rooms, placed_rooms, room_layouts = [], [], {}
     for rid, members in groups.items():
-        shaped = [(w, p) for w, p in members if isinstance(p, dict) and isinstance(p.get(_layout_key(p, members)), dict)]
+        shaped = [(w, p) for w, p in members if isinstance(p, dict) and isinstance(p.get(_layout_key(p)), dict)]
         primary = sorted(shaped, key=lambda wp: not wp[1].get("is_primary", False))
         if not primary:
             report.skip(path, members[0][0], "room has no panorama with a layout; left out")
             continue
         where, pano = primary[0]
-        key = _layout_key(pano, members)
+        key = _layout_key(pano)
         try:
             place = _Placement(pano.get("floor_plan_transformation") or {}, m, where, path)
             verts = place.plan(pano[key]["vertices"])
@@ -215,7 +215,7 @@ def _floor(hdir, path, floor_id, groups, m, report, panos, refs):
     return {"id": floor_id, "rooms": rooms, "passageways": passageways, "windows": windows}
 
 
-def _layout_key(pano: dict, members) -> str:
+def _layout_key(pano: dict) -> str:
     """layout_complete, falling back to layout_raw (ZInD leaves some small rooms without one)."""
     for k in ("layout_complete", "layout_raw"):
         if isinstance(pano, dict) and isinstance(pano.get(k), dict):
