@@ -159,6 +159,10 @@ class NIPlusPlus(Method):
 
         def build(cfg):
             model = net.MaskedUNet(tuple(opts["channels"]))
+            # start from the training maps' mean log colour: the net learns what differs from it
+            # (from a zero output, i.e. black, 12 demo epochs did not reach a constant fill)
+            with torch.no_grad():
+                model.head.bias.copy_(ys.mean(dim=(0, 2, 3)))
             return model, torch.optim.Adam(model.parameters(), lr=opts["lr"]), None
 
         def train_epoch(model, optimizer, epoch, gen):
@@ -176,8 +180,9 @@ class NIPlusPlus(Method):
             return {"loss": total / max(batches, 1)}
 
         res = training.run_training(run_dir, config, build, train_epoch, epochs=epochs, seed=seed, progress=progress)
-        # the training targets' mean radiance (linear RGB), for the held-out comparison below
-        mean_rgb = net.decode(ys).mean(dim=(0, 2, 3)).numpy()
+        # the training targets' mean colour in log space (the constant a log-L1 favours; a linear
+        # mean is pulled up by the lights), for the held-out comparison below
+        mean_rgb = net.decode(ys.mean(dim=(0, 2, 3))).numpy()
         held_out = held_out_log_l1(cls.load(run_dir), training_queries(dataset, pairs_dir, "test"), mean_rgb,
                                    figure=run_dir / "eval" / HELD_OUT_PNG,
                                    white=schema.load_dataset_meta(dataset).thresholds.light_min)
@@ -309,8 +314,8 @@ def log_l1(pred: np.ndarray, truth: np.ndarray) -> float:
 def held_out_log_l1(model: "NIPlusPlus", queries: list[Query], mean_rgb: np.ndarray, *,
                     figure: Path | None = None, white: float = 1.0) -> dict:
     """At the test split's destination cameras (never used to train or choose anything): the
-    mean log_l1 of ni++ against the true map, beside the same warp with its holes filled by the
-    training targets' mean colour (what the network adds) and the mean colour alone. With
+    mean log_l1 of ni++ against the true map, beside the same warp with its holes filled by a
+    constant colour (what the network adds) and that colour alone. With
     `figure`, a PNG of the first FIGURE_ROWS queries (true map | warp, holes black | ni++),
     tone-mapped with the dataset's white point, whose path is returned under "files".
     Empty when the split has no pairs."""
