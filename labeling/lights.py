@@ -44,6 +44,7 @@ from dataclasses import asdict, dataclass, field, replace
 import cv2
 import numpy as np
 
+from cuboidmaps import conventions as cv
 from cuboidmaps.errors import CuboidmapsError
 from cuboidmaps.schema import THESIS_THRESHOLDS, Thresholds
 
@@ -862,3 +863,188 @@ def same_candidates(a: Detection, b: Detection) -> bool:
             if s1 != s2 or t1 != t2 or not np.array_equal(f1, f2):
                 return False
     return True
+
+
+# ================================================================ emitter detection (issue 13)
+# Detection of every emitter, separate from the thesis's labelling rule above: the labelling
+# profile (15000 / 80 % / 1.5 % of the face) decides which lights count for the model's labels;
+# this finds the lights themselves, whatever their size in pixels, on panoramas of any scale.
+@dataclass(frozen=True)
+class EmitterProfile:
+    """Scale-free emitter detection (docs/labels.md, "Emitter detection").
+
+    contrast: a pixel is bright when its luminance is >= contrast x the panorama's reference
+      level (median of the positive luminances), capped at cap_of_peak x the peak (so that an
+      LDR or clipped capture whose plateau sits below contrast x median still has its lights);
+      never below min_contrast x the reference level.
+    merge_deg: bright pixels closer than this (degrees of arc, along rows and columns) are one
+      light: a window's panes, a panel's ringing, a lamp and its halo are one region.
+    min_share: a region is a light when it holds at least this fraction of the radiant energy
+      over the sphere (sum of luminance x pixel solid angle).
+    """
+
+    name: str = "energy"
+    contrast: float = 10.0
+    min_contrast: float = 3.0
+    cap_of_peak: float = 0.5
+    merge_deg: float = 2.0
+    min_share: float = 0.001
+
+
+ENERGY_PROFILE = EmitterProfile()
+
+
+@dataclass(frozen=True)
+class Emitter:
+    """One detected emitter on an equirect panorama of shape (H, W).
+
+    rows, cols: (n,) int32 pixels (row-major); bbox as Light.bbox (wraps when x1 > W);
+    centroid: (x, y) continuous pixel coordinates of the energy-weighted centre (x in [0, W));
+    direction: (3,) unit vector of the centroid (cuboidmaps.conventions, camera frame);
+    solid_angle_sr: sum of the pixels' solid angles; energy: sum of luminance x solid angle
+    (HDR units x sr); energy_share: energy / the panorama's; rgb: solid-angle-weighted mean RGB
+    radiance; luminance: its luminance; peak: the largest luminance.
+    """
+
+    rows: np.ndarray
+    cols: np.ndarray
+    bbox: tuple[int, int, int, int]
+    centroid: tuple[float, float]
+    direction: tuple[float, float, float]
+    solid_angle_sr: float
+    energy: float
+    energy_share: float
+    rgb: tuple[float, float, float]
+    luminance: float
+    peak: float
+
+    @property
+    def pixels(self) -> int:
+        return int(self.rows.size)
+
+    def to_json(self) -> dict:
+        return {"bbox": list(self.bbox), "pixels": self.pixels, "centroid": [round(v, 4) for v in self.centroid],
+                "direction": [round(v, 6) for v in self.direction],
+                "solid_angle_sr": round(self.solid_angle_sr, 9), "energy_share": round(self.energy_share, 6),
+                "rgb": [round(v, 4) for v in self.rgb], "luminance": round(self.luminance, 4),
+                "peak": round(self.peak, 4)}
+
+
+@dataclass
+class EmitterDetection:
+    """Emitters of one panorama, largest energy first; threshold: the luminance a pixel needed;
+    reference_level: the median it is relative to; total_energy: sum of luminance x solid angle
+    over the sphere; relative_units: True for an LDR input (strengths are relative then)."""
+
+    shape: tuple[int, int]
+    emitters: list[Emitter]
+    profile: EmitterProfile
+    threshold: float | None
+    reference_level: float | None
+    total_energy: float
+    stray: StrayReport
+    warnings: list[str]
+    relative_units: bool = False
+
+    def label_image(self) -> np.ndarray:
+        """(H, W) int32: 0 where no emitter, k + 1 on the pixels of emitters[k]."""
+        out = np.zeros(self.shape, dtype=np.int32)
+        for k, e in enumerate(self.emitters):
+            out[e.rows, e.cols] = k + 1
+        return out
+
+    def to_json(self) -> dict:
+        return {"image": {"height": self.shape[0], "width": self.shape[1]},
+                "emitters": [e.to_json() for e in self.emitters], "profile": asdict(self.profile),
+                "threshold": self.threshold, "reference_level": self.reference_level,
+                "total_energy": self.total_energy, "relative_units": self.relative_units,
+                "stray_pixels": self.stray.to_json(), "warnings": list(self.warnings)}
+
+
+def _wrap_union(labels: np.ndarray, n: int) -> np.ndarray:
+    """Map (n,) of component ids after joining components that touch across the seam (the first
+    and last columns of one row): a tiny union-find over the pairs found there."""
+    parent = np.arange(n)
+
+    def root(i):
+        while parent[i] != i:
+            parent[i] = parent[parent[i]]
+            i = parent[i]
+        return i
+
+    a, b = labels[:, 0], labels[:, -1]
+    for x, y in set(zip(a[(a > 0) & (b > 0)].tolist(), b[(a > 0) & (b > 0)].tolist())):
+        rx, ry = root(x), root(y)
+        if rx != ry:
+            parent[max(rx, ry)] = min(rx, ry)
+    return np.array([root(i) for i in range(n)])
+
+
+def detect_emitters(image, profile: EmitterProfile = ENERGY_PROFILE, *, path: str | None = None,
+                    relative_units: bool = False) -> EmitterDetection:
+    """Every emitter of an equirect panorama, one region each (module section "emitter detection").
+
+    image: (H, W, 3) float RGB, scene-linear, any scale, or a Prepared one (negatives clamped to
+    0, non-finite pixels left out, as `prepare`). Works on a bright set only: the panorama is
+    thresholded once, bright pixels are joined across gaps of about merge_deg (connected cells of
+    half that size, after a one-cell dilation), components wrap across the seam, and
+    each component's energy is the sum of luminance x solid angle of its bright pixels.
+    """
+    prep = image if isinstance(image, Prepared) else prepare(image, path=path)
+    h, w = prep.shape
+    lum = prep.scalar
+    warnings = prep.stray.messages()
+    omega_rows = cv.solid_angles(h, w)                       # (H,) sr per pixel of each row
+    row_sums = cv2.reduce(lum, 1, cv2.REDUCE_SUM, dtype=cv2.CV_64F).ravel()
+    total = float(row_sums @ omega_rows)
+    level = prep.reference_level()
+    empty = EmitterDetection(prep.shape, [], profile, None, level, total, prep.stray, warnings, relative_units)
+    if level is None or not total > 0:
+        warnings.append("no pixel is brighter than 0: no emitters")
+        return empty
+    flat_all, vals_all = prep.bright(np.float32(profile.min_contrast * level))
+    if flat_all.size == 0:
+        return empty
+    peak = float(vals_all.max())
+    tau = max(profile.min_contrast * level, min(profile.contrast * level, profile.cap_of_peak * peak))
+    keep = vals_all >= np.float32(tau)
+    flat, vals = flat_all[keep], vals_all[keep]
+    empty.threshold = tau
+    if flat.size == 0:
+        return empty
+    rows = (flat // w).astype(np.int32)
+    cols = (flat - rows.astype(np.int64) * w).astype(np.int32)
+    # components on a grid of cells of half the merge distance (so the cost does not grow with
+    # the resolution): a cell is bright when it holds a bright pixel; cells joined by a 3x3
+    # dilation are one light, so gaps up to about merge_deg close, at any resolution
+    c = max(1, int(round(profile.merge_deg / 2 / 360.0 * w)))
+    gh, gw = -(-h // c), -(-w // c)
+    grid = np.zeros((gh, gw + 2), np.uint8)
+    grid[rows // c, cols // c + 1] = 1
+    grid[:, 0], grid[:, -1] = grid[:, gw], grid[:, 1]         # the seam: wrap the margin columns
+    grown = cv2.dilate(grid, np.ones((3, 3), np.uint8))[:, 1:gw + 1]
+    n, labels = cv2.connectedComponents(np.ascontiguousarray(grown), connectivity=8, ltype=cv2.CV_32S)
+    comp = _wrap_union(labels, n)[labels[rows // c, cols // c]]
+    omega = omega_rows[rows]
+    e_px = vals.astype(np.float64) * omega
+    energy = np.bincount(comp, weights=e_px, minlength=n)
+    rgbf = prep.rgb.reshape(-1, 3)
+    found = []
+    for k in np.flatnonzero(energy >= profile.min_share * total):
+        sel = np.flatnonzero(comp == k)
+        rr, cc, ww, ee = rows[sel], cols[sel], omega[sel], e_px[sel]
+        x0, y0, x1, y1 = _bbox(rr, cc, w)
+        ucols = cc - np.int32(x0)
+        ucols[ucols < 0] += w
+        cx = (x0 + float(ucols @ ee) / float(ee.sum()) + 0.5) % w
+        cy = float(rr @ ee) / float(ee.sum()) + 0.5
+        d = cv.pixel_to_direction(np.array([cx]), np.array([cy]), h, w)[0]
+        sa = float(ww.sum())
+        rgb = (rgbf[flat[sel]].astype(np.float64) * ww[:, None]).sum(0) / sa
+        found.append(Emitter(rows=rr, cols=cc, bbox=(x0, y0, x1, y1), centroid=(cx, cy),
+                             direction=tuple(float(v) for v in d), solid_angle_sr=sa, energy=float(energy[k]),
+                             energy_share=float(energy[k]) / total, rgb=tuple(float(v) for v in rgb),
+                             luminance=float(np.asarray(rgb) @ LUMINANCE_WEIGHTS), peak=float(vals[sel].max())))
+    found.sort(key=lambda e: (-e.energy, e.bbox))
+    empty.emitters = found
+    return empty

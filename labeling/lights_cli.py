@@ -1,9 +1,15 @@
-"""`cuboidmaps lights PANO.exr [--profile NAME | --dataset DIR] [--json]`: light detection alone
-on any HDR equirect panorama, no floor plan or depth needed (docs/labels.md).
+"""`cuboidmaps lights PANO [--profile NAME | --dataset DIR] [--json]`: light detection alone on
+any equirect panorama, no floor plan or depth needed (docs/labels.md).
 
-The whole panorama is the region, so a light needs min_light_fraction of the panorama's pixels
-(the thesis's fraction is of a face: `--min-fraction` sets another for this run). `--json`
-prints {"lights": [{"bbox": [x0, y0, x1, y1], "pixels": n, "strength": [r, g, b], ...}, ...],
+Two results, both reported. Emitters: every light (spots, panels, strips, lamps, windows) as one
+region each, whatever its size, found by the scale-free energy profile (lights.detect_emitters:
+a connected bright region holding a share of the radiant energy over the sphere). Lights: the
+labelling profile's rule (thesis by default: 15000 / 80 % / 1.5 %) on the whole panorama, so a
+light needs min_light_fraction of the panorama's pixels (`--min-fraction` sets another).
+PANO: OpenEXR (.exr) or Radiance (.hdr), scene-linear; or an 8-bit PNG / JPEG, decoded from sRGB
+to linear [0, 1]: its strengths are then relative and its lights clipped at 1.0. `--json` prints
+{"emitters": [{"bbox", "centroid", "direction", "solid_angle_sr", "energy_share", "rgb",
+"peak", ...}], "lights": [{"bbox": [x0, y0, x1, y1], "pixels": n, "strength": [r, g, b], ...}],
 "ambient", "warnings", "stray_pixels", ...}; bbox in pixels, ends exclusive, x1 > width when a
 light wraps across the seam. Warnings (stray pixels, all-black, saturated) also go to stderr.
 Exit 0 with a result (also with warnings), 1 for a file that cannot be read, 2 for usage.
@@ -13,6 +19,10 @@ from __future__ import annotations
 import json
 import sys
 from dataclasses import replace
+from pathlib import Path
+
+import cv2
+import numpy as np
 
 from cuboidmaps import hdrio
 from cuboidmaps.errors import CuboidmapsError, UsageError
@@ -23,7 +33,8 @@ from . import lights as L
 def register(sub) -> None:
     p = sub.add_parser("lights", help="detect the lights (and ambient) of one HDR equirect panorama",
                        description=__doc__.split("\n\n")[1])
-    p.add_argument("panorama", metavar="PANO.exr", help="HDR equirect panorama (OpenEXR, RGB)")
+    p.add_argument("panorama", metavar="PANO", help="equirect panorama: .exr or .hdr (HDR), .png / .jpg (LDR, "
+                                                    "strengths relative)")
     src = p.add_mutually_exclusive_group()
     src.add_argument("--profile", default=None,
                      help=f"thresholds profile: {', '.join(sorted(L.PROFILES))} (default thesis)")
@@ -60,17 +71,61 @@ def _thresholds(args):
     return th
 
 
+LDR_SUFFIXES = (".png", ".jpg", ".jpeg")
+LDR_NOTE = ("8-bit LDR input: decoded from sRGB to linear [0, 1], so strengths and energies are relative "
+            "and anything brighter than white is clipped at 1.0")
+
+
+def read_panorama(path) -> tuple:
+    """(rgb (H, W, 3) float32 scene-linear, relative_units) for .exr (cuboidmaps.hdrio), .hdr
+    (Radiance RGBE through OpenCV) or .png / .jpg (8-bit sRGB through OpenCV, decoded to linear
+    [0, 1]: relative_units True). CuboidmapsError naming the file otherwise."""
+    suffix = Path(path).suffix.lower()
+    if suffix in LDR_SUFFIXES:
+        from cuboidmaps.datasets.converters.common import read_ldr_rgb
+
+        return read_ldr_rgb(Path(path)), True
+    if suffix == ".hdr":
+        if not Path(path).is_file():
+            raise CuboidmapsError(path, "", "no such file")
+        img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+        if img is None or img.ndim != 3 or img.shape[2] < 3 or img.dtype != np.float32:
+            raise CuboidmapsError(path, "", "not a readable Radiance .hdr colour image")
+        return np.ascontiguousarray(img[..., 2::-1]), False
+    return hdrio.read_rgb(path, allow_nonfinite=True), False
+
+
 def main(args) -> int:
     th = _thresholds(args)
-    rgb = hdrio.read_rgb(args.panorama, allow_nonfinite=True)
-    det = L.detect_lights(rgb, None, th, method=args.method, growth=args.growth, scalar=args.scalar,
-                          path=args.panorama)
+    rgb, relative_units = read_panorama(args.panorama)
+    prep = L.prepare(rgb, scalar=args.scalar, path=args.panorama)
+    det = L.detect_lights(prep, None, th, method=args.method, growth=args.growth, path=args.panorama)
+    em = L.detect_emitters(prep, relative_units=relative_units)
+    notes = [LDR_NOTE] if relative_units else []
     for msg in det.warnings:
         print(f"cuboidmaps lights: warning: {args.panorama}: {msg}", file=sys.stderr)
     if args.json:
-        out = {"panorama": str(args.panorama)} | det.to_json()
+        out = {"panorama": str(args.panorama), "emitters": [e.to_json() for e in em.emitters],
+               "emitter_detection": {k: v for k, v in em.to_json().items() if k not in ("emitters", "stray_pixels",
+                                                                                      "warnings", "image")},
+               "input_notes": notes} | det.to_json()
         print(json.dumps(out, indent=1, allow_nan=False))
         return 0
+    for n in notes:
+        print(f"note: {n}")
+    print(f"emitters (profile {em.profile.name}: luminance >= {em.threshold or 0:g}, energy share >= "
+          f"{100 * em.profile.min_share:g} %):")
+    if em.emitters:
+        from cuboidmaps.bench import print_table
+
+        print_table([{"#": k + 1, "bbox": str(list(e.bbox)), "pixels": e.pixels,
+                      "energy %": f"{100 * e.energy_share:.2f}", "solid angle sr": f"{e.solid_angle_sr:.3g}",
+                      "rgb": "(" + ", ".join(f"{v:.4g}" for v in e.rgb) + ")", "peak": f"{e.peak:.4g}",
+                      "direction": "(" + ", ".join(f"{v:.3f}" for v in e.direction) + ")"}
+                     for k, e in enumerate(em.emitters)])
+    else:
+        print("no emitters")
+    print("labelling rule:")
     h, w = det.shape
     t = det.thresholds
     print(f"{args.panorama}: {w}x{h}, profile {th.name}", end="")
