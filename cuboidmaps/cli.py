@@ -19,7 +19,7 @@ COMMAND_MODULES = (
     "cuboidmaps.bench",
     "cuboidmaps.datasets.synthetic.cli",
     "cuboidmaps.datasets.converters.cli",
-    "cuboidmaps.envmap",
+    "cuboidmaps.metrics.envmap_stage",
     "cuboidmaps.labeling.lights_cli",
     "cuboidmaps.labeling.label_stage",
     "cuboidmaps.labeling.pair_stage",

@@ -25,7 +25,7 @@ STAGES: list[tuple[str, str]] = [
     ("label", "cuboidmaps.labeling.label_stage:demo_stage"),
     ("pair", "cuboidmaps.labeling.pair_stage:demo_stage"),
     ("cuboidmap", "cuboidmaps.labeling.to_cuboidmap:demo_stage"),
-    ("envmap", "cuboidmaps.envmap:demo_stage"),
+    ("envmap", "cuboidmaps.metrics.envmap_stage:demo_stage"),
     ("train", "cuboidmaps.baselines.cuboid.demo_stage:train_stage"),
     ("predict", "cuboidmaps.baselines.cuboid.demo_stage:predict_stage"),
     ("evaluate", "cuboidmaps.metrics.evaluate:demo_stage"),

@@ -10,7 +10,7 @@ from cuboidmaps import hdrio, schema
 from cuboidmaps.cli import main
 from cuboidmaps.cuboidmap import CuboidMap, Light, render_envmap, render_envmap_reference
 from cuboidmaps.demo import DemoContext
-from cuboidmaps.envmap import demo_stage, load_path
+from cuboidmaps.metrics.envmap_stage import demo_stage, load_path
 from cuboidmaps.errors import CuboidmapsError
 
 
@@ -131,9 +131,12 @@ def test_demo_stage_without_truth(tiny_dataset, tmp_path):
     assert (out / "envmap.exr").is_file() and (out / "path" / "consistency.png").is_file()
     m = CuboidMap.load(out / "cuboid.json")
     assert m.size == pytest.approx((4.0, 3.0, 2.6))
-    assert {"cuboid", "reference", "blended"} <= set(res["path"])
-    # anti-aliasing: as steady as the supersampled reference, steadier than point sampling
-    assert res["path"]["cuboid"]["map_change_mean"] == pytest.approx(res["path"]["reference"]["map_change_mean"], rel=0.1)
+    assert {"cuboid", "blended"} <= set(res["path"])
+    # an analytic dataset has no generator scene: no true maps, and the summary says so (the
+    # supersampled cuboid is not offered as a truth: it measures anti-aliasing, not light)
+    assert res["path"]["truth_source"] is None and "generator scene" in res["path"]["truth_note"]
+    assert "reference" not in res["path"] and "td_map_error_mean" not in res["path"]["cuboid"]
+    assert "envmap/path/consistency.png" in res["files"]
 
 
 def test_demo_stage_takes_lights_from_truth(tiny_dataset, tmp_path):
