@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
+from types import SimpleNamespace
 
 import cv2
 import numpy as np
@@ -141,6 +142,31 @@ def light_geometry(det: lt.Detection, cuboid: cb.RoomCuboid, face: str, camera_t
             "boxes_m": [[round(float(x), 4) for x in row[:4]] for row in b]}
 
 
+def face_emitters(det: lt.EmitterDetection, mask: np.ndarray, cuboid: cb.RoomCuboid, face: str, camera_to_world,
+                  th) -> list[dict]:
+    """The detected emitters (lights.detect_emitters, on the whole panorama) that lie on a face:
+    those with most of their pixels in the face's (H, W) bool mask. Each: box_m [u0, v0, u1, v1]
+    on the face (metres, as light_geometry's boxes_m), pixels, solid_angle_sr, energy_share,
+    rgb, luminance, peak, direction (camera frame), and thesis_rule: whether the thesis's
+    labelling profile counts it (peak above light_min and at least min_light_fraction of the
+    face's pixels)."""
+    n_face = int(np.count_nonzero(mask))
+    out = []
+    for e in det.emitters:
+        if 2 * int(np.count_nonzero(mask[e.rows, e.cols])) <= e.pixels:
+            continue
+        one = SimpleNamespace(shape=det.shape, lights=[e])
+        geo = light_geometry(one, cuboid, face, camera_to_world)
+        if not geo:
+            continue
+        out.append({"box_m": geo["boxes_m"][0], "pixels": e.pixels, "solid_angle_sr": round(e.solid_angle_sr, 9),
+                    "energy_share": round(e.energy_share, 6), "rgb": [round(v, 4) for v in e.rgb],
+                    "luminance": round(e.luminance, 4), "peak": round(e.peak, 4),
+                    "direction": [round(v, 6) for v in e.direction],
+                    "thesis_rule": bool(e.peak > th.light_min and e.pixels >= th.min_light_fraction * n_face)})
+    return out
+
+
 def panorama_warnings(prep) -> list[str]:
     """What is wrong with a whole panorama for labelling: stray (negative / non-finite) pixels,
     all black, saturated (half or more of its pixels at the maximum), or clipped at the half-float
@@ -252,10 +278,11 @@ def _label_room(home, room, rviews, th, meta, odir, write_masks, problems) -> di
         masks = face_masks(seg, room, cuboid)
         prep = lt.prepare(rgb, path=f"homes/{home.id}/panos/{ref.id}/rgb.exr")
         dets = lt.detect_faces(prep, masks, th)
+        emitters = lt.detect_emitters(prep)
         for msg in panorama_warnings(prep):
             problems.append(Problem(f"homes/{home.id}/panos/{ref.id}/rgb.exr", "RGB", msg))
         for f in FACES:
-            per_face_pixels[f].append((ref.id, int(masks[f].sum()), dets[f], pose))
+            per_face_pixels[f].append((ref.id, int(masks[f].sum()), dets[f], pose, emitters, masks[f]))
         if write_masks:
             pdir = odir / "panos" / ref.id
             pdir.mkdir(parents=True, exist_ok=True)
@@ -288,7 +315,8 @@ def _label_room(home, room, rviews, th, meta, odir, write_masks, problems) -> di
                 light.update(strength=summ["strength"], strength_scalar=summ["strength_scalar"],
                              size_pct_pixels=summ["size_pct"], **light_geometry(best[2], cuboid, f, best[3]))
         faces[f] = {"pixels": int(sum(e[1] for e in entries)), "ambient": ambient, "light": light,
-                    "source_pano": best[0]}
+                    "source_pano": best[0],
+                    "emitters": face_emitters(best[4], best[5], cuboid, f, best[3], th)}
     if not rviews:
         problems.append(Problem(f"homes/{home.id}", f"rooms[{room.id}]", "room has no panoramas: only its plan "
                                                                         "cuboid is known, no face is labelled"))

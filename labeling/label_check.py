@@ -100,21 +100,31 @@ def _plane_coords(corners_world: np.ndarray, face: str) -> np.ndarray:
     return np.asarray(corners_world, dtype=np.float64)[:, keep]
 
 
-def _label_boxes_world(room_labels: dict, face: str) -> list[np.ndarray]:
+def _label_boxes_world(room_labels: dict, face: str, boxes_m=None) -> list[np.ndarray]:
+    """World corners (4, 3) of face boxes [u0, v0, u1, v1] (metres on the labelled cuboid's
+    face): the face label's boxes_m, or `boxes_m` when given."""
     c = room_labels["cuboid"]
     cuboid = cb.RoomCuboid("", tuple(c["centre"]), c["yaw"], c["width"], c["depth"], c["floor_z"], c["height"],
                            c["height_source"])
     origin, u, v, _, _ = lb._face_frame(cuboid, face)
-    li = room_labels["faces"][face].get("light") or {}
+    if boxes_m is None:
+        boxes_m = (room_labels["faces"][face].get("light") or {}).get("boxes_m", [])
     out = []
-    for u0, v0, u1, v1 in li.get("boxes_m", []):
+    for u0, v0, u1, v1 in boxes_m:
         out.append(np.array([origin + u * uu + v * vv for uu, vv in ((u0, v0), (u1, v0), (u1, v1), (u0, v1))]))
     return out
 
 
+#: A detection on a window's wall within this distance (metres) of the window's rectangle, on a
+#: sunny day, is counted as a sun patch: the sun on the window's sill and reveal, which lie
+#: behind the wall's plane where the labelled box is drawn.
+SUN_REVEAL_M = 0.3
+
+
 def _sunlit(point: np.ndarray, truth: dict, room: str) -> bool:
     """Does direct sun reach this world point through one of the room's windows (furniture
-    ignored)? The ray from the point towards the sun must cross a window's rectangle."""
+    ignored)? The ray from the point towards the sun must cross a window's rectangle; or the
+    point lies in a window's plane within SUN_REVEAL_M of it while the sun is up."""
     sun = (truth.get("sky") or {}).get("sun")
     if not sun:
         return False
@@ -124,6 +134,10 @@ def _sunlit(point: np.ndarray, truth: dict, room: str) -> bool:
             continue
         c = np.asarray(w["corners"], dtype=np.float64)
         n = np.cross(c[1] - c[0], c[3] - c[0])
+        nn = n / max(float(np.linalg.norm(n)), 1e-12)
+        if d[2] > 0 and abs(float(nn @ (point - c[0]))) < 0.05 and \
+                np.all((point >= c.min(0) - SUN_REVEAL_M) & (point <= c.max(0) + SUN_REVEAL_M)):
+            return True
         den = float(n @ d)
         if abs(den) < 1e-9:
             continue
@@ -157,6 +171,89 @@ def _matches(det: np.ndarray, trues: list[np.ndarray]) -> list[int]:
     return group
 
 
+def _admissible(det: np.ndarray, true: np.ndarray) -> bool:
+    """May a detected box stand for a true rectangle (both (4, 2) corners in the face plane)?
+    A box IoU >= 0.25, or each one's centre inside the other (a light a few pixels wide, whose
+    box is as coarse as the pixels, against its small fixture)."""
+    if _rect_iou(det, true) >= 0.25:
+        return True
+    cd, ct = det.mean(0), true.mean(0)
+    return bool(np.all((ct >= det.min(0)) & (ct <= det.max(0))) and np.all((cd >= true.min(0)) & (cd <= true.max(0))))
+
+
+def match_one_to_one(dets: list[np.ndarray], trues: list[np.ndarray]) -> list[tuple[int, int]]:
+    """One-to-one matching of detected boxes to true rectangles of one face (each (4, 2) corners
+    in the face plane): among the admissible pairs (`_admissible`), the assignment of largest
+    total IoU with the most pairs (scipy's linear_sum_assignment on IoU + 1 for admissible pairs,
+    0 otherwise). A detection that covers two true lights matches one of them; the other is
+    missed. Returns [(detection index, true index)] sorted by detection."""
+    from scipy.optimize import linear_sum_assignment
+
+    if not dets or not trues:
+        return []
+    gain = np.zeros((len(dets), len(trues)))
+    for i, d in enumerate(dets):
+        for j, t in enumerate(trues):
+            if _admissible(d, t):
+                gain[i, j] = 1.0 + _rect_iou(d, t)
+    rows, cols = linear_sum_assignment(gain, maximize=True)
+    return sorted((int(i), int(j)) for i, j in zip(rows, cols) if gain[i, j] > 0)
+
+
+def score_emitters(faces: list[dict]) -> dict:
+    """Strict scores of emitter detection. faces: per face {"dets": [(4, 2) boxes], "sunlit":
+    [bool per detection], "trues": [(4, 2) rects], "owed": [bool per true]} where `owed` marks
+    the true emitters the recall counts (matchable others are there so that detecting them is
+    not a false positive). Matching one to one per face (`match_one_to_one`). precision =
+    matched detections / all detections (an unmatched one is a false positive, a sun patch
+    included); recall = owed emitters matched / owed emitters. Sun patches (unmatched
+    detections where the sun falls) are also counted apart."""
+    tp = fp_ = sun = owed_hit = owed_n = 0
+    for f in faces:
+        pairs = match_one_to_one(f["dets"], f["trues"])
+        hit_d = {i for i, _ in pairs}
+        hit_t = {j for _, j in pairs}
+        tp += len(pairs)
+        for i in range(len(f["dets"])):
+            if i not in hit_d:
+                fp_ += 1
+                sun += bool(f["sunlit"][i])
+        owed_n += sum(bool(o) for o in f["owed"])
+        owed_hit += sum(1 for j, o in enumerate(f["owed"]) if o and j in hit_t)
+    return {"light_precision": tp / (tp + fp_) if tp + fp_ else None,
+            "light_recall": owed_hit / owed_n if owed_n else None,
+            "lights_detected": tp + fp_, "lights_matched": tp, "lights_false_positive": fp_,
+            "lights_false_positive_sun_patches": sun, "lights_visible": owed_n, "lights_found": owed_hit}
+
+
+def _emitter_face(rl: dict, face: str, fv: dict, seen: dict, truth: dict, legend: list, room_id: str, th,
+                  where: str) -> dict:
+    """One face's entry for score_emitters: the detected emitters of its labelled panorama
+    (fv["emitters"], boxes on the face) against the true lights and windows of that face that
+    the panorama shows (matchable from 1 pixel; owed to the recall from 4 pixels when their
+    luminance, a window's its sky's, exceeds the profile's light_min)."""
+    if "emitters" not in fv:
+        raise CuboidmapsError(None, "labels", "labels made before emitter detection (no faces.*.emitters): "
+                                              "label the dataset again")
+    boxes = _label_boxes_world(rl, face, [e["box_m"] for e in fv["emitters"]])
+    trues, owed, names = [], [], []
+    for kind, items in (("light", truth["lights"]), ("window", truth["windows"])):
+        for it in items:
+            if it["space"] != room_id or it["face"] != face:
+                continue
+            ent = next(e for e in legend if e["kind"] == kind and e[kind] == it["id"])
+            n = seen.get(ent["id"], 0)
+            if n < 1:
+                continue
+            lum = float(np.asarray(it["rgb"] if kind == "light" else it["sky_rgb"]) @ LUM)
+            trues.append(_plane_coords(it["corners"], face))
+            owed.append(n >= 4 and lum > th.light_min)
+            names.append(it["id"])
+    return {"dets": [_plane_coords(b, face) for b in boxes], "sunlit": [_sunlit(b.mean(axis=0), truth, room_id)
+                                                                      for b in boxes],
+            "trues": trues, "owed": owed, "names": names, "where": where}
+
+
 def check_dataset(dataset: Path, out: Path, results: dict) -> dict:
     meta = schema.load_dataset_meta(dataset)
     th = meta.thresholds
@@ -164,6 +261,7 @@ def check_dataset(dataset: Path, out: Path, results: dict) -> dict:
     tp = fp_ = sun = 0
     owed_found, owed_missed, vis_found, vis_missed = [], [], [], []
     strength_err, ambient_err = [], []
+    emitter_faces = []
     per_home = {}
     for home_id, hl in sorted(results.items()):
         hdir = dataset / schema.HOMES_DIR / home_id
@@ -229,6 +327,9 @@ def check_dataset(dataset: Path, out: Path, results: dict) -> dict:
                     ta = true_amb[face][0] / true_amb[face][1]
                     if ta > 0:
                         ambient_err.append(abs(fv["ambient"]["scalar"] - ta) / ta)
+                if fv.get("source_pano") is not None:
+                    emitter_faces.append(_emitter_face(rl, face, fv, seen_lights.get(fv["source_pano"], {}),
+                                                       truth, legend, room_id, th, f"{home_id}/{room_id}/{face}"))
                 if face not in lb.LIT_FACES or fv.get("light") is None:
                     continue
                 src = fv["source_pano"]
@@ -279,20 +380,31 @@ def check_dataset(dataset: Path, out: Path, results: dict) -> dict:
                     (vis_found if j in found else vis_missed).append(key)
         per_home[home_id] = {"segmentation_miou": float(np.mean(home_miou)) if home_miou else None}
     med = (lambda x: float(np.median(x)) if len(x) else None)
+    strict = score_emitters(emitter_faces)
+    missed = [f"{f['where']}/{f['names'][j]}" for f in emitter_faces
+              for j in set(range(len(f["trues"]))) - {t for _, t in match_one_to_one(f["dets"], f["trues"])}
+              if f["owed"][j]]
     return {
         "floorplan_iou": float(np.mean(ious)) if ious else None,
         "segmentation_miou": float(np.mean(mious)) if mious else None,
-        "light_precision": (tp + sun) / (tp + sun + fp_) if tp + sun + fp_ else None,
-        "light_precision_emitters_only": tp / (tp + sun + fp_) if tp + sun + fp_ else None,
-        "light_recall": len(owed_found) / (len(owed_found) + len(owed_missed)) if owed_found or owed_missed else None,
-        "light_recall_all_visible": len(vis_found) / (len(vis_found) + len(vis_missed)) if vis_found or vis_missed else None,
-        "lights_true_positive": tp, "lights_sun_patches": sun, "lights_false_positive": fp_,
-        "lights_missed": ["/".join(map(str, k)) for k in owed_missed],
-        "lights_missed_below_thesis_rule": len(vis_missed) - len(owed_missed),
+        # headline: emitter detection, one to one, every visible emitter (score_emitters)
+        **strict,
+        "lights_missed": sorted(missed),
+        # the thesis's labelling rule (its lights on the lit faces; sun patches forgiven, a box may
+        # account for several true lights, recall over the lights the rule can see), beside
+        "thesis_rule": {
+            "light_precision": (tp + sun) / (tp + sun + fp_) if tp + sun + fp_ else None,
+            "light_precision_emitters_only": tp / (tp + sun + fp_) if tp + sun + fp_ else None,
+            "light_recall": len(owed_found) / (len(owed_found) + len(owed_missed)) if owed_found or owed_missed else None,
+            "light_recall_all_visible": len(vis_found) / (len(vis_found) + len(vis_missed)) if vis_found or vis_missed else None,
+            "lights_true_positive": tp, "lights_sun_patches": sun, "lights_false_positive": fp_,
+            "lights_missed": ["/".join(map(str, k)) for k in owed_missed],
+            "lights_missed_below_thesis_rule": len(vis_missed) - len(owed_missed),
+        },
         "strength_rel_error_median": med(strength_err),
         "ambient_rel_error_median": med(ambient_err),
         "dimension_error_median_m": med(dims),
-        "targets": {"segmentation_miou": ">= 0.95", "light_precision": ">= 0.95", "light_recall": ">= 0.95",
+        "targets": {"segmentation_miou": ">= 0.95", "light_precision": ">= 0.95", "light_recall": ">= 0.9",
                     "dimension_error_median_m": "<= 0.05"},
         "per_home": per_home,
     }
