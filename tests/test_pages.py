@@ -7,6 +7,7 @@ import cv2
 import numpy as np
 
 from cuboidmaps.demo import DemoContext
+from cuboidmaps.testing import make_tiny_dataset
 from cuboidmaps.metrics.leaderboard import demo_index
 
 
@@ -28,7 +29,7 @@ def _demo_out(tmp_path: Path) -> DemoContext:
     _png(out / "leaderboard" / "gallery.png", 200)
     (out / "leaderboard" / "leaderboard.md").write_text("| a |\n")
     (out / "leaderboard" / "leaderboard.html").write_text("<html></html>")
-    (out / "dataset").mkdir()
+    make_tiny_dataset(out / "dataset")  # a raw dataset: HDR panoramas only (k0, k1)
     ctx.results = {
         "synth": {"dataset": str(out / "dataset"), "homes": 2, "median_panorama_seconds": 1.169},
         "label": {"problems": 0, "check": {"segmentation_miou": 0.99836, "light_recall": 1.0}},
@@ -50,7 +51,11 @@ def test_stage_files_listed_found_and_capped(tmp_path):
     assert demo_index.stage_files("label", ctx.results["label"], ctx.out) == ["labels/homes/h0/panos/p0/overlay.png"]
     assert demo_index.stage_files("envmap", ctx.results["envmap"], ctx.out) == ["envmap/path/consistency.png"]
     assert demo_index.stage_files("leaderboard", ctx.results["leaderboard"], ctx.out)[0] == "leaderboard/leaderboard.html"
-    assert demo_index.stage_files("synth", ctx.results["synth"], ctx.out) == []
+    # the dataset's panoramas as PNG previews under ctx.out/index/
+    assert demo_index.stage_files("synth", ctx.results["synth"], ctx.out) == ["index/synth/h0000_k0.png",
+                                                                              "index/synth/h0000_k1.png"]
+    assert cv2.imread(str(ctx.out / "index/synth/h0000_k0.png")).shape == (128, 256, 3)
+    assert demo_index.stage_files("validate", {"homes": 2}, ctx.out) == []
     for i in range(demo_index.MAX_FOUND + 5):
         _png(ctx.out / "pairs" / "crops" / f"c{i:03d}.png", i)
     assert len(demo_index.stage_files("pair", ctx.results["pair"], ctx.out)) == demo_index.MAX_FOUND
@@ -69,8 +74,8 @@ def test_index_page_in_chromium(tmp_path):
         sections = driver.execute_script(
             "return Array.from(document.querySelectorAll('section[data-stage]')).map(s => s.dataset.stage)")
         assert sections == list(ctx.results)
-        # overlay, contact sheet, consistency plot, the leaderboard's picture
-        assert image_count(driver) == 4 and images_loaded(driver) == []
+        # 2 panorama previews, overlay, contact sheet, consistency plot, the leaderboard's picture
+        assert image_count(driver) == 6 and images_loaded(driver) == []
         assert broken_links(driver) == []
         links = driver.execute_script("return Array.from(document.links).map(a => a.getAttribute('href'))")
         assert "leaderboard/leaderboard.html" in links and "evaluate/results.json" in links

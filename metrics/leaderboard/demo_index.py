@@ -5,7 +5,8 @@ A stage's files are the paths its summary lists under "files" (relative to ctx.o
 that list none (the data side's: synth, label, pair, cuboidmap, envmap), the page finds them:
 files named in the summary's values, and the pictures and tables (*.png, *.jpg, *.md, *.csv,
 *.html) under the stage's folder (ctx.out/<name> or ctx.out/<name>s) or any folder the summary
-names. Pictures show as thumbnails linked to the full image; tables as links.
+names; a folder that is a raw dataset (the synth stage's) gets PNG previews of its panoramas
+(ctx.out/index/<stage>/). Pictures show as thumbnails linked to the full image; tables as links.
 """
 from __future__ import annotations
 
@@ -13,12 +14,16 @@ import html
 import os
 from pathlib import Path
 
+import numpy as np
+
 PICTURES = (".png", ".jpg", ".jpeg")
 TABLES = (".md", ".csv", ".html")
 #: At most this many found files per stage (a dataset's folder can hold thousands): the page is
 #: for people; every file stays on disk.
 MAX_FOUND = 48
 INDEX = "index.html"
+#: Where the index stage writes the panorama previews (ctx.out/index/<stage>/).
+PREVIEWS = "index"
 
 
 def _as_path(v, out: Path) -> Path | None:
@@ -44,6 +49,32 @@ def _strings(v):
             yield from _strings(x)
 
 
+def panorama_previews(dataset: Path, out_dir: Path, limit: int = MAX_FOUND) -> list[Path]:
+    """PNG previews (256 x 128, tone-mapped with the harness's rule: one white point per image,
+    gamma 2.2) of a raw dataset's panoramas, home by home, at most `limit`; an existing preview
+    is kept. The dataset stores HDR only (EXR), which a browser cannot show."""
+    import cv2
+
+    from cuboidmaps import hdrio, insertion, schema
+
+    made = []
+    for hdir in schema.home_dirs(dataset):
+        pdir = hdir / schema.PANOS_DIR
+        for pano in sorted(p for p in pdir.iterdir() if (p / schema.RGB_EXR).is_file()) if pdir.is_dir() else []:
+            if len(made) >= limit:
+                return made
+            path = out_dir / f"{hdir.name}_{pano.name}.png"
+            if not path.is_file():
+                rgb = hdrio.read_rgb(pano / schema.RGB_EXR, allow_nonfinite=True)
+                rgb = cv2.resize(np.nan_to_num(rgb, nan=0.0, posinf=0.0), (256, 128), interpolation=cv2.INTER_AREA)
+                path.parent.mkdir(parents=True, exist_ok=True)
+                tmp = path.with_name(f".{path.name}.{os.getpid()}.png")
+                cv2.imwrite(str(tmp), insertion.tone_png(rgb, insertion.white_point(rgb))[..., ::-1])
+                os.replace(tmp, path)
+            made.append(path)
+    return made
+
+
 def stage_files(name: str, result: dict, out: Path) -> list[str]:
     """Paths (relative to out, POSIX) of a stage's pictures and tables, listed ones first."""
     listed = [f for f in (result.get("files") or []) if isinstance(f, str) and (out / f).is_file()] \
@@ -61,7 +92,9 @@ def stage_files(name: str, result: dict, out: Path) -> list[str]:
             folders.append(p)
     folders += [out / name, out / f"{name}s"]
     for d in dict.fromkeys(folders):
-        if d.is_dir() and d.resolve() != out.resolve():
+        if (d / "dataset.json").is_file():  # a raw dataset (HDR only): previews of its panoramas
+            found += panorama_previews(d, out / PREVIEWS / name)
+        elif d.is_dir() and d.resolve() != out.resolve():
             found += sorted(p for p in d.rglob("*") if p.is_file() and p.suffix.lower() in PICTURES + TABLES)
     rel = list(dict.fromkeys(Path(os.path.relpath(p, out)).as_posix() for p in found))
     return rel[:MAX_FOUND]
