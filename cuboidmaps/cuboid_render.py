@@ -612,12 +612,17 @@ def _apply_exact(out, exact: list, W: int) -> None:
     every light in one `_exact_cover` call: out += (exact - product) x (strength - ambient).
     exact: tuples (rows, cols, product coverage, drgb (3,), hs, ht, es, et, g1s, g1t, g2s, g2t)."""
     n = [len(e[0]) for e in exact]
-    cat = [np.concatenate([np.broadcast_to(np.asarray(e[k], np.float64), (m,)) for e, m in zip(exact, n)])
-           for k in (4, 5, 6, 7, 8, 9, 10, 11)]
-    cov = _exact_cover(cat[2], cat[3], cat[4], cat[5], cat[6], cat[7], cat[0], cat[1])
-    rows = np.concatenate([e[0] for e in exact])
-    cols = np.concatenate([e[1] for e in exact])
-    prod = np.concatenate([e[2] for e in exact])
+    if len(exact) == 1:
+        cat = [np.asarray(x, np.float64) for x in exact[0][6:]]
+        rows, cols, prod = exact[0][:3]
+    else:
+        cat = [np.concatenate([e[k] for e in exact]) for k in range(6, 12)]
+        rows = np.concatenate([e[0] for e in exact])
+        cols = np.concatenate([e[1] for e in exact])
+        prod = np.concatenate([e[2] for e in exact])
+    hs = np.repeat(np.array([e[4] for e in exact]), n)
+    ht = np.repeat(np.array([e[5] for e in exact]), n)
+    cov = _exact_cover(*cat, hs, ht)
     drgb = np.repeat(np.stack([e[3] for e in exact]), n, axis=0)
     flat = out.reshape(-1, 3)
     np.add.at(flat, rows * W + cols, (cov - prod)[:, None] * drgb)

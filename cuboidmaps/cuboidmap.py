@@ -293,6 +293,8 @@ class CuboidMap:
     # -------------------------------------------------- rendering
     def envmap(self, point, width: int = 256, *, yaw: float = 0.0, margin: float = DEFAULT_MARGIN_M) -> np.ndarray:
         """`render_envmap` at height = width // 2: (width // 2, width, 3) float32."""
+        from .cuboid_render import render_envmap
+
         return render_envmap(self, point, width // 2, width, yaw=yaw, margin=margin)
 
     # -------------------------------------------------- JSON
@@ -804,9 +806,21 @@ def _check_finite_map(m: np.ndarray, what: str) -> None:
 
 
 # The renderers and blending live in their own modules (split by role); every public name stays
-# importable from here. Imported last: they import the representation above.
-from .cuboid_blend import blend_at, blend_envmaps, blend_weights  # noqa: E402
-from .cuboid_render import _face_pieces, render_envmap, render_envmap_reference  # noqa: E402
+# importable from here, resolved on first use (PEP 562) so that either module may be imported
+# first (they import the representation above).
+_MOVED = {"render_envmap": "cuboid_render", "render_envmap_reference": "cuboid_render",
+          "_face_pieces": "cuboid_render", "blend_weights": "cuboid_blend", "blend_envmaps": "cuboid_blend",
+          "blend_at": "cuboid_blend"}
+
+
+def __getattr__(name: str):
+    mod = _MOVED.get(name)
+    if mod is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    import importlib
+
+    return getattr(importlib.import_module(f"{__package__}.{mod}"), name)
+
 
 __all__ = ["CUBOIDMAP_FORMAT", "CUBOIDMAP_VERSION", "THESIS_LIGHT_ASPECT", "DEFAULT_MARGIN_M", "MIN_MARGIN_M",
            "FACE_TOLERANCE_M", "FLOAT32_MAX", "FACE_NORMAL", "FACE_AXES", "EXIT_AXIS_TO_FACE", "SIZE_CLASSES",
