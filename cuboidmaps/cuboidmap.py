@@ -46,7 +46,7 @@ import numpy as np
 
 from . import conventions as cv
 from .errors import CuboidmapsError, Problem
-from .schema import read_json, write_json
+from .schema import _Reader, load_with, write_json
 
 #: JSON `format` tag and version of the cuboid-map file (docs/cuboidmaps.md).
 CUBOIDMAP_FORMAT = "cuboidmap"
@@ -321,10 +321,9 @@ class CuboidMap:
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> "CuboidMap":
-        v, probs = read_json(path)
-        if probs:
-            raise CuboidmapsError.from_problems(probs)
-        return cls.from_json(v, path)
+        """Read a cuboid-map JSON file (schema.load_with: decode, then `from_json`); raises
+        CuboidmapsError naming the file and every bad field."""
+        return load_with(path, _parse_json_problems)
 
     # -------------------------------------------------- constructors
     @classmethod
@@ -553,15 +552,10 @@ def _axis_vector(face: str) -> np.ndarray:
 
 
 # ---------------------------------------------------------------- validation
-class _Checker:
-    """Collects Problems (path, field, message) for one CuboidmapsError."""
-
-    def __init__(self, path: str):
-        self.path = path
-        self.problems: list[Problem] = []
-
-    def bad(self, fld: str, msg: str) -> None:
-        self.problems.append(Problem(self.path, fld, msg))
+class _Checker(_Reader):
+    """The kernel's JSON field reader (`schema._Reader`: collects Problems (path, field,
+    message) instead of raising) with the cuboid map's value kinds: numbers within float32
+    range, lists of them, RGB values, classes by name or index."""
 
     def raise_if_any(self) -> None:
         if self.problems:
@@ -689,6 +683,14 @@ def _check_fields(m: CuboidMap, c: _Checker) -> None:
             if lo < -lim - FACE_TOLERANCE_M or hi > lim + FACE_TOLERANCE_M:
                 c.bad(f"{fld}.center", f"rectangle spans {nm} in [{lo:.4g}, {hi:.4g}] m, outside its face "
                                        f"{lt.face} ([{-lim:.4g}, {lim:.4g}] m)")
+
+
+def _parse_json_problems(v: Any, path: str) -> tuple[CuboidMap | None, list[Problem]]:
+    """`schema.load_with`'s parser form of `_parse_json`: (map, []) or (None, problems)."""
+    try:
+        return _parse_json(v, path), []
+    except CuboidmapsError as e:
+        return None, list(e.problems)
 
 
 def _parse_json(v: Any, path: str) -> CuboidMap:
