@@ -400,17 +400,15 @@ def _draw_light(out, lt: Light, p, half, rot, ux, uy, H, W, amb_face, exact: lis
             es += f32(p[0] - cs)
             et = np.multiply.outer(r_, cy)
             et += f32(p[1] - ct)
-            gsx, gsy = np.multiply.outer(a_, ay), np.multiply.outer(b_, ax)  # s footprint sides
-            gtx, gty = np.multiply.outer(a_, ax), np.multiply.outer(b_, ay)  # t footprint sides
-            both = _both_axes(es, et, hs, ht, gsx + gsy, gtx + gty)
-            if both is not None:  # footprints over a corner: keep what the exact area needs
+            cov = _interval_cov(es, f32(hs), np.multiply.outer(a_, ay), np.multiply.outer(b_, ax))
+            cov_t = _interval_cov(et, f32(ht), np.multiply.outer(a_, ax), np.multiply.outer(b_, ay))
+            both = _both_fractional(cov, cov_t)
+            cov *= cov_t
+            if both is not None:  # footprints over edges of both axes: the exact area there
                 ri, cj = both
-                ex_in = (es[ri, cj], et[ri, cj], ra[e0 + ri] * -uy[j0 + cj], ra[e0 + ri] * ux[j0 + cj],
-                         rb[e0 + ri] * ux[j0 + cj], rb[e0 + ri] * uy[j0 + cj])
-            cov = _interval_cov(es, f32(hs), gsx, gsy)
-            cov *= _interval_cov(et, f32(ht), gtx, gty)
-            if both is not None:
-                exact.append((i0 + e0 + ri, j0 + cj, cov[ri, cj], drgb, hs, ht) + ex_in)
+                exact.append((i0 + e0 + ri, j0 + cj, cov[ri, cj], drgb, hs, ht, es[ri, cj], et[ri, cj],
+                              ra[e0 + ri] * -uy[j0 + cj], ra[e0 + ri] * ux[j0 + cj],
+                              rb[e0 + ri] * ux[j0 + cj], rb[e0 + ri] * uy[j0 + cj]))
             _add_light(out[i0 + e0:i0 + e1, 3 * j0:3 * j1], drgb, cov)
         return
     ctt = cos_t[i0:i1]
@@ -450,6 +448,8 @@ def _draw_light(out, lt: Light, p, half, rot, ux, uy, H, W, amb_face, exact: lis
         if b > a:
             _add_light(out[i0 + a:i0 + b, 3 * j0:3 * j1], drgb, np.broadcast_to(cov_s, (b - a, j1 - j0)))
         part_s = (cov_s > _EDGE_EPS) & (cov_s < 1 - _EDGE_EPS)  # columns over an s edge
+        any_part_s = bool(part_s.any())
+        part_s = part_s.astype(f32)
         for r0, r1 in ((0, a), (b, i1 - i0)) if b > a else ((0, i1 - i0),):
             if r1 <= r0:
                 continue
@@ -457,15 +457,11 @@ def _draw_light(out, lt: Light, p, half, rot, ux, uy, H, W, amb_face, exact: lis
             et += f32(p[2] - ct)
             gx = np.multiply.outer((np.abs(tt[r0:r1]) * (ad * dpsi)).astype(f32), gxc.astype(f32))
             gy = np.multiply.outer((ad * dth / (ctt[r0:r1] * ctt[r0:r1])).astype(f32), gyc.astype(f32))
-            both = None
-            if part_s.any():
-                near_t = np.abs(np.abs(et) - f32(ht)) < gx + gy  # footprints over a t edge
-                near_t &= part_s[None, :]
-                if near_t.any():
-                    both = np.nonzero(near_t)
-                    ri, cj = both
-                    et_b = et[ri, cj].astype(np.float64)
             cov = _interval_cov(et, f32(ht), gx, gy)
+            both = _both_fractional(cov, part_s[None, :], b_is_mask=True) if any_part_s else None
+            if both is not None:
+                ri, cj = both
+                et_b = et[ri, cj].astype(np.float64)
             cov *= cov_s[None, :]
             if both is not None:
                 # signed derivatives of (s, t) along the column and the row (module docstring
@@ -542,17 +538,16 @@ def _face_pieces(cmap: CuboidMap) -> tuple[Light, ...]:
 _EDGE_EPS = 1e-6
 
 
-def _both_axes(es, et, hs, ht, fw_s, fw_t):
-    """Indices (rows, cols) of the pixels whose footprint (half extents fw_s / 2, fw_t / 2
-    along s and t, or bounds of them) reaches an edge of both axes, or None: the pixels where a
-    product of 1-D coverages is not the area."""
-    near = np.abs(np.abs(es) - np.float32(hs)) < fw_s
-    if not near.any():
-        return None
-    near &= np.abs(np.abs(et) - np.float32(ht)) < fw_t
-    if not near.any():
-        return None
-    return np.nonzero(near)
+def _both_fractional(cov_a, cov_b, b_is_mask: bool = False):
+    """Indices (rows, cols) of the pixels whose coverages along both axes lie strictly inside
+    (0, 1) (cov_a, cov_b float32 broadcasting to the block; with b_is_mask, cov_b is already a
+    0 / 1 mask of the columns over an edge), or None: where the footprint crosses edges of both
+    axes, a product of the two 1-D coverages is not the area."""
+    x = cov_a * cov_a
+    np.subtract(cov_a, x, out=x)       # c (1 - c): 0 exactly at 0 and 1
+    x *= cov_b if b_is_mask else cov_b - cov_b * cov_b
+    nz = np.nonzero(x > np.float32(_EDGE_EPS * _EDGE_EPS))
+    return nz if nz[0].size else None
 
 
 #: n -> the index of each polygon vertex's successor, (n,) int (the clip's vertex counts).
