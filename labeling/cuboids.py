@@ -23,6 +23,7 @@ from matplotlib.path import Path as MplPath
 
 from cuboidmaps import conventions as cv
 from cuboidmaps import geometry
+from cuboidmaps.cuboidmap import viewer_face_map
 from cuboidmaps.schema import Room
 
 WALL_FACES = ("wall_xmin", "wall_xmax", "wall_ymin", "wall_ymax")
@@ -101,19 +102,10 @@ def edge_faces(room: Room, cuboid: RoomCuboid) -> list[str]:
 
 def viewer_faces(cuboid: RoomCuboid, forward_xy) -> dict[str, str]:
     """{"front"|"back"|"left"|"right": world wall face name} for a viewer looking along
-    `forward_xy` (world, need not be unit) into the cuboid; floor and ceiling map to themselves."""
-    f = np.asarray(forward_xy, dtype=np.float64)
-    f = f / np.linalg.norm(f)
-    left = np.array([-f[1], f[0]])
-    score = {name: (lambda face, d=d: float(cuboid.outward_normal(face) @ d))
-             for name, d in (("back", f), ("front", -f), ("left", left), ("right", -left))}
-    out = {"floor": "floor", "ceiling": "ceiling"}
-    remaining = list(WALL_FACES)
-    for name in ("back", "front", "left", "right"):
-        best = max(remaining, key=score[name])
-        out[name] = best
-        remaining.remove(best)
-    return out
+    `forward_xy` (world, need not be unit) into the cuboid; floor and ceiling map to themselves.
+    The kernel's `cuboidmap.viewer_face_map` (one implementation: labels and the cuboid maps
+    built from them name faces alike, exact diagonals included)."""
+    return viewer_face_map(cuboid.yaw, forward_xy)
 
 
 def fit_height(room: Room, panoramas, *, stride: int = 2, min_points: int = 200, seed: int = 0):

@@ -64,3 +64,19 @@ def test_bad_classes_name_their_fields():
         cuboid_from_classes(bad, view_dir=(1, 0), anchor=(0, 0, 0))
     assert {"size", "ambient.floor", "light_presence.floor", "light_size.back", "light_strength.back"} <= {
         p.field for p in e.value.problems}
+
+
+def test_viewer_faces_one_implementation_agrees_at_diagonals():
+    """labeling.cuboids.viewer_faces is the kernel's viewer_face_map: the labels and the cuboid
+    maps built from them name the walls alike, also looking exactly along a diagonal."""
+    import math
+
+    from cuboidmaps.cuboidmap import viewer_face_map
+    from cuboidmaps.labeling import cuboids as cb
+
+    for yaw in (0.0, 0.3, -math.pi / 4):
+        c = cb.RoomCuboid("r", (0, 0), yaw, 4, 3, 0, 2.5, "depth")
+        for k in range(16):
+            a = yaw + k * math.pi / 8
+            v = (math.cos(a), math.sin(a))
+            assert cb.viewer_faces(c, v) == viewer_face_map(yaw, v)
