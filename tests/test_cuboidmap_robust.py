@@ -79,3 +79,15 @@ def test_blending_refuses_non_finite_maps():
     bad[1, 2, 0] = np.inf
     with pytest.raises(CuboidmapsError, match=r"maps\[1\]"):
         blend_at((0, 0, 0), [[1, 0, 0], [2, 0, 0]], [good, bad])
+
+
+def test_panorama_as_map_checks_shape_and_finiteness():
+    from cuboidmaps.envmap import panorama_as_map
+
+    assert panorama_as_map(np.ones((8, 16, 3)), np.eye(4), 4, 8).shape == (4, 8, 3)
+    with pytest.raises(CuboidmapsError, match="panorama"):
+        panorama_as_map(np.ones((8, 16)), np.eye(4), 4, 8)
+    with pytest.raises(CuboidmapsError, match="non-finite"):
+        panorama_as_map(np.full((8, 16, 3), np.nan), np.eye(4), 4, 8)
+    with pytest.raises(CuboidmapsError, match="pano_to_world"):
+        panorama_as_map(np.ones((8, 16, 3)), np.eye(3), 4, 8)
