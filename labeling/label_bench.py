@@ -1,6 +1,9 @@
 """`cuboidmaps bench label`: light detection on a synthetic 8192x4096 HDR panorama.
 
-Figures (docs/labels.md): light_detection_8k_s (fast detection, median of several runs, target
+Figures (docs/labels.md): emitter_detection_8k_s (lights.detect_emitters from the raw panorama,
+median; emitter_detection_prepared_s on a prepared one, as labelling runs it after the rule's
+preparation), emitter_resolution (the same scene at 1K, 2K, 4K against 8K: count, direction and
+energy-share differences); light_detection_8k_s (fast detection, median of several runs, target
 <= 0.5), light_speedup_vs_reference (the reference's single run over the fast median, same
 panorama, same process, target >= 20) with identical_masks (every candidate, light or rejected,
 pixel for pixel), and peak_rss_gb (target <= 3): the peak resident memory of a child process
@@ -111,6 +114,28 @@ print(json.dumps({"peak_kb": peak, "after_read_kb": after_read, "lights": len(de
 """
 
 
+def _angle_deg(a, b) -> float:
+    return float(np.degrees(np.arccos(np.clip(np.dot(a, b), -1.0, 1.0))))
+
+
+def emitter_resolution(full: "L.EmitterDetection", widths) -> list[dict]:
+    """The bench panorama drawn again at each width (2:1): its emitters against those of `full`
+    (the same scene at the bench size), each paired with the nearest in direction. Per width:
+    emitters found, the largest direction difference (degrees) and relative energy-share
+    difference, and whether the count matches."""
+    out = []
+    for w in widths:
+        d = L.detect_emitters(synthetic_panorama(w // 2, w, seed=0))
+        dirs, rel = [], []
+        for e in d.emitters:
+            b = min(full.emitters, key=lambda f: _angle_deg(e.direction, f.direction))
+            dirs.append(_angle_deg(e.direction, b.direction))
+            rel.append(abs(e.energy_share - b.energy_share) / b.energy_share)
+        out.append({"width": w, "emitters": len(d.emitters), "same_count": len(d.emitters) == len(full.emitters),
+                    "max_direction_diff_deg": max(dirs, default=None), "max_energy_rel_diff": max(rel, default=None)})
+    return out
+
+
 def _child_rss(rgb: np.ndarray, profile: str) -> dict:
     from cuboidmaps import hdrio
 
@@ -140,6 +165,11 @@ def run(args) -> dict:
     t_fast2 = timeit(lambda: L.detect_lights(rgb, None, th, method="fast"), repeat=3 if quick else 7, warmup=0)
     t_fast = min(t_fast, t_fast2)  # bracket the reference: drift on a shared machine shows here
     same = L.same_candidates(fast, ref)
+    emitters = L.detect_emitters(rgb)
+    t_emit = timeit(lambda: L.detect_emitters(rgb), repeat=3 if quick else 5, warmup=0)
+    prepared = L.prepare(rgb)
+    t_emit_prep = timeit(lambda: L.detect_emitters(prepared), repeat=3 if quick else 5, warmup=1)
+    resolution = emitter_resolution(emitters, (512, 1024) if quick else (1024, 2048, 4096))
     child = _child_rss(rgb, th.name)
     size = f"{w}x{h}"
     table = [
@@ -166,6 +196,10 @@ def run(args) -> dict:
         "quick": bool(quick),
         key: t_fast,
         "light_detection_target_s": 0.5,
+        ("emitter_detection_8k_s" if not quick else "emitter_detection_s"): t_emit,
+        "emitter_detection_prepared_s": t_emit_prep,
+        "emitters": len(emitters.emitters),
+        "emitter_resolution": resolution,
         "light_reference_s": t_ref,
         "light_speedup_vs_reference": t_ref / t_fast,
         "light_speedup_target": 20.0,

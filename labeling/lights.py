@@ -166,6 +166,7 @@ class Prepared:
     scalar_mode: str = "luminance"
     path: str = ""
     rgb_sum: np.ndarray | None = None
+    row_sums: np.ndarray | None = None  # (H,) float64 sums of `scalar` per row (emitter energies)
     _reference_level: float | None = field(default=None, repr=False)
     _reference_done: bool = field(default=False, repr=False)
     _bright: dict = field(default_factory=dict, repr=False)
@@ -201,10 +202,10 @@ _FROM_DIFF = np.array([[LUMINANCE_WEIGHTS[0], 1.0, LUMINANCE_WEIGHTS[2]]], np.fl
 _CHUNK_ROWS = 32
 
 
-def _scalar(rgb: np.ndarray, mode: str) -> tuple[np.ndarray, float, np.ndarray]:
+def _scalar(rgb: np.ndarray, mode: str) -> tuple[np.ndarray, float, np.ndarray, np.ndarray]:
     """One pass over (H, W, 3) float32 RGB, by row chunks that stay in cache: (scalar (H, W)
     float32, the smallest channel value (NaN if any value is NaN), the per-channel sums (3,)
-    float64 (non-finite if any value is)).
+    float64 (non-finite if any value is), the scalar's row sums (H,) float64).
 
     Luminance is evaluated as g + wr (r - g) + wb (b - g) (the same linear map, since the
     weights sum to 1), so that a grey pixel r = g = b = v gives exactly v in float32 and the
@@ -213,6 +214,7 @@ def _scalar(rgb: np.ndarray, mode: str) -> tuple[np.ndarray, float, np.ndarray]:
     out = np.empty(rgb.shape[:2], np.float32)
     lo = np.float32(np.inf)
     tot = np.zeros(3)
+    rows = np.empty(h)
     for i in range(0, h, _CHUNK_ROWS):
         chunk = rgb[i:i + _CHUNK_ROWS]
         if mode == "max":
@@ -222,7 +224,8 @@ def _scalar(rgb: np.ndarray, mode: str) -> tuple[np.ndarray, float, np.ndarray]:
             out[i:i + _CHUNK_ROWS] = cv2.transform(d, _FROM_DIFF).reshape(out[i:i + _CHUNK_ROWS].shape)
         lo = np.minimum(lo, chunk.min())
         tot += cv2.sumElems(chunk)[:3]
-    return out, float(lo), tot
+        rows[i:i + _CHUNK_ROWS] = cv2.reduce(out[i:i + _CHUNK_ROWS], 1, cv2.REDUCE_SUM, dtype=cv2.CV_64F).ravel()
+    return out, float(lo), tot, rows
 
 
 def prepare(rgb, *, scalar: str = "luminance", path: str | None = None) -> Prepared:
@@ -241,11 +244,11 @@ def prepare(rgb, *, scalar: str = "luminance", path: str | None = None) -> Prepa
     if not np.issubdtype(a.dtype, np.floating):
         raise CuboidmapsError(where, "rgb", f"expected floating-point HDR values, got dtype {a.dtype}")
     a = np.ascontiguousarray(a, dtype=np.float32)
-    s, lo, tot = _scalar(a, scalar)
+    s, lo, tot, rows = _scalar(a, scalar)
     hi = float(np.max(s))  # +inf if any channel is +inf (weights are positive)
     if lo >= 0 and math.isfinite(hi) and np.isfinite(tot).all():
         return Prepared(rgb=a, scalar=s, valid=None, stray=StrayReport(), scalar_mode=scalar, path=where,
-                        rgb_sum=tot)
+                        rgb_sum=tot, row_sums=rows)
     # the slow path, only for panoramas that hold stray values
     kinds: dict[str, StrayKind] = {}
     finite = np.isfinite(a)
@@ -262,9 +265,9 @@ def prepare(rgb, *, scalar: str = "luminance", path: str | None = None) -> Prepa
     np.maximum(a, np.float32(0), where=finite, out=clean)
     del finite
     clean[~valid] = 0  # a left-out pixel is 0 in every channel, so its scalar is 0 too
-    s, _, tot = _scalar(clean, scalar)
+    s, _, tot, rows = _scalar(clean, scalar)
     return Prepared(rgb=clean, scalar=s, valid=valid if n_bad else None, stray=StrayReport(kinds, excluded),
-                    scalar_mode=scalar, path=where, rgb_sum=tot)
+                    scalar_mode=scalar, path=where, rgb_sum=tot, row_sums=rows)
 
 
 # ---------------------------------------------------------------- thresholds resolution
@@ -995,21 +998,18 @@ def detect_emitters(image, profile: EmitterProfile = ENERGY_PROFILE, *, path: st
     lum = prep.scalar
     warnings = prep.stray.messages()
     omega_rows = cv.solid_angles(h, w)                       # (H,) sr per pixel of each row
-    row_sums = cv2.reduce(lum, 1, cv2.REDUCE_SUM, dtype=cv2.CV_64F).ravel()
+    row_sums = prep.row_sums if prep.row_sums is not None else \
+        cv2.reduce(lum, 1, cv2.REDUCE_SUM, dtype=cv2.CV_64F).ravel()
     total = float(row_sums @ omega_rows)
     level = prep.reference_level()
     empty = EmitterDetection(prep.shape, [], profile, None, level, total, prep.stray, warnings, relative_units)
     if level is None or not total > 0:
         warnings.append("no pixel is brighter than 0: no emitters")
         return empty
-    flat_all, vals_all = prep.bright(np.float32(profile.min_contrast * level))
-    if flat_all.size == 0:
-        return empty
-    peak = float(vals_all.max())
+    peak = float(cv2.minMaxLoc(lum)[1])
     tau = max(profile.min_contrast * level, min(profile.contrast * level, profile.cap_of_peak * peak))
-    keep = vals_all >= np.float32(tau)
-    flat, vals = flat_all[keep], vals_all[keep]
     empty.threshold = tau
+    flat, vals = prep.bright(np.float32(tau))
     if flat.size == 0:
         return empty
     rows = (flat // w).astype(np.int32)
