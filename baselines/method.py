@@ -157,8 +157,8 @@ class Method:
     """Base class of every method. Subclasses set `name` and `info` and implement `predict`."""
     name: ClassVar[str] = ""
     info: ClassVar[MethodInfo]
-    #: preset ("tiny", "demo") -> training options the demo uses, so the whole demo keeps its time
-    #: budget (docs/architecture.md); empty for methods that do not train.
+    #: preset ("tiny", "demo") -> the options the demo uses (`train` options for a method that
+    #: trains, `create` options for one that does not), so the whole demo keeps its time budget.
     demo_options: ClassVar[dict[str, dict]] = {}
 
     @classmethod

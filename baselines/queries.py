@@ -52,6 +52,10 @@ MAX_CAMERA_DIST_M = 5.0
 #: A floor point is visible when the destination depth towards it reaches it within this (m).
 VISIBLE_TOL_M = 0.05
 CAMERA_FOV = math.radians(60.0)
+#: Queries the demo evaluates per preset (every stage that uses queries takes this subset, chosen
+#: once by the predict stage): 12 lets a paired test of 28 method pairs reach significance under
+#: Holm's correction (the smallest exact two-sided Wilcoxon p at n = 12 is 2 / 4096).
+DEMO_QUERIES = {"tiny": 4, "demo": 12}
 
 
 def read_pairs(pairs_dir: str | Path) -> pd.DataFrame:
@@ -180,6 +184,28 @@ def make_queries(dataset: str | Path, pairs_dir: str | Path, *, split: str | Non
     df = pd.DataFrame(rows, columns=list(COLUMNS))
     df.attrs["skipped"] = skipped
     return df
+
+
+def select_queries(df: pd.DataFrame, n: int | None, seed: int = 0) -> pd.DataFrame:
+    """A seeded subset of n queries with Easy and Hard both (as evenly as they exist), whole
+    pairs kept together where n allows (the two spots of a pair light an object differently);
+    None or n >= len: all. Sorted by query_id."""
+    if n is None or n >= len(df):
+        return df.sort_values("query_id").reset_index(drop=True)
+    rng = np.random.default_rng(seed)
+    pair_cols = list(PAIR_KEY)
+    groups = {d: [g for _, g in sub.groupby(pair_cols, sort=True)] for d, sub in df.groupby("difficulty", sort=True)}
+    for d in groups:
+        rng.shuffle(groups[d])
+    chosen, k = [], 0
+    order = sorted(groups)
+    while sum(len(g) for g in chosen) < n and any(groups.values()):
+        d = order[k % len(order)]
+        k += 1
+        if groups[d]:
+            chosen.append(groups[d].pop(0))
+    out = pd.concat(chosen).sort_values("query_id")
+    return out.head(n).sort_values("query_id").reset_index(drop=True) if len(out) > n else out.reset_index(drop=True)
 
 
 def write_queries(path: str | Path, df: pd.DataFrame) -> Path:

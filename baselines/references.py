@@ -102,6 +102,8 @@ class GroundTruth(Method):
                                   "(synthetic datasets only)",
                       reference="contract 6 (datasets/synthetic/truth_renders.py)")
     options_known = ("cache", "samples", "executor", "workers")
+    # the demo's truth at fewer samples: its maps light objects rendered at 16 spp anyway
+    demo_options = {"tiny": {"samples": 8}, "demo": {"samples": 32}}
 
     def __init__(self, **options):
         _refuse_options(self.name, options, self.options_known)

@@ -42,6 +42,7 @@ import pandas as pd
 from tqdm import tqdm
 
 from cuboidmaps import hdrio, insertion, provenance, schema
+from cuboidmaps.baselines import queries as qs
 from cuboidmaps.errors import CuboidmapsError, UsageError
 
 GROUND_TRUTH = "ground-truth"
@@ -99,31 +100,7 @@ class MethodSource:
 
 
 # ---------------------------------------------------------------- queries
-def select_queries(df: pd.DataFrame, n: int | None, seed: int = 0) -> pd.DataFrame:
-    """A seeded subset of n queries with Easy and Hard both (as evenly as they exist), whole
-    pairs kept together where n allows (the two spots of a pair light an object differently);
-    None or n >= len: all. Sorted by query_id."""
-    if n is None or n >= len(df):
-        return df.sort_values("query_id").reset_index(drop=True)
-    rng = np.random.default_rng(seed)
-    pair_cols = ["home", "source", "passageway", "dest_room"]
-    groups = {d: [g for _, g in sub.groupby(pair_cols, sort=True)] for d, sub in df.groupby("difficulty", sort=True)}
-    for d in groups:
-        rng.shuffle(groups[d])
-    chosen, k = [], 0
-    order = sorted(groups)
-    while sum(len(g) for g in chosen) < n and any(groups.values()):
-        d = order[k % len(order)]
-        k += 1
-        if groups[d]:
-            chosen.append(groups[d].pop(0))
-    out = pd.concat(chosen).sort_values("query_id")
-    return out.head(n).sort_values("query_id").reset_index(drop=True) if len(out) > n else out.reset_index(drop=True)
-
-
 def load_queries(dataset: Path, pairs_dir: Path, queries_path: Path | None, seed: int) -> pd.DataFrame:
-    from cuboidmaps.baselines import queries as qs
-
     if queries_path is not None:
         return qs.read_queries(queries_path)
     df = qs.make_queries(dataset, pairs_dir, seed=seed)
@@ -276,7 +253,6 @@ def evaluate(dataset, pairs_dir, methods: list[str], out, *, runs=(), prediction
     """Evaluate `methods` on the queries of the test split; write RESULTS (module doc) and
     return results.json's dict plus "seconds". method_options: name -> options for the
     methods created here (e.g. {"ground-truth": {"samples": 16}})."""
-    from cuboidmaps.baselines import queries as qs
     from cuboidmaps.metrics import images
     from cuboidmaps.metrics.render import background_view, render_insertions
     from cuboidmaps.metrics.render.harness import save_background
@@ -294,7 +270,7 @@ def evaluate(dataset, pairs_dir, methods: list[str], out, *, runs=(), prediction
     renderer = renderer_id()
     sources = resolve_methods(list(methods), [Path(r) for r in runs], dict(predictions or {}))
 
-    qdf = select_queries(load_queries(dataset, pairs_dir, queries_path, seed), max_queries, seed)
+    qdf = qs.select_queries(load_queries(dataset, pairs_dir, queries_path, seed), max_queries, seed)
     out.mkdir(parents=True, exist_ok=True)
     qs.write_queries(out / QUERIES, qdf)
     qrows = qdf.to_dict("records")
@@ -471,11 +447,17 @@ def _assemble(out, sources, items, phys_rows, qrows, failures, settings, ident, 
 #: What the demo evaluates per preset (docs/evaluation.md: measured cost): a seeded subset of
 #: queries with Easy and Hard both, objects, render size and samples, the sphere protocols at a
 #: fraction of their resolution. `cuboidmaps evaluate` itself defaults to the full settings.
+def _ground_truth_demo_options() -> dict:
+    from cuboidmaps.baselines import method as mt
+    return mt.get(GROUND_TRUTH).demo_options
+
+
+GT_DEMO = _ground_truth_demo_options()
 DEMO_PRESETS = {
-    "tiny": {"max_queries": 4, "method_options": {GROUND_TRUTH: {"samples": 8}},
+    "tiny": {"max_queries": qs.DEMO_QUERIES["tiny"], "method_options": {GROUND_TRUTH: GT_DEMO["tiny"]},
              # no sphere protocols in the tiny preset: their Blender children cost more than the rest of it
              "settings": Settings(objects=("diffuse-sphere",), width=64, height=48, samples=4, spheres=False)},
-    "demo": {"max_queries": 8, "method_options": {GROUND_TRUTH: {"samples": 32}},
+    "demo": {"max_queries": qs.DEMO_QUERIES["demo"], "method_options": {GROUND_TRUTH: GT_DEMO["demo"]},
              "settings": Settings(objects=("diffuse-sphere", "glossy-sphere"), width=128, height=96, samples=16,
                                   sphere_scale=0.25)},
 }

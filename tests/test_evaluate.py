@@ -3,6 +3,7 @@ pairs: records with provenance, renders, resume without rendering again, same by
 import pandas as pd
 import pytest
 
+from cuboidmaps.baselines import queries as qs
 from cuboidmaps.errors import UsageError
 from cuboidmaps.metrics import evaluate as ev
 
@@ -19,16 +20,16 @@ def _queries(n_pairs_easy, n_pairs_hard):
 
 def test_select_queries_keeps_pairs_and_both_difficulties():
     df = _queries(5, 5)
-    sub = ev.select_queries(df, 6, seed=0)
+    sub = qs.select_queries(df, 6, seed=0)
     assert len(sub) == 6 and set(sub["difficulty"]) == {"easy", "hard"}
     assert list(sub["query_id"]) == sorted(sub["query_id"])
     # whole pairs: both spots of every chosen pair
     assert (sub.groupby(["home", "dest_room"]).size() == 2).all()
-    assert sub.equals(ev.select_queries(df, 6, seed=0))
-    assert not sub.equals(ev.select_queries(df, 6, seed=1))
-    assert len(ev.select_queries(df, None)) == len(df) == len(ev.select_queries(df, 100))
+    assert sub.equals(qs.select_queries(df, 6, seed=0))
+    assert not sub.equals(qs.select_queries(df, 6, seed=1))
+    assert len(qs.select_queries(df, None)) == len(df) == len(qs.select_queries(df, 100))
     # only Hard pairs exist: the subset is all Hard, never short
-    assert len(ev.select_queries(_queries(0, 4), 4)) == 4
+    assert len(qs.select_queries(_queries(0, 4), 4)) == 4
 
 
 def test_resolve_methods_ground_truth_first_and_clear_errors(tmp_path):
@@ -64,7 +65,7 @@ def test_evaluate_records_resume_and_same_values(tiny_pairs, tmp_path):
     from cuboidmaps.metrics import images, leaderboard
 
     dataset, pairs = tiny_pairs
-    qdf = ev.select_queries(qs.make_queries(dataset, pairs), 2)
+    qdf = qs.select_queries(qs.make_queries(dataset, pairs), 2)
     gt_pred = tmp_path / "gt"
     bcli.predict_queries("ground-truth", mt.get("cuboid-gt").create(), qs.to_query_objects(qdf, dataset, pairs),
                          gt_pred, progress=False)

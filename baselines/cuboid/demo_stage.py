@@ -3,7 +3,8 @@
 train: every registered method whose info.trains is True, with its `demo_options[ctx.preset]`,
     into ctx.out/train/<method>/ (the run folder; rerunning resumes and trains nothing more);
     returns {"runs": {name: dir}, name: its headline figures, "files": [...]}.
-predict: the test queries (`baselines.queries.make_queries`, seed ctx.seed) into
+predict: the test queries (`baselines.queries.make_queries`, seed ctx.seed; the preset's seeded
+    subset `queries.DEMO_QUERIES`, Easy and Hard both, which every later stage takes) into
     ctx.out/predict/queries.parquet, then for every registered method except adapters
     (kind == "adapter": they read another program's output) `baselines.cli.predict_queries`
     into ctx.out/predict/<method>/; returns {"queries", "predictions": {name: dir},
@@ -117,6 +118,7 @@ def predict_stage(ctx) -> dict:
         table = qs.read_queries(qpath)
     else:
         table = qs.make_queries(ctx.dataset, pairs, split="test", seed=ctx.seed)
+        table = qs.select_queries(table, qs.DEMO_QUERIES.get(ctx.preset), ctx.seed)
         qs.write_queries(qpath, table)
     queries = qs.to_query_objects(table, ctx.dataset, pairs)
     runs = (ctx.results.get("train") or {}).get("runs", {})
@@ -133,7 +135,8 @@ def predict_stage(ctx) -> dict:
                     continue
                 method, run_cfg = cls.load(run), read_config(run)
             else:
-                method, run_cfg = cls.create({}), {}
+                # a method that does not train may still have demo settings (ground-truth's samples)
+                method, run_cfg = cls.create(cls.demo_options.get(ctx.preset, {})), {}
             index = predict_queries(name, method, queries, out / name, run_config=run_cfg, dataset=ctx.dataset,
                                     progress=False)
         except CuboidmapsError as e:
