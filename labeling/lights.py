@@ -167,6 +167,7 @@ class Prepared:
     path: str = ""
     rgb_sum: np.ndarray | None = None
     row_sums: np.ndarray | None = None  # (H,) float64 sums of `scalar` per row (emitter energies)
+    scalar_max: float | None = None  # the largest scalar value, when preparation found it
     _reference_level: float | None = field(default=None, repr=False)
     _reference_done: bool = field(default=False, repr=False)
     _bright: dict = field(default_factory=dict, repr=False)
@@ -248,7 +249,7 @@ def prepare(rgb, *, scalar: str = "luminance", path: str | None = None) -> Prepa
     hi = float(np.max(s))  # +inf if any channel is +inf (weights are positive)
     if lo >= 0 and math.isfinite(hi) and np.isfinite(tot).all():
         return Prepared(rgb=a, scalar=s, valid=None, stray=StrayReport(), scalar_mode=scalar, path=where,
-                        rgb_sum=tot, row_sums=rows)
+                        rgb_sum=tot, row_sums=rows, scalar_max=hi)
     # the slow path, only for panoramas that hold stray values
     kinds: dict[str, StrayKind] = {}
     finite = np.isfinite(a)
@@ -1006,7 +1007,7 @@ def detect_emitters(image, profile: EmitterProfile = ENERGY_PROFILE, *, path: st
     if level is None or not total > 0:
         warnings.append("no pixel is brighter than 0: no emitters")
         return empty
-    peak = float(cv2.minMaxLoc(lum)[1])
+    peak = prep.scalar_max if prep.scalar_max is not None else float(cv2.minMaxLoc(lum)[1])
     tau = max(profile.min_contrast * level, min(profile.contrast * level, profile.cap_of_peak * peak))
     empty.threshold = tau
     flat, vals = prep.bright(np.float32(tau))
