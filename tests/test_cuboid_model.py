@@ -14,7 +14,7 @@ from cuboidmaps.baselines import queries as qs
 from cuboidmaps.baselines import training
 from cuboidmaps.baselines.cuboid import data, report
 from cuboidmaps.baselines.cuboid import model as net
-from cuboidmaps.baselines.cuboid.method import CuboidMethod, check_options, classes_dict
+from cuboidmaps.baselines.cuboid.method import CuboidMethod, best_epoch, check_options, classes_dict, predict_dataset
 from cuboidmaps.cuboidmap import CuboidMap
 from cuboidmaps.errors import CuboidmapsError, UsageError
 
@@ -280,3 +280,86 @@ def test_hdr_and_ldr_crops_read_at_input_size(tiny_pairs):
     assert np.isfinite(hdr).all() and hdr.min() >= 0 and hdr.max() > 0
     with pytest.raises(CuboidmapsError, match="crop_hdr"):
         data.read_crop(pairs, "crops/none.exr", "hdr", 64)
+
+
+# ---------------------------------------------------------------- prior init and validation choice
+def test_prior_init_untrained_model_predicts_the_majority_classes(tiny_pairs):
+    root, pairs = tiny_pairs
+    space = data.load_label_space(root / "derived" / "labels")
+    train = data.PairsDataset(pairs, space, split="train", size=64)
+    every = data.PairsDataset(pairs, space, split=None, size=64)
+    torch.manual_seed(0)
+    model = net.build_model(space)
+    prior = data.log_prior(train.labels, space)
+    net.init_heads_to_prior(model, prior)
+    majority = data.majority_classes(train.labels, space)
+    pred = predict_dataset(model, every)
+    assert pred.shape == (len(every), len(data.TASKS)) and (pred == majority[None]).all()
+    # add-one smoothing, known answer: size classes of the training pairs
+    y = train.labels[:, data.task_index("size", "size")].numpy()
+    counts = np.bincount(y, minlength=3)
+    assert np.allclose(prior[0], np.log((counts + 1) / (len(y) + 3)))
+    assert np.allclose(model.size.bias.detach().numpy(), prior[0]) and not model.size.weight.any()
+    # the light head is (5 faces x 2): the ceiling's slice holds the ceiling task's prior
+    j = data.task_index("light", "ceiling")
+    c = data.LIGHT_FACES.index("ceiling")
+    assert np.allclose(model.light.bias.detach().numpy()[2 * c:2 * c + 2], prior[j])
+
+
+def test_best_epoch_known_answers():
+    h = [{"epoch": 1, "val_mean_accuracy": 0.5}, {"epoch": 2, "val_mean_accuracy": 0.7},
+         {"epoch": 3, "val_mean_accuracy": 0.7}, {"epoch": 4, "val_mean_accuracy": None}]
+    assert best_epoch(h) == 2  # ties: the earliest
+    assert best_epoch([{"epoch": 1}, {"epoch": 2}]) == 2  # no validation: the last epoch
+
+
+def test_validation_homes_seeded_by_home_never_all():
+    homes = [f"home_{i:02d}" for i in range(7) for _ in range(3)]
+    a = data.validation_homes(homes, 0.15, seed=0)
+    assert a == data.validation_homes(list(reversed(homes)), 0.15, seed=0) and len(a) == 1
+    assert {tuple(data.validation_homes(homes, 0.15, seed=s)) for s in range(8)} != {tuple(a)}
+    assert len(data.validation_homes(homes, 0.5, seed=0)) == 4
+    assert data.validation_homes(homes, 0.0, seed=0) == [] and len(data.validation_homes(homes[:6], 0.9, 0)) == 1
+    with pytest.raises(UsageError, match="val_fraction"):
+        check_options({"val_fraction": 1.0})
+    with pytest.raises(UsageError, match="prior_init"):
+        check_options({"prior_init": "yes"})
+
+
+def test_chosen_epoch_is_the_validation_argmax_and_load_uses_it(runs):
+    base, res = runs
+    run = base / "c"
+    cfg = json.loads((run / "config.json").read_text())
+    assert cfg["options"]["prior_init"] is True and cfg["options"]["val_fraction"] == 0.15
+    assert len(cfg["val_homes"]) == 1 and cfg["fit_pairs"] + cfg["val_pairs"] == cfg["train_pairs"]
+    hist = training.read_checkpoint(training.checkpoints(run)[2])["history"]
+    val = [h["val_mean_accuracy"] for h in hist]
+    assert all(v is not None for v in val)
+    assert res["c"]["best_epoch"] == 1 + int(np.argmax(val)) and res["c"]["selected_by"] == "val_mean_accuracy"
+    sel = json.loads((run / "selection.json").read_text())
+    assert sel["best_epoch"] == res["c"]["best_epoch"] and [e["val_mean_accuracy"] for e in sel["per_epoch"]] == val
+    # load() and the test table use the chosen epoch's weights, not the last
+    loaded = CuboidMethod.load(run)
+    ck = training.read_checkpoint(training.checkpoints(run)[sel["best_epoch"]])
+    assert all(torch.equal(v, ck["model"][k]) for k, v in loaded.model.state_dict().items())
+
+
+def test_test_labels_never_read_for_the_choice(runs, tiny_pairs, tmp_path):
+    """Corrupting every test label changes nothing that is chosen: same validation figures,
+    same best epoch, same weights."""
+    base, res = runs
+    root, pairs = tiny_pairs
+    bad = tmp_path / "pairs"
+    shutil.copytree(pairs, bad)
+    table = pd.read_parquet(bad / qs.PAIRS_PARQUET)
+    test = table["split"] == "test"
+    assert test.any()
+    for col in [c for c in table if c.endswith("ambient_class")] + ["label_size_class"]:
+        table.loc[test, col] = (table.loc[test, col] + 1) % 3
+    table.to_parquet(bad / qs.PAIRS_PARQUET)
+    got = CuboidMethod.train(root, bad, tmp_path / "run", {**FAST, "epochs": 2})
+    assert got["table"] and got["best_epoch"] == res["c"]["best_epoch"]
+    h_bad = training.read_checkpoint(training.checkpoints(tmp_path / "run")[2])["history"]
+    h_ok = training.read_checkpoint(training.checkpoints(base / "c")[2])["history"]
+    assert [h["val_mean_accuracy"] for h in h_bad] == [h["val_mean_accuracy"] for h in h_ok]
+    assert _weights(tmp_path / "run", got["best_epoch"]) == _weights(base / "c", got["best_epoch"])

@@ -270,3 +270,49 @@ def view_direction(passageway_segment, source_position) -> np.ndarray:
     if n @ ((a + b) / 2 - np.asarray(source_position, dtype=np.float64)[:2]) < 0:
         n = -n
     return n
+
+
+def subset(ds: PairsDataset, rows: np.ndarray) -> PairsDataset:
+    """A PairsDataset of ds's rows `rows` ((n,) int64 indices, in the given order): the same
+    in-memory crops, labels, ids and difficulties; nothing is read again."""
+    rows = np.asarray(rows, dtype=np.int64)
+    out = PairsDataset.__new__(PairsDataset)
+    out.pairs_dir = ds.pairs_dir
+    out.table = ds.table.iloc[rows].reset_index(drop=True)
+    out.ids = [ds.ids[i] for i in rows]
+    idx = torch.from_numpy(rows)
+    out.labels = ds.labels[idx]
+    out.images = ds.images[idx]
+    out.difficulty = [ds.difficulty[i] for i in rows]
+    return out
+
+
+def validation_homes(homes, fraction: float, seed: int) -> list[str]:
+    """The training homes held out for validation: round(fraction * n) of the n distinct homes
+    (at least 1 when fraction > 0, at most n - 1), drawn by a NumPy generator seeded from
+    `seed` over the sorted home names, so the same seed holds out the same homes. Returned
+    sorted; [] when fraction is 0. By home, not by pair: pairs of one home share its rooms and
+    lights, so a pair-level split would validate on near-copies of training pairs."""
+    names = sorted({str(h) for h in homes})
+    if fraction <= 0:
+        return []
+    n_val = min(max(1, int(round(fraction * len(names)))), len(names) - 1)
+    if n_val < 1:
+        return []
+    rng = np.random.default_rng(int(seed))
+    return sorted(names[i] for i in rng.permutation(len(names))[:n_val])
+
+
+def log_prior(labels: torch.Tensor | np.ndarray, space: LabelSpace) -> list[np.ndarray]:
+    """Per TASKS entry, (k,) float64 log class frequencies of the labelled entries with
+    add-one smoothing: log((count + 1) / (n + k)). Its argmax is majority_classes's class
+    (ties: the lower class in both)."""
+    y = np.asarray(labels)
+    out = []
+    for j, (prm, _f) in enumerate(TASKS):
+        k = space.n_classes(prm)
+        v = y[:, j]
+        v = v[v >= 0]
+        counts = np.bincount(v, minlength=k).astype(np.float64)
+        out.append(np.log((counts + 1.0) / (v.size + k)))
+    return out

@@ -47,9 +47,15 @@ DEFAULTS: dict[str, Any] = {
     "labels": None,           # labels folder with bins.json (None: data.default_labels_dir)
     "threads": training.DEFAULT_THREADS,
     "workers": 0,             # DataLoader worker processes (crops are in memory: 0 is fastest here)
+    "prior_init": True,       # heads start at the training classes' log prior (model.init_heads_to_prior)
+    "val_fraction": 0.15,     # training homes held out to choose the epoch (data.validation_homes); 0: last epoch
 }
 CHOICES = {"input": ("ldr", "hdr"), "class_weights": ("none", "balanced")}
 EVAL_DIR = "eval"
+#: RUN/selection.json: the epoch chosen on the validation homes and every epoch's validation score
+#: (config.json is the run's identity and cannot change after training; the checkpoints' history
+#: holds the same figures, and load() chooses from them).
+SELECTION_JSON = "selection.json"
 CUBOIDS_DIR = "cuboids"
 MIN_INPUT = 64  # ResNet-18 downsamples 32x: below 64 px the last stage is 1x1 and batch norm breaks
 
@@ -80,6 +86,12 @@ def check_options(options: Mapping[str, Any]) -> dict:
             raise UsageError(None, f"--option {name}", f"expected a positive number{' in [0, 1]' if name == 'flip' else ''}, "
                                                       f"got {v!r}")
         opts[name] = float(v)
+    if not isinstance(opts["prior_init"], bool):
+        raise UsageError(None, "--option prior_init", f"expected true or false, got {opts['prior_init']!r}")
+    v = opts["val_fraction"]
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0 <= v < 1:
+        raise UsageError(None, "--option val_fraction", f"expected a number in [0, 1), got {v!r}")
+    opts["val_fraction"] = float(v)
     for name, allowed in CHOICES.items():
         if opts[name] not in allowed:
             raise UsageError(None, f"--option {name}", f"expected one of {', '.join(allowed)}, got {opts[name]!r}")
@@ -95,11 +107,16 @@ def _loader(ds, batch_size: int, generator: torch.Generator | None, workers: int
                                        num_workers=workers, drop_last=False)
 
 
-def make_train_epoch(train_ds: data.PairsDataset, opts: dict, weights):
+def make_train_epoch(train_ds: data.PairsDataset, opts: dict, weights, val_ds: data.PairsDataset | None = None,
+                     val_majority: np.ndarray | None = None):
     """The epoch function run_training calls: shuffled batches, flips from the epoch's
     generator, summed cross-entropy, Adam step. Figures: loss (mean per batch), images,
     data_seconds (waiting for batches), step_seconds (forward, backward, step), cpu_seconds
-    (process CPU time of the epoch, all threads: on a shared machine it says what wall time hides)."""
+    (process CPU time of the epoch, all threads: on a shared machine it says what wall time hides)
+    and, with val_ds, val_mean_accuracy (the epoch's weights on the validation homes, Table 4.1's
+    mean over non-empty cells; None when no cell is labelled) and val_majority_mean_accuracy
+    (val_majority, the fitting pairs' majority classes, on the same cells). They go into the
+    checkpoint's history, so a resumed run chooses from every epoch's figure."""
 
     def train_epoch(model, optimizer, epoch, gen):
         loader = _loader(train_ds, opts["batch_size"], gen, opts["workers"], shuffle=True)
@@ -124,10 +141,43 @@ def make_train_epoch(train_ds: data.PairsDataset, opts: dict, weights):
             images += len(y)
             wait += t1 - t0
             step += time.perf_counter() - t1
-        return {"loss": total / max(batches, 1), "images": images, "data_seconds": wait, "step_seconds": step,
-                "cpu_seconds": time.process_time() - cpu0}
+        figures = {"loss": total / max(batches, 1), "images": images, "data_seconds": wait, "step_seconds": step,
+                   "cpu_seconds": time.process_time() - cpu0}
+        if val_ds is not None and len(val_ds):
+            figures.update(validation_scores(model, val_ds, val_majority))
+        return figures
 
     return train_epoch
+
+
+def validation_scores(model, val_ds: data.PairsDataset, majority: np.ndarray) -> dict:
+    """{"val_mean_accuracy", "val_majority_mean_accuracy"} of the model on val_ds (eval mode;
+    the caller's train mode is restored)."""
+    was_training = model.training
+    pred = predict_dataset(model, val_ds)
+    model.train(was_training)
+    sc = report.score(pred, majority, val_ds.labels.numpy(), val_ds.difficulty)["all"]
+    return {"val_mean_accuracy": report.finite_or_none(report.mean_accuracy(sc["model"])),
+            "val_majority_mean_accuracy": report.finite_or_none(report.mean_accuracy(sc["majority"]))}
+
+
+def best_epoch(history: list[dict]) -> int:
+    """The epoch whose val_mean_accuracy is highest (ties: the earliest); the last epoch when
+    no epoch has one (val_fraction=0). history: run_training's, one dict per epoch."""
+    scored = [(h["val_mean_accuracy"], -h["epoch"]) for h in history if h.get("val_mean_accuracy") is not None]
+    if not scored:
+        return int(history[-1]["epoch"])
+    return -max(scored)[1]
+
+
+def run_history(run_dir: Path) -> list[dict]:
+    """The history of the run's last checkpoint (every epoch's figures); CuboidmapsError when
+    there is none."""
+    done = training.checkpoints(run_dir)
+    if not done:
+        raise CuboidmapsError(Path(run_dir) / training.CHECKPOINT_DIR, "", "no checkpoint in this run folder "
+                                                                          "(train first)")
+    return list(training.read_checkpoint(done[max(done)])["history"])
 
 
 def predict_dataset(model, ds: data.PairsDataset, batch_size: int = 20) -> np.ndarray:
@@ -197,6 +247,18 @@ class CuboidMethod(Method):
         test_ds = data.PairsDataset(pairs_dir, space, split="test", size=size, input_kind=kind)
         if len(train_ds) < 2:
             raise CuboidmapsError(pairs_dir / "pairs.parquet", "split", f"{len(train_ds)} training pairs; need >= 2")
+        # the validation homes come from the training split only: the test split chooses nothing
+        homes = train_ds.table["home"].astype(str).to_numpy()
+        val_homes = data.validation_homes(homes, opts["val_fraction"], opts["seed"])
+        if opts["val_fraction"] > 0 and not val_homes:
+            raise CuboidmapsError(pairs_dir / "pairs.parquet", "home", f"the training split has "
+                                  f"{len(set(homes))} home(s): validation needs 2; use --option val_fraction=0")
+        held = np.isin(homes, val_homes)
+        fit_ds = data.subset(train_ds, np.flatnonzero(~held))
+        val_ds = data.subset(train_ds, np.flatnonzero(held)) if val_homes else None
+        if len(fit_ds) < 2:
+            raise CuboidmapsError(pairs_dir / "pairs.parquet", "split", f"{len(fit_ds)} training pairs outside the "
+                                  f"validation homes; need >= 2 (lower val_fraction)")
         weights_digest = None
         if opts["weights"]:
             net.load_trunk_weights(net.build_model(space), opts["weights"])  # refuse a bad file before RUN exists
@@ -208,22 +270,41 @@ class CuboidMethod(Method):
                   "dataset": provenance.dataset_identity(dataset),
                   "pairs_digest": _file_digest(pairs_dir / "pairs.parquet"),
                   "train_pairs": len(train_ds), "test_pairs": len(test_ds), "threads": opts["threads"],
+                  "val_homes": val_homes, "fit_pairs": len(fit_ds), "val_pairs": 0 if val_ds is None else len(val_ds),
                   "paths": {"dataset": str(dataset), "pairs": str(pairs_dir), "labels": str(labels_dir),
                             "weights": opts["weights"]}}
-        cw = data.class_weights(train_ds.labels, space) if opts["class_weights"] == "balanced" else None
+        cw = data.class_weights(fit_ds.labels, space) if opts["class_weights"] == "balanced" else None
+        prior = data.log_prior(fit_ds.labels, space)
+        fit_majority = data.majority_classes(fit_ds.labels, space)
 
         def build(cfg):
             model = net.build_model(space, opts["weights"])
+            if opts["prior_init"]:
+                net.init_heads_to_prior(model, prior)
             optimizer = torch.optim.Adam(model.parameters(), lr=opts["lr"])
             sched = torch.optim.lr_scheduler.StepLR(optimizer, step_size=opts["lr_step"], gamma=opts["lr_gamma"])
             return model, optimizer, sched
 
-        res = training.run_training(run_dir, config, build, make_train_epoch(train_ds, opts, cw), epochs=epochs,
+        res = training.run_training(run_dir, config, build,
+                                    make_train_epoch(fit_ds, opts, cw, val_ds, fit_majority), epochs=epochs,
                                     seed=seed, progress=progress)
-        ev = evaluate_run(run_dir, train_ds, test_ds, space, dataset, pairs_dir, figures=figures)
+        best = best_epoch(res["history"])
+        best_rec = next(h for h in res["history"] if h["epoch"] == best)
+        selection = {"best_epoch": best, "by": "val_mean_accuracy" if val_ds is not None else "last epoch",
+                     "val_homes": val_homes, "val_pairs": config["val_pairs"],
+                     "val_mean_accuracy": best_rec.get("val_mean_accuracy"),
+                     "val_majority_mean_accuracy": best_rec.get("val_majority_mean_accuracy"),
+                     "per_epoch": [{"epoch": h["epoch"], "val_mean_accuracy": h.get("val_mean_accuracy")}
+                                   for h in res["history"]]}
+        write_json(run_dir / SELECTION_JSON, selection)
+        ev = evaluate_run(run_dir, train_ds, test_ds, space, dataset, pairs_dir, epoch=best, figures=figures)
         return {"mean_accuracy": ev["mean_accuracy"], "majority_mean_accuracy": ev["majority_mean_accuracy"],
                 "easy_mean_accuracy": ev["easy_mean_accuracy"], "hard_mean_accuracy": ev["hard_mean_accuracy"],
-                "epochs": res["epochs"], "train_seconds": round(res["train_seconds"], 3),
+                "epochs": res["epochs"], "best_epoch": best, "selected_by": selection["by"],
+                "val_mean_accuracy": selection["val_mean_accuracy"],
+                "val_majority_mean_accuracy": selection["val_majority_mean_accuracy"],
+                "val_homes": val_homes, "val_pairs": config["val_pairs"],
+                "train_seconds": round(res["train_seconds"], 3),
                 "train_cpu_seconds": round(sum(h.get("cpu_seconds", 0.0) for h in res["history"]), 3),
                 "table": ev["table"], "run": str(run_dir), "train_pairs": len(train_ds), "test_pairs": len(test_ds),
                 "test_easy": ev["n_easy"], "test_hard": ev["n_hard"], "files": ev["files"]}
@@ -241,7 +322,7 @@ class CuboidMethod(Method):
         if probs:
             raise CuboidmapsError.from_problems(probs)
         model = net.build_model(cfg["classes"])
-        training.load_weights(run_dir, model)
+        training.load_weights(run_dir, model, best_epoch(run_history(run_dir)))
         return cls(model, cfg, Bins.from_json(binset.to_json(), str(path)), run_dir)
 
     def pair_prediction(self, query: Query) -> np.ndarray:
@@ -271,11 +352,11 @@ class CuboidMethod(Method):
 def evaluate_run(run_dir: Path, train_ds: data.PairsDataset, test_ds: data.PairsDataset, space: data.LabelSpace,
                  dataset: Path, pairs_dir: Path, epoch: int | None = None, figures: bool = True,
                  write: bool = True) -> dict:
-    """Scores a run's checkpoint (the last, or `epoch`) on the test split into RUN/eval/
+    """Scores a run's checkpoint (`epoch`, or the validation's best_epoch) on the test split into RUN/eval/
     (tables, scores.json, one CuboidMap per test pair, and the PNGs unless `figures` is False);
     returns the mean accuracies. write=False: the accuracies only, nothing written (the sweep)."""
     model = net.build_model(space)
-    training.load_weights(run_dir, model, epoch)
+    training.load_weights(run_dir, model, best_epoch(run_history(run_dir)) if epoch is None else epoch)
     pred = predict_dataset(model, test_ds)
     maj = data.majority_classes(train_ds.labels, space)
     scores = report.score(pred, maj, test_ds.labels.numpy(), test_ds.difficulty)

@@ -109,3 +109,19 @@ def load_trunk_weights(model: CuboidNet, path: str | Path) -> None:
         model.trunk.load_state_dict(sd, strict=True)
     except RuntimeError as e:
         raise CuboidmapsError(path, "--weights", f"not a torchvision ResNet-18 ({str(e).splitlines()[0][:120]})") from None
+
+
+def init_heads_to_prior(model: CuboidNet, prior: list) -> None:
+    """Each head's bias := the log class prior of its task (data.log_prior, one (k,) array per
+    data.TASKS entry) and its weight := 0, so the untrained network outputs the prior for every
+    image and predicts the training majority class; training then learns departures from it
+    (the gradient still reaches the weights at once: it is the logits' error times the
+    features). Without it a from-scratch head starts at random classes, and the demo's few
+    epochs on 214 pairs do not undo that (docs/training.md)."""
+    with torch.no_grad():
+        for j, (prm, face) in enumerate(TASKS):
+            head = getattr(model, prm)
+            k = len(prior[j])
+            start = 0 if prm == "size" else (FACES if prm == "ambient" else LIGHT_FACES).index(face) * k
+            head.bias[start:start + k] = torch.as_tensor(prior[j], dtype=head.bias.dtype)
+            head.weight[start:start + k] = 0.0
