@@ -2,11 +2,15 @@
 
 `CuboidMethod.train(dataset, pairs_dir, run_dir, options)` checks every input (bins.json,
 pairs.parquet labels, every crop) before it writes anything, trains through
-`baselines.training.run_training` (config.json, per-epoch checkpoints, resume), then scores the
-test split (report.py: Table 4.1 as CSV / Markdown, confusion matrices, label distributions,
-under RUN/eval/) and writes each test pair's predicted CuboidMap placed at its passageway's
-anchor (RUN/eval/cuboids/<pair id>.json). `load(run_dir)` gives a method whose `predict(query)`
-renders the predicted cuboid's environment map at the query's point (world-aligned equirect,
+`baselines.training.run_training` (config.json, per-epoch checkpoints, resume) on the training
+split less its validation homes (`val_fraction` of the training homes, seeded, by home), with
+every head starting at the fitting pairs' log class prior (`prior_init`), scores the validation
+homes after every epoch and chooses the best epoch by that score (RUN/selection.json; the test
+split chooses nothing), then scores that epoch's checkpoint on the test split (report.py:
+Table 4.1 as CSV / Markdown, confusion matrices, label distributions, under RUN/eval/) and
+writes each test pair's predicted CuboidMap placed at its passageway's anchor
+(RUN/eval/cuboids/<pair id>.json). `load(run_dir)` (the chosen epoch) gives a method whose
+`predict(query)` renders the predicted cuboid's environment map at the query's point (world-aligned equirect,
 HDR units of the bins) and whose `representation(query)` is that CuboidMap's JSON.
 
 Options (KEY=VALUE on the command line; all recorded in config.json): see `DEFAULTS`.
@@ -22,7 +26,8 @@ import numpy as np
 import torch
 
 from cuboidmaps import provenance
-from cuboidmaps.cuboidmap import Bins, CuboidMap, render_envmap
+from cuboidmaps.cuboidmap import CuboidMap, render_envmap
+from cuboidmaps.labeling.classes_to_cuboid import Bins, cuboid_from_classes
 from cuboidmaps.errors import CuboidmapsError, UsageError
 from cuboidmaps.labeling import bins as lbins
 from cuboidmaps.schema import write_json
@@ -191,7 +196,7 @@ def predict_dataset(model, ds: data.PairsDataset, batch_size: int = 20) -> np.nd
 
 
 def classes_dict(pred: np.ndarray) -> dict:
-    """A predicted class vector (len(TASKS),) as CuboidMap.from_classes's argument."""
+    """A predicted class vector (len(TASKS),) as cuboid_from_classes's argument."""
     c: dict = {"ambient": {}, "light_presence": {}, "light_size": {}, "light_strength": {}}
     key = {"ambient": "ambient", "light": "light_presence", "light_size": "light_size", "strength": "light_strength"}
     for j, (prm, face) in enumerate(data.TASKS):
@@ -207,7 +212,7 @@ def pair_cuboid(pred: np.ndarray, query: Query, bins: Bins) -> CuboidMap:
     """The predicted cuboid of a pair, placed at its passageway's anchor (thesis §3.4.1), its
     front wall on the passageway's wall, looking away from the source camera."""
     view = data.view_direction(query.passageway.segment, query.pose[:3, 3])
-    return CuboidMap.from_classes(classes_dict(pred), view_dir=view, anchor=query.anchor, bins=bins)
+    return cuboid_from_classes(classes_dict(pred), view_dir=view, anchor=query.anchor, bins=bins)
 
 
 class CuboidMethod(Method):
@@ -218,9 +223,9 @@ class CuboidMethod(Method):
                                   "(size, per-face ambient and lights) from the crop; rendered at the point",
                       reference="K. Joseph, SFU 2021, §3.3.2-3.4")
     #: Demo budgets (docs/training.md), chosen by time alone (never by test accuracy): tiny is a
-    #: smoke run; demo is 12 epochs at 128 px: `cuboidmaps bench train` measured 10.2 CPU seconds
-    #: an epoch on one thread for the demo's 214 training pairs, so about 2 minutes of training
-    #: and well within 3 on 2 cores. One thread: on a shared machine two threads spin waiting for
+    #: smoke run; demo is 12 epochs at 128 px: 7.2 CPU seconds an epoch on one thread for the
+    #: demo's 186 fitting and 28 validation pairs (87 CPU s, 132 s wall for the 12 at load 3),
+    #: well within 3 minutes on 2 cores. One thread: on a shared machine two threads spin waiting for
     #: each other (measured: 3.6x the CPU per step at load 13).
     demo_options = {"tiny": {"epochs": 1, "input_size": 64, "threads": 1},
                     "demo": {"epochs": 12, "input_size": 128, "threads": 1}}
