@@ -25,8 +25,8 @@ Viewer-relative faces
     the space through its passageway along a horizontal `view_dir` (world): back is the wall
     whose outward normal is nearest to view_dir (the far wall seen through the door), front the
     opposite one (it holds the passageway), left / right the walls to the viewer's left / right.
-    `viewer_face_map`. A cuboid built from a view (`from_classes`, `from_labels`) has local +y =
-    view_dir, so front = wall_ymin, back = wall_ymax, left = wall_xmin, right = wall_xmax; width
+    `viewer_face_map`. A cuboid built from a view (`from_labels`, and through it
+    `labeling.classes_to_cuboid.cuboid_from_classes`) has local +y = view_dir, so front = wall_ymin, back = wall_ymax, left = wall_xmin, right = wall_xmax; width
     is the extent across the view, depth the extent along it.
 
 Rendering
@@ -73,97 +73,6 @@ EXIT_AXIS_TO_FACE = np.array([2, 3, 4, 5, 0, 1], dtype=np.int64)
 #: Walls in counter-clockwise order of their outward normals (azimuth 0, pi/2, pi, 3 pi/2).
 _WALLS_CCW = ("wall_xmax", "wall_ymax", "wall_xmin", "wall_ymin")
 
-SIZE_CLASSES = ("small", "medium", "large")
-AMBIENT_CLASSES = ("dark", "intermediate", "bright")
-STRENGTH_CLASSES = ("dark", "intermediate", "bright")
-LIGHT_SIZE_CLASSES = ("small", "medium", "large")
-_CLASS_ALIASES = {"intermed": "intermediate"}  # the thesis's own spelling
-#: Faces that can hold a light in the thesis's classes (the floor never does).
-LIGHT_FACES_VIEWER = ("ceiling", "front", "back", "left", "right")
-
-
-# ---------------------------------------------------------------- bins (Table 3.1)
-@dataclass(frozen=True)
-class Bins:
-    """Class -> value tables for `CuboidMap.from_classes` (thesis Table 3.1 by default).
-
-    dimension: per size class (small, medium, large) the cuboid's (width, depth, height) metres.
-        Table 3.1's row is OCR-damaged: "(2.5,.2) | (4.5.3) | (9,5)". The project reads each
-        pair as (horizontal side, height) (docs/labels.md, the bins the labelling stage writes):
-        small = 2.5 x 2.5 x 2 m, medium 4.5 x 4.5 x 3 m, large 9 x 9 x 5 m.
-    ambient: per ambient class (dark, intermediate, bright), HDR units: 250, 1250, 3500.
-    strength: per strength class, HDR units: 14000, 22000, 42500.
-    wall_light_size / ceiling_light_size: per light size class, the light's area as a fraction
-        of its face: walls 5 %, 50 %, 92.5 %; ceiling 2.5 %, 17.5 %, 50 %.
-    light_aspect: horizontal / vertical extent of a light rectangle (1.14, §3.4.1).
-    """
-
-    dimension: tuple[tuple[float, float, float], ...] = ((2.5, 2.5, 2.0), (4.5, 4.5, 3.0), (9.0, 9.0, 5.0))
-    ambient: tuple[float, ...] = (250.0, 1250.0, 3500.0)
-    strength: tuple[float, ...] = (14000.0, 22000.0, 42500.0)
-    wall_light_size: tuple[float, ...] = (0.05, 0.5, 0.925)
-    ceiling_light_size: tuple[float, ...] = (0.025, 0.175, 0.5)
-    light_aspect: float = THESIS_LIGHT_ASPECT
-
-    def to_json(self) -> dict:
-        return {"dimension": [list(d) for d in self.dimension], "ambient": list(self.ambient),
-                "strength": list(self.strength), "wall_light_size": list(self.wall_light_size),
-                "ceiling_light_size": list(self.ceiling_light_size), "light_aspect": self.light_aspect}
-
-    @classmethod
-    def from_json(cls, v: Any, path: str = "") -> "Bins":
-        """Bins from a dict of the `to_json` form, or from the labelling stage's bins.json
-        (docs/labels.md: {"parameters": {name: {"values": ...}}}, light sizes in percent);
-        missing keys keep Table 3.1's values; raises CuboidmapsError naming the field for a bad
-        one. A dimension is [side, height] (a square footprint) or [width, depth, height]."""
-        if not isinstance(v, dict):
-            raise CuboidmapsError(path, "", f"bins must be an object, got {type(v).__name__}")
-        if isinstance(v.get("parameters"), dict):  # the labelling stage's bins.json
-            prm = v["parameters"]
-
-            def vals(name, per=1.0):
-                e = prm.get(name)
-                if not isinstance(e, dict) or "values" not in e:
-                    return None
-                x = e["values"]
-                return x if per == 1.0 or not isinstance(x, list) else [
-                    y / per if isinstance(y, (int, float)) and not isinstance(y, bool) else y for y in x]
-
-            mine = {"dimension": vals("cuboid_dimension"), "ambient": vals("ambient"),
-                    "strength": vals("light_strength"), "wall_light_size": vals("wall_light_size", 100.0),
-                    "ceiling_light_size": vals("ceiling_light_size", 100.0)}
-            v = {k: x for k, x in mine.items() if x is not None}
-        c = _Checker(path)
-        kw = {}
-        if "dimension" in v:
-            dims = []
-            rows = v["dimension"]
-            if not isinstance(rows, list) or not rows:
-                c.bad("dimension", "expected a non-empty list of [width, depth(, height)] metres")
-            else:
-                for i, row in enumerate(rows):
-                    vals = c.floats(row, f"dimension[{i}]", (2, 3), positive=True)
-                    if vals is not None:
-                        dims.append(tuple(vals) if len(vals) == 3 else (vals[0], vals[0], vals[1]))
-                kw["dimension"] = tuple(dims)
-        for key in ("ambient", "strength"):
-            if key in v:
-                vals = c.floats(v[key], key, None, nonneg=True)
-                kw[key] = tuple(vals or ())
-        for key in ("wall_light_size", "ceiling_light_size"):
-            if key in v:
-                vals = c.floats(v[key], key, None, positive=True)
-                if vals is not None and any(x > 1 for x in vals):
-                    c.bad(key, f"fractions of the face must be in (0, 1], got {vals}")
-                kw[key] = tuple(vals or ())
-        if "light_aspect" in v:
-            a = c.number(v["light_aspect"], "light_aspect", positive=True)
-            kw["light_aspect"] = a if a is not None else THESIS_LIGHT_ASPECT
-        c.raise_if_any()
-        return cls(**kw)
-
-
-THESIS_BINS = Bins()
 
 
 # ---------------------------------------------------------------- the representation
@@ -327,74 +236,22 @@ class CuboidMap:
 
     # -------------------------------------------------- constructors
     @classmethod
-    def from_classes(cls, classes: Mapping, *, view_dir, anchor=None, centre=None,
-                     bins: Bins = THESIS_BINS) -> "CuboidMap":
-        """A cuboid from predicted classes (the thesis model's heads) and bin values.
-
-        classes: {"size": class, "ambient": {face: class} (all six), "light_presence":
-        {face: bool}, "light_size": {face: class}, "light_strength": {face: class}}; faces are
-        viewer-relative (floor, ceiling, front, back, left, right) or FACE_NAMES; a class is its
-        name (size small / medium / large, ambient and strength dark / intermediate / bright,
-        light size small / medium / large) or its index 0..2. A present light sits at its face's
-        centre with area fraction = the size bin (ceiling or wall bins) and aspect
-        bins.light_aspect (clamped to fit the face, area kept; see `light_rectangle`).
-        Placement: `anchor` (world (3,), the base of the passageway on the front wall's floor
-        line, thesis §3.4.1) or `centre` (world (3,), the box centre); view_dir (world,
-        horizontal) the direction looked along. Raises CuboidmapsError naming the field.
-        """
-        c = _Checker("classes")
-        if not isinstance(classes, Mapping):
-            raise CuboidmapsError("classes", "", f"expected an object, got {type(classes).__name__}")
-        k = c.cls(classes.get("size"), "size", SIZE_CLASSES, len(bins.dimension))
-        dims = bins.dimension[k] if k is not None else (1.0, 1.0, 1.0)
-        amb_cls = classes.get("ambient")
-        ambient = {}
-        if not isinstance(amb_cls, Mapping):
-            c.bad("ambient", "expected an object {face: class} for all six faces")
-            amb_cls = {}
-        for name, val in amb_cls.items():
-            a = c.cls(val, f"ambient.{name}", AMBIENT_CLASSES, len(bins.ambient))
-            if a is not None:
-                ambient[name] = bins.ambient[a]
-        presence = classes.get("light_presence") or {}
-        sizes = classes.get("light_size") or {}
-        strengths = classes.get("light_strength") or {}
-        lights = []
-        for name, present in (presence.items() if isinstance(presence, Mapping) else []):
-            if name not in LIGHT_FACES_VIEWER and name not in cv.FACE_NAMES[1:]:
-                c.bad(f"light_presence.{name}", f"no light class for this face; expected one of "
-                                                f"{', '.join(LIGHT_FACES_VIEWER)} (the floor holds none)")
-                continue
-            if isinstance(present, str):
-                present = {"yes": True, "no": False, "true": True, "false": False}.get(present.lower(), present)
-            if not isinstance(present, (bool, np.bool_)) and present not in (0, 1):
-                c.bad(f"light_presence.{name}", f"expected true / false (or yes / no), got {present!r}")
-                continue
-            if not present:
-                continue
-            table = bins.ceiling_light_size if name == "ceiling" else bins.wall_light_size
-            si = c.cls(sizes.get(name), f"light_size.{name}", LIGHT_SIZE_CLASSES, len(table))
-            ti = c.cls(strengths.get(name), f"light_strength.{name}", STRENGTH_CLASSES, len(bins.strength))
-            if si is not None and ti is not None:
-                lights.append({"face": name, "size": table[si], "strength": bins.strength[ti],
-                               "aspect": bins.light_aspect})
-        c.raise_if_any()
-        labels = {"width": dims[0], "depth": dims[1], "height": dims[2], "ambient": ambient, "lights": lights}
-        return cls.from_labels(labels, view_dir=view_dir, anchor=anchor, centre=centre)
-
-    @classmethod
     def from_labels(cls, labels: Mapping, *, view_dir, anchor=None, centre=None) -> "CuboidMap":
         """A cuboid from continuous labels.
 
         labels: {"width", "depth", "height": metres; "ambient": {face: value or [r, g, b]}
         (all six faces); "lights": [{"face", "strength": value or [r, g, b], "size": area
         fraction of the face in (0, 1], "aspect": horizontal / vertical (default 1.14),
-        "center": [h, v] in [0, 1]^2 (default [0.5, 0.5])}]}. Faces as in `from_classes`.
+        "center": [h, v] in [0, 1]^2 (default [0.5, 0.5])}]}. Faces are viewer-relative
+        (floor, ceiling, front, back, left, right) or FACE_NAMES.
+        (`labeling.classes_to_cuboid.cuboid_from_classes` turns predicted classes into these.)
         Light centres use the viewer's view of the face: on a wall h runs from the viewer's
         left to right when facing that wall from inside and v from bottom to top; on the ceiling
         and floor h runs along the viewer's right and v along view_dir. A rectangle that would
-        overhang its face is moved (the least distance) back onto it. Placement as in
-        `from_classes`.
+        overhang its face is moved (the least distance) back onto it. Placement: `anchor`
+        (world (3,), the base of the passageway on the front wall's floor line, thesis §3.4.1)
+        or `centre` (world (3,), the box centre); view_dir (world, horizontal) the direction
+        looked along.
         """
         c = _Checker("labels")
         if not isinstance(labels, Mapping):
@@ -602,19 +459,6 @@ class _Checker(_Reader):
             return None if vals is None else tuple(vals)
         x = self.number(v, fld, nonneg=True)
         return None if x is None else (x, x, x)
-
-    def cls(self, v, fld, names, n):
-        """A class given by name or index -> index in [0, n)."""
-        if isinstance(v, str):
-            key = _CLASS_ALIASES.get(v.lower(), v.lower())
-            if key in names and names.index(key) < n:
-                return names.index(key)
-            self.bad(fld, f"unknown class {v!r}; expected one of {', '.join(names[:n])} or 0..{n - 1}")
-            return None
-        if isinstance(v, (int, np.integer)) and not isinstance(v, bool) and 0 <= int(v) < n:
-            return int(v)
-        self.bad(fld, f"expected a class name ({', '.join(names[:n])}) or index 0..{n - 1}, got {_short(v)}")
-        return None
 
 
 def _short(v) -> str:
@@ -825,7 +669,6 @@ def __getattr__(name: str):
 
 
 __all__ = ["CUBOIDMAP_FORMAT", "CUBOIDMAP_VERSION", "THESIS_LIGHT_ASPECT", "DEFAULT_MARGIN_M", "MIN_MARGIN_M",
-           "FACE_TOLERANCE_M", "FLOAT32_MAX", "FACE_NORMAL", "FACE_AXES", "EXIT_AXIS_TO_FACE", "SIZE_CLASSES",
-           "AMBIENT_CLASSES", "STRENGTH_CLASSES", "LIGHT_SIZE_CLASSES", "LIGHT_FACES_VIEWER", "Bins", "THESIS_BINS",
+           "FACE_TOLERANCE_M", "FLOAT32_MAX", "FACE_NORMAL", "FACE_AXES", "EXIT_AXIS_TO_FACE",
            "Light", "CuboidMap", "light_rectangle", "viewer_face_map", "render_envmap", "render_envmap_reference",
            "blend_weights", "blend_envmaps", "blend_at"]

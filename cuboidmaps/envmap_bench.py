@@ -33,23 +33,25 @@ from .cuboidmap import CuboidMap, render_envmap, render_envmap_reference
 
 
 def bench_cuboid() -> CuboidMap:
-    """The bench's cuboid: thesis classes -> Table 3.1 values, looking along +y into the room."""
-    classes = {"size": "medium",
-               "ambient": {"floor": "dark", "ceiling": "intermediate", "front": "intermediate",
-                           "back": "bright", "left": "intermediate", "right": "dark"},
-               "light_presence": {"ceiling": True, "back": True, "front": False, "left": False, "right": False},
-               "light_size": {"ceiling": "medium", "back": "large"},
-               "light_strength": {"ceiling": "bright", "back": "intermediate"}}
-    return CuboidMap.from_classes(classes, view_dir=(0.0, 1.0), anchor=(0.0, 0.0, 0.0))
+    """The bench's cuboid, looking along +y into the room: what the thesis's classes medium
+    size, ambients (dark, intermediate x 3, bright back, dark right), a medium bright ceiling
+    light and a large intermediate back-wall light give with Table 3.1's values
+    (labeling.classes_to_cuboid; written out here because the kernel never imports a stage)."""
+    labels = {"width": 4.5, "depth": 4.5, "height": 3.0,
+              "ambient": {"floor": 250.0, "ceiling": 1250.0, "front": 1250.0, "back": 3500.0, "left": 1250.0,
+                          "right": 250.0},
+              "lights": [{"face": "ceiling", "size": 0.175, "strength": 42500.0},
+                         {"face": "back", "size": 0.925, "strength": 22000.0}]}
+    return CuboidMap.from_labels(labels, view_dir=(0.0, 1.0), anchor=(0.0, 0.0, 0.0))
 
 
 def five_light_cuboid() -> CuboidMap:
-    """The worst case of the thesis's classes: a light on the ceiling and on all four walls."""
+    """The worst case of the thesis's classes: a medium bright light on the ceiling and on all
+    four walls, intermediate ambients (Table 3.1's values, as in `bench_cuboid`)."""
     faces = ("ceiling", "front", "back", "left", "right")
-    classes = {"size": "medium", "ambient": {f: "intermediate" for f in ("floor",) + faces},
-               "light_presence": {f: True for f in faces}, "light_size": {f: "medium" for f in faces},
-               "light_strength": {f: "bright" for f in faces}}
-    return CuboidMap.from_classes(classes, view_dir=(0.0, 1.0), anchor=(0.0, 0.0, 0.0))
+    labels = {"width": 4.5, "depth": 4.5, "height": 3.0, "ambient": {f: 1250.0 for f in ("floor",) + faces},
+              "lights": [{"face": f, "size": 0.175 if f == "ceiling" else 0.5, "strength": 42500.0} for f in faces]}
+    return CuboidMap.from_labels(labels, view_dir=(0.0, 1.0), anchor=(0.0, 0.0, 0.0))
 
 
 def _points(cmap: CuboidMap, n: int = 64) -> np.ndarray:

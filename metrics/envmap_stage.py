@@ -28,10 +28,10 @@ import numpy as np
 
 from cuboidmaps import conventions as cv
 from cuboidmaps import hdrio, schema
-from cuboidmaps.cuboidmap import (DEFAULT_MARGIN_M, FACE_AXES, THESIS_BINS, CuboidMap, Light, render_envmap,
-                                  render_envmap_reference)
+from cuboidmaps.cuboidmap import DEFAULT_MARGIN_M, FACE_AXES, CuboidMap, Light, render_envmap, render_envmap_reference
 from cuboidmaps.envmap import panorama_as_map, thesis_blend
 from cuboidmaps.errors import CuboidmapsError, Problem, UsageError
+from cuboidmaps.labeling.classes_to_cuboid import THESIS_BINS
 from cuboidmaps.metrics import temporal
 
 

@@ -16,6 +16,7 @@ from cuboidmaps.baselines.cuboid import data, report
 from cuboidmaps.baselines.cuboid import model as net
 from cuboidmaps.baselines.cuboid.method import CuboidMethod, best_epoch, check_options, classes_dict, predict_dataset
 from cuboidmaps.cuboidmap import CuboidMap
+from cuboidmaps.labeling.classes_to_cuboid import cuboid_from_classes
 from cuboidmaps.errors import CuboidmapsError, UsageError
 
 FAST = {"epochs": 1, "input_size": 64, "progress": False, "figures": False}
@@ -235,8 +236,8 @@ def test_predict_places_cuboid_at_anchor(runs, tiny_pairs, tmp_path):
     half = np.asarray(cm.size) / 2
     assert local[1] == pytest.approx(-half[1]) and local[2] == pytest.approx(-half[2]) and abs(local[0]) < 1e-9
     pred = method.pair_prediction(q)
-    assert cm.size == CuboidMap.from_classes(classes_dict(pred), view_dir=(1, 0), centre=(0, 0, 0),
-                                             bins=method.bins).size
+    assert cm.size == cuboid_from_classes(classes_dict(pred), view_dir=(1, 0), centre=(0, 0, 0),
+                                          bins=method.bins).size
 
 
 def test_demo_stages_train_and_predict(tiny_pairs, tmp_path, monkeypatch):

@@ -9,9 +9,10 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from cuboidmaps import conventions as cv
-from cuboidmaps.cuboidmap import (THESIS_BINS, Bins, CuboidMap, Light, blend_at, blend_envmaps, blend_weights,
-                                  light_rectangle, viewer_face_map)
+from cuboidmaps.cuboidmap import (CuboidMap, Light, blend_at, blend_envmaps, blend_weights, light_rectangle,
+                                  viewer_face_map)
 from cuboidmaps.errors import CuboidmapsError
+from cuboidmaps.labeling.classes_to_cuboid import cuboid_from_classes
 
 
 def room(**kw):
@@ -72,7 +73,7 @@ CLASSES = {"size": "medium",
 
 
 def test_from_classes_uses_table_3_1():
-    m = CuboidMap.from_classes(CLASSES, view_dir=(1, 0), anchor=(2.0, 3.0, 0.0))
+    m = cuboid_from_classes(CLASSES, view_dir=(1, 0), anchor=(2.0, 3.0, 0.0))
     assert m.size == (4.5, 4.5, 3.0)  # medium: (side, height) = (4.5, 3)
     # thesis placement: the anchor is the passageway's base, centred on the front wall's floor line
     front_centre_floor = m.to_world([0.0, -2.25, -1.5])
@@ -125,32 +126,12 @@ def test_constructors_report_bad_classes():
                light_presence=dict(CLASSES["light_presence"], floor=True, left=True),
                light_size=dict(CLASSES["light_size"], left=7))
     with pytest.raises(CuboidmapsError) as e:
-        CuboidMap.from_classes(bad, view_dir=(1, 0), anchor=(0, 0, 0))
+        cuboid_from_classes(bad, view_dir=(1, 0), anchor=(0, 0, 0))
     assert {"size", "ambient.back", "light_presence.floor", "light_size.left", "light_strength.left"} <= fields(e.value)
     with pytest.raises(CuboidmapsError) as e:
         CuboidMap.from_labels({"width": 0, "depth": -1, "height": float("nan"), "ambient": {}},
                               view_dir=(0, 0), centre=(0, 0, 0))
     assert {"width", "depth", "height", "view_dir"} <= fields(e.value)
-
-
-def test_bins_from_json():
-    b = Bins.from_json({"dimension": [[3, 2], [5, 4, 3.0], [8, 6, 3.2]], "ambient": [1, 2, 3]})
-    assert b.dimension[0] == (3.0, 3.0, 2.0) and b.ambient == (1.0, 2.0, 3.0)
-    assert THESIS_BINS.dimension == ((2.5, 2.5, 2.0), (4.5, 4.5, 3.0), (9.0, 9.0, 5.0))
-    assert b.strength == THESIS_BINS.strength
-    assert Bins.from_json(THESIS_BINS.to_json()) == THESIS_BINS
-    with pytest.raises(CuboidmapsError) as e:
-        Bins.from_json({"dimension": [[0, 2]], "wall_light_size": [0.5, 1.5]})
-    assert {"dimension[0][0]", "wall_light_size"} <= fields(e.value)
-
-
-def test_bins_from_the_labelling_stage():
-    from cuboidmaps.labeling import bins as lbins
-
-    assert Bins.from_json(lbins.THESIS_BINS.to_json()) == THESIS_BINS
-    v = lbins.THESIS_BINS.to_json()
-    v["parameters"]["wall_light_size"]["values"] = [10.0, 40.0, 80.0]  # percent in bins.json
-    assert Bins.from_json(v).wall_light_size == (0.1, 0.4, 0.8)
 
 
 # ---------------------------------------------------------------- JSON form

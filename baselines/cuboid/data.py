@@ -26,7 +26,7 @@ import pandas as pd
 import torch
 
 from cuboidmaps import hdrio
-from cuboidmaps.cuboidmap import Bins
+from cuboidmaps.labeling.classes_to_cuboid import Bins
 from cuboidmaps.errors import CuboidmapsError
 from cuboidmaps.labeling import bins as lbins
 
@@ -80,7 +80,8 @@ def label_column(parameter: str, face: str) -> str:
 class LabelSpace:
     """Class counts per parameter and the bins that turn classes into values.
 
-    classes: {parameter: number of classes}; bins: the kernel's Bins (CuboidMap.from_classes);
+    classes: {parameter: number of classes}; bins: labeling.classes_to_cuboid.Bins
+    (cuboid_from_classes);
     bins_json: the labelling stage's bins.json as read (recorded in the run config);
     path: where bins.json was read."""
     classes: dict
@@ -103,8 +104,9 @@ def default_labels_dir(dataset: str | Path, pairs_dir: str | Path) -> Path:
 
 
 def load_label_space(labels_dir: str | Path) -> LabelSpace:
-    """bins.json of a labels folder (labeling.bins parses and checks it; the kernel's Bins
-    takes the values); CuboidmapsError naming the file and field for a bad one."""
+    """bins.json of a labels folder (labeling.bins parses and checks it;
+    labeling.classes_to_cuboid.Bins takes the values); CuboidmapsError naming the file and
+    field for a bad one."""
     path = Path(labels_dir) / lbins.BINS_JSON
     binset = lbins.load_bins(path)
     need = ("cuboid_dimension", "ambient", "light_strength", "wall_light_size", "ceiling_light_size")
