@@ -227,7 +227,9 @@ class CuboidMethod(Method):
     #: demo's 186 fitting and 28 validation pairs (87 CPU s, 132 s wall for the 12 at load 3),
     #: well within 3 minutes on 2 cores. One thread: on a shared machine two threads spin waiting for
     #: each other (measured: 3.6x the CPU per step at load 13).
-    demo_options = {"tiny": {"epochs": 1, "input_size": 64, "threads": 1},
+    #: The tiny preset's training split is one home (validation needs two): its one epoch is the
+    #: chosen one anyway, so no validation there.
+    demo_options = {"tiny": {"epochs": 1, "input_size": 64, "threads": 1, "val_fraction": 0.0},
                     "demo": {"epochs": 12, "input_size": 128, "threads": 1}}
 
     def __init__(self, model: net.CuboidNet, config: dict, bins: Bins, run_dir: Path | None = None):
