@@ -142,14 +142,32 @@ def test_recovers_the_order_at_low_noise(study):
 def test_intervals_cover_the_true_scale_at_the_stated_rate(study):
     d, m = study
     q = simulate.parse_prefer("a>b>c>d", m["methods"], gap=0.5)
-    r = simulate.coverage_experiment(m, q, repeats=25, raters=12, bootstrap=100, seed=0)
-    # 75 seeded intervals with nominal 95 %: the percentile bootstrap over 12 raters runs a little
-    # under nominal; 0.85 is about 3 binomial standard deviations below 0.95
-    assert 0.85 <= r["coverage"] <= 1.0
+    r = simulate.coverage_experiment(m, q, repeats=100, raters=20, bootstrap=50, seed=0, intervals=("t",))
+    # the scorer's bootstrap-t intervals, 300 seeded intervals with nominal 95 % (100 studies x 3
+    # non-reference methods): a binomial sd is 0.013, so 0.92 and 0.99 are 2.4 and 3 sd away;
+    # too wide fails as well as too narrow
+    assert r["interval"] == score.DEFAULT_INTERVAL == "t"
+    assert 0.92 <= r["coverage"] <= 0.99
     assert r["kendall_tau_mean"] > 0.8  # noise 1 at 0.5 JOD gaps: the order is usually, not always, right
     # no ties and noise 1: the true scale is the preference gaps themselves
     assert simulate.implied_scale(m["methods"], q, noise=1.0, tie=0.0) == pytest.approx(
         {k: v for k, v in q.items()}, abs=1e-3)
+
+
+def test_jod_interval_known_answers():
+    point = np.array([0.0, -1.0])
+    boots = np.array([[0.0, -1.2], [0.0, -1.0], [0.0, -0.8]])  # sd (ddof 1) of the second: 0.2
+    wins = np.array([[[0, 3], [1, 0]]] * 5, dtype=float)  # 5 raters
+    lo, hi = score.jod_interval(point, boots, wins, 0, "t")
+    half = 2.7764451051977987 * 0.2  # t(0.975, 4 degrees of freedom) x sd
+    assert lo == pytest.approx([0.0, -1.0 - half]) and hi == pytest.approx([0.0, -1.0 + half])
+    lo, hi = score.jod_interval(point, boots, wins, 0, "percentile")
+    assert lo[1] == pytest.approx(-1.19) and hi[1] == pytest.approx(-0.81)  # numpy's linear quantiles
+    # every rater alike: the jackknife has no spread, so BCa is the bias-corrected percentile
+    # interval; the point is the median fit, so no bias correction either
+    assert score.jod_interval(point, boots, wins, 0, "bca")[0] == pytest.approx(lo)
+    with pytest.raises(UsageError):
+        score.jod_interval(point, boots, wins, 0, "normal")
 
 
 def test_simulated_responses_are_the_page_format_and_seeded(study, tmp_path):

@@ -20,7 +20,8 @@ not (thesis §4.2.3). What is computed (EVALUATION.md, "User-study scoring"):
   win each and a small regularisation (ALPHA), converted to JOD: choix's P(i beats j) =
   1 / (1 + exp(theta_j - theta_i)) and 1 JOD is 75 % preference, so JOD = theta / ln 3 (a
   difference of ln 3 in theta is odds 3:1). The reference (first method, or `reference`) is 0.
-  Intervals: 95 % percentile bootstrap over raters.
+  Intervals: 95 % bootstrap-t over raters (point +/- t(0.975, R - 1) x bootstrap sd; the
+  percentile bootstrap under-covered at 20 raters, docs/userstudy.md).
 - Inter-rater agreement: Krippendorff's alpha, ordinal, on the -1 / 0 / +1 answers ("left" = +1)
   of the pair questions answered by two or more raters (the `krippendorff` package).
 """
@@ -209,13 +210,66 @@ def rater_tensors(manifest: dict, responses: list[dict], groups: list[str]):
     return wins, total, counts, strict, values
 
 
-def jod_bootstrap(wins: np.ndarray, resample: np.ndarray, reference: int):
-    """(point, low, high, sd), each (M,) JOD, from per-rater win matrices (R, M, M) and
-    bootstrap rater weights (B, R) (multinomial counts): 95 % percentile intervals and the
-    bootstrap standard deviation."""
+#: JOD interval methods (see jod_interval); "t" is the scorer's, chosen by the coverage
+#: experiment in docs/userstudy.md (the percentile bootstrap under-covered at 20 raters).
+INTERVALS = ("t", "percentile", "bca")
+DEFAULT_INTERVAL = "t"
+JOD_INTERVAL_TEXT = "bootstrap-t over raters: value +/- t(0.975, raters - 1) x bootstrap sd"
+
+
+def jod_boot_samples(wins: np.ndarray, resample: np.ndarray, reference: int) -> tuple[np.ndarray, np.ndarray]:
+    """(point (M,), boots (B, M)) JOD from per-rater win matrices (R, M, M) and bootstrap rater
+    weights (B, R) (multinomial counts): the fit of all raters and the fit of each resample."""
     point = fit_jod(wins.sum(0), reference)
     boots = np.array([fit_jod(np.einsum("r,rij->ij", w, wins), reference) for w in resample])
-    lo, hi = _percentile_interval(boots)
+    return point, boots
+
+
+def jod_interval(point: np.ndarray, boots: np.ndarray, wins: np.ndarray, reference: int,
+                 method: str = DEFAULT_INTERVAL) -> tuple[np.ndarray, np.ndarray]:
+    """95 % interval (low, high), each (M,) JOD, for a scale `point` (M,) with bootstrap fits
+    `boots` (B, M) over R raters (wins: their win matrices (R, M, M), used by "bca").
+
+    - "t": point +/- t(0.975, R - 1) x the bootstrap standard deviation (ddof 1): the raters
+      are the sampling unit, so R - 1 degrees of freedom widen the normal interval for a
+      study of a few tens of raters.
+    - "percentile": the 2.5 and 97.5 % quantiles of the bootstrap fits.
+    - "bca": bias-corrected and accelerated percentiles (Efron 1987): bias from the share of
+      fits below the point, acceleration from a leave-one-rater-out jackknife (R more fits).
+    The reference's value is 0 in every fit, so its interval is [0, 0]."""
+    from scipy.stats import norm, t as student_t
+
+    if method not in INTERVALS:
+        raise UsageError(None, "interval", f"{method!r} is not one of {', '.join(INTERVALS)}")
+    if method == "percentile":
+        return _percentile_interval(boots)
+    if method == "t":
+        n_raters = len(wins)
+        half = student_t.ppf(0.975, max(n_raters - 1, 1)) * boots.std(axis=0, ddof=1 if len(boots) > 1 else 0)
+        return point - half, point + half
+    total = wins.sum(0)
+    jack = np.array([fit_jod(total - w, reference) for w in wins])  # (R, M) leave one rater out
+    d = jack.mean(0) - jack
+    spread = (d ** 2).sum(0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        # raters alike (or the reference): the jackknife spread is rounding noise, and so would
+        # its skew ratio be; no acceleration then
+        accel = np.where(spread > 1e-18, (d ** 3).sum(0) / (6.0 * spread ** 1.5), 0.0)
+        share = ((boots < point).sum(0) + 0.5 * (boots == point).sum(0)) / len(boots)
+        z0 = norm.ppf(np.clip(share, 0.5 / len(boots), 1 - 0.5 / len(boots)))
+        bounds = []
+        for z in (norm.ppf(0.025), norm.ppf(0.975)):
+            level = norm.cdf(z0 + (z0 + z) / (1 - accel * (z0 + z)))
+            bounds.append(np.array([np.quantile(boots[:, k], level[k]) for k in range(boots.shape[1])]))
+    return bounds[0], bounds[1]
+
+
+def jod_bootstrap(wins: np.ndarray, resample: np.ndarray, reference: int, interval: str = DEFAULT_INTERVAL):
+    """(point, low, high, sd), each (M,) JOD, from per-rater win matrices (R, M, M) and
+    bootstrap rater weights (B, R) (multinomial counts): 95 % intervals by `interval` (see
+    jod_interval) and the bootstrap standard deviation."""
+    point, boots = jod_boot_samples(wins, resample, reference)
+    lo, hi = jod_interval(point, boots, wins, reference, interval)
     return point, lo, hi, boots.std(axis=0)
 
 
@@ -314,6 +368,7 @@ def score(manifest: dict, responses: list[dict], *, rejected: list[dict] | None 
         "sign_tests": sign_tests, "jod": jod_groups[ALL], "jod_groups": jod_groups,
         "agreement": {g: agreement(values[k]) for k, g in enumerate(groups)},
         "agreement_measure": "Krippendorff's alpha, ordinal, -1/0/+1, pair questions with >= 2 raters",
+        "jod_interval": JOD_INTERVAL_TEXT,
         "bootstrap": bootstrap, "alpha": ALPHA, "max_catch_missed": max_missed,
         "jod_definition": "Bradley-Terry (choix.ilsr_pairwise_dense, ties half wins) / ln 3: 1 JOD = 75 % preference",
     }
@@ -349,7 +404,7 @@ def report_markdown(res: dict) -> str:
             out.append(f"| **{a}** | " + " | ".join(cells) + " |")
         out.append("")
     out += ["## Scale (JOD, 1 JOD = 75 % preference)", "",
-            f"Reference {res['reference']} = 0; 95 % bootstrap intervals over raters.", "",
+            f"Reference {res['reference']} = 0; 95 % intervals: {res['jod_interval']}.", "",
             "| method | " + " | ".join(res["groups"]) + " |", "|---|" + "---|" * len(res["groups"])]
     for m in methods:
         cells = []

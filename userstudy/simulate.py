@@ -134,36 +134,50 @@ def write_responses(out_dir: str | os.PathLike, responses: list[dict]) -> list[P
 
 def coverage_experiment(manifest: dict, quality: dict[str, float], *, repeats: int = 50, raters: int = 20,
                         noise: float = 1.0, tie: float = 0.25, bootstrap: int = 200, seed: int = 0,
-                        reference: str | None = None) -> dict:
-    """How often the scorer's 95 % bootstrap intervals (over raters, all answers) cover the true
-    scale (`implied_scale`), over `repeats` seeded simulated studies of `raters` raters each
-    (repeat k uses raters sim-(k*raters) ...: new answers and new assignments). Returns
-    {"coverage" (fraction of (repeat, non-reference method) intervals covering the truth),
-    "per_method", "bootstrap_sd_mean", "empirical_sd", "mean_bias" (JOD), "kendall_tau_mean", "kendall_tau_min", "truth", "repeats", "raters",
-    "bootstrap", "nominal": 0.95}."""
+                        reference: str | None = None, intervals: tuple[str, ...] | None = None) -> dict:
+    """How often the scorer's 95 % JOD intervals (bootstrap over raters, all answers) cover the
+    true scale (`implied_scale`), over `repeats` seeded simulated studies of `raters` raters each
+    (repeat k uses raters sim-(k*raters) ...: new answers and new assignments). Every interval
+    method in `intervals` (default: all of score.INTERVALS) is computed from the same bootstrap
+    fits, so they are compared on the same studies. Returns {"coverage" (the scorer's method:
+    fraction of (repeat, non-reference method) intervals covering the truth), "interval" (its
+    name), "coverage_by_interval" {method: fraction}, "width_by_interval" {method: mean width,
+    JOD}, "per_method", "bootstrap_sd_mean", "empirical_sd", "mean_bias" (JOD),
+    "kendall_tau_mean", "kendall_tau_min", "truth", "repeats", "raters", "bootstrap",
+    "nominal": 0.95}."""
     from scipy.stats import kendalltau
 
-    from .score import ALL, jod_bootstrap, rater_resample, rater_tensors
+    from .score import ALL, DEFAULT_INTERVAL, INTERVALS, jod_boot_samples, jod_interval, rater_resample, rater_tensors
 
+    intervals = tuple(intervals or INTERVALS)
+    if DEFAULT_INTERVAL not in intervals:
+        intervals = (DEFAULT_INTERVAL, *intervals)
     methods = list(manifest["methods"])
     ref = methods.index(reference) if reference else 0
     truth = implied_scale(methods, quality, noise=noise, tie=tie, reference=reference)
     t = np.array([truth[m] for m in methods])
     others = [k for k in range(len(methods)) if k != ref]
-    hits = np.zeros((repeats, len(others)), dtype=bool)
+    hits = {iv: np.zeros((repeats, len(others)), dtype=bool) for iv in intervals}
+    widths = {iv: np.zeros((repeats, len(others))) for iv in intervals}
     taus, points, sds = [], [], []
     for rep in range(repeats):
         responses = simulate_responses(manifest, quality, raters, noise=noise, tie=tie, lapse=0.0, seed=seed,
                                        first_rater=rep * raters)
         wins = rater_tensors(manifest, responses, [ALL])[0][:, 0]
-        point, lo, hi, sd = jod_bootstrap(wins, rater_resample(raters, bootstrap, seed + rep), ref)
-        hits[rep] = (lo[others] <= t[others]) & (t[others] <= hi[others])
+        point, boots = jod_boot_samples(wins, rater_resample(raters, bootstrap, seed + rep), ref)
+        for iv in intervals:
+            lo, hi = jod_interval(point, boots, wins, ref, iv)
+            hits[iv][rep] = (lo[others] <= t[others]) & (t[others] <= hi[others])
+            widths[iv][rep] = hi[others] - lo[others]
         taus.append(float(kendalltau(point, t).statistic))
         points.append(point[others])
-        sds.append(sd[others])
+        sds.append(boots.std(axis=0)[others])
     points, sds = np.array(points), np.array(sds)
-    return {"coverage": float(hits.mean()),
-            "per_method": {methods[k]: float(hits[:, n].mean()) for n, k in enumerate(others)},
+    main = hits[DEFAULT_INTERVAL]
+    return {"coverage": float(main.mean()), "interval": DEFAULT_INTERVAL,
+            "coverage_by_interval": {iv: float(h.mean()) for iv, h in hits.items()},
+            "width_by_interval": {iv: float(w.mean()) for iv, w in widths.items()},
+            "per_method": {methods[k]: float(main[:, n].mean()) for n, k in enumerate(others)},
             # is the interval's width right? the bootstrap sd against the spread over repeats,
             # and the estimate's bias against the truth (both per method, then averaged)
             "bootstrap_sd_mean": float(sds.mean()), "empirical_sd": float(points.std(axis=0).mean()),
