@@ -86,9 +86,10 @@ def direction_to_pixel(d, height: int, width: int) -> tuple[np.ndarray, np.ndarr
     d = np.asarray(d, dtype=np.float64)
     if d.shape[-1:] != (3,):
         raise ValueError(f"directions must have shape (..., 3), got {d.shape}")
-    n = np.linalg.norm(d, axis=-1)
     phi = np.arctan2(d[..., 1], d[..., 0])
-    theta = np.arcsin(np.clip(d[..., 2] / np.where(n > 0, n, 1.0), -1.0, 1.0))
+    # atan2 of z over the horizontal length, not arcsin(z / |d|): near a pole z / |d| rounds to 1
+    # and arcsin loses half the digits (a direction 2e-9 off the pole came back on it)
+    theta = np.arctan2(d[..., 2], np.hypot(d[..., 0], d[..., 1]))
     x = np.mod((0.5 - phi / (2.0 * np.pi)) * width, width)
     y = (0.5 - theta / np.pi) * height
     return x, y
