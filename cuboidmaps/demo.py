@@ -24,7 +24,7 @@ STAGES: list[tuple[str, str]] = [
     ("validate", "cuboidmaps.validate:demo_stage"),
     ("label", "cuboidmaps.labeling.label_stage:demo_stage"),
     ("pair", "cuboidmaps.labeling.pair_stage:demo_stage"),
-    ("cuboidmap", "cuboidmaps.labeling.to_cuboidmap:demo_stage"),
+    ("cuboidmap", "cuboidmaps.metrics.cuboidmap_stage:demo_stage"),
     ("envmap", "cuboidmaps.metrics.envmap_stage:demo_stage"),
     ("train", "cuboidmaps.baselines.cuboid.demo_stage:train_stage"),
     ("predict", "cuboidmaps.baselines.cuboid.demo_stage:predict_stage"),

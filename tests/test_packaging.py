@@ -66,3 +66,31 @@ def test_wheel_contains_every_subpackage(tmp_path):
     names = zipfile.ZipFile(whl).namelist()
     for pkg in _config()["packages"]:
         assert f"{pkg.replace('.', '/')}/__init__.py" in names, pkg
+
+
+def test_imports_point_down_the_layers():
+    """datasets -> labeling -> baselines -> metrics -> userstudy, all on the kernel: no module
+    imports a layer above its own, and the kernel imports no stage (demo, bench and cli name
+    stages only as strings)."""
+    import ast
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parent.parent
+    order = ["kernel", "datasets", "labeling", "baselines", "metrics", "userstudy"]
+    folders = {"kernel": root / "cuboidmaps", **{n: root / n for n in order[1:]}}
+    bad = []
+    for layer, folder in folders.items():
+        for path in folder.rglob("*.py"):
+            tree = ast.parse(path.read_text(encoding="utf-8"))
+            for node in ast.walk(tree):
+                names = []
+                if isinstance(node, ast.Import):
+                    names = [a.name for a in node.names]
+                elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+                    names = [node.module]
+                for name in names:
+                    parts = name.split(".")
+                    if parts[0] == "cuboidmaps" and len(parts) > 1 and parts[1] in order[1:]:
+                        if order.index(parts[1]) > order.index(layer):
+                            bad.append(f"{path.relative_to(root)} imports {name}")
+    assert not bad, bad

@@ -44,7 +44,7 @@ def test_row_without_any_ambient_refused(table):
 
 def test_demo_stage_compares_label_maps_with_panoramas(tmp_path):
     from cuboidmaps.demo import DemoContext
-    from cuboidmaps.labeling.to_cuboidmap import demo_stage
+    from cuboidmaps.metrics.cuboidmap_stage import demo_stage
 
     ctx = DemoContext(out=tmp_path)
     make_tiny_dataset(ctx.dataset, height=128, width=256)
