@@ -142,11 +142,12 @@ def test_recovers_the_order_at_low_noise(study):
 def test_intervals_cover_the_true_scale_at_the_stated_rate(study):
     d, m = study
     q = simulate.parse_prefer("a>b>c>d", m["methods"], gap=0.5)
-    r = simulate.coverage_experiment(m, q, repeats=100, raters=20, bootstrap=50, seed=0, intervals=("t",))
-    # the scorer's bootstrap-t intervals, 300 seeded intervals with nominal 95 % (100 studies x 3
+    r = simulate.coverage_experiment(m, q, repeats=100, raters=20, bootstrap=20, seed=0,
+                                     intervals=(score.DEFAULT_INTERVAL,))
+    # the scorer's jackknife-t intervals, 300 seeded intervals with nominal 95 % (100 studies x 3
     # non-reference methods): a binomial sd is 0.013, so 0.92 and 0.99 are 2.4 and 3 sd away;
     # too wide fails as well as too narrow
-    assert r["interval"] == score.DEFAULT_INTERVAL == "t"
+    assert r["interval"] == score.DEFAULT_INTERVAL == "jackknife-t"
     assert 0.92 <= r["coverage"] <= 0.99
     assert r["kendall_tau_mean"] > 0.8  # noise 1 at 0.5 JOD gaps: the order is usually, not always, right
     # no ties and noise 1: the true scale is the preference gaps themselves
@@ -166,6 +167,11 @@ def test_jod_interval_known_answers():
     # every rater alike: the jackknife has no spread, so BCa is the bias-corrected percentile
     # interval; the point is the median fit, so no bias correction either
     assert score.jod_interval(point, boots, wins, 0, "bca")[0] == pytest.approx(lo)
+    assert np.allclose(score.jod_interval(point, boots, wins, 0, "jackknife-t"), point, atol=1e-6)
+    # two kinds of rater: the leave-one-out fits differ, the jackknife se is no longer 0
+    mixed = np.concatenate([wins[:3], np.array([[[0, 1], [3, 0]]] * 2, dtype=float)])
+    lo, hi = score.jod_interval(point, boots, mixed, 0, "jackknife-t")
+    assert lo[0] == hi[0] == 0.0 and hi[1] - lo[1] > 0.1 and hi[1] + lo[1] == pytest.approx(2 * point[1])
     with pytest.raises(UsageError):
         score.jod_interval(point, boots, wins, 0, "normal")
 

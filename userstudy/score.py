@@ -20,8 +20,9 @@ not (thesis §4.2.3). What is computed (EVALUATION.md, "User-study scoring"):
   win each and a small regularisation (ALPHA), converted to JOD: choix's P(i beats j) =
   1 / (1 + exp(theta_j - theta_i)) and 1 JOD is 75 % preference, so JOD = theta / ln 3 (a
   difference of ln 3 in theta is odds 3:1). The reference (first method, or `reference`) is 0.
-  Intervals: 95 % bootstrap-t over raters (point +/- t(0.975, R - 1) x bootstrap sd; the
-  percentile bootstrap under-covered at 20 raters, docs/userstudy.md).
+  Intervals: 95 % jackknife-t over raters (point +/- t(0.975, R - 1) x the leave-one-rater-out
+  jackknife standard error; the percentile bootstrap under-covered at 20 raters, see the
+  coverage experiment in docs/userstudy.md).
 - Inter-rater agreement: Krippendorff's alpha, ordinal, on the -1 / 0 / +1 answers ("left" = +1)
   of the pair questions answered by two or more raters (the `krippendorff` package).
 """
@@ -210,11 +211,12 @@ def rater_tensors(manifest: dict, responses: list[dict], groups: list[str]):
     return wins, total, counts, strict, values
 
 
-#: JOD interval methods (see jod_interval); "t" is the scorer's, chosen by the coverage
-#: experiment in docs/userstudy.md (the percentile bootstrap under-covered at 20 raters).
-INTERVALS = ("t", "percentile", "bca")
-DEFAULT_INTERVAL = "t"
-JOD_INTERVAL_TEXT = "bootstrap-t over raters: value +/- t(0.975, raters - 1) x bootstrap sd"
+#: JOD interval methods (see jod_interval); "jackknife-t" is the scorer's, chosen by the coverage
+#: experiment in docs/userstudy.md: closest to 95 % at 12 and 20 raters (the percentile and BCa
+#: bootstraps covered about 90 %, the bootstrap-t about 93.5 %).
+INTERVALS = ("t", "percentile", "bca", "jackknife-t")
+DEFAULT_INTERVAL = "jackknife-t"
+JOD_INTERVAL_TEXT = "jackknife-t over raters: value +/- t(0.975, raters - 1) x leave-one-rater-out jackknife se"
 
 
 def jod_boot_samples(wins: np.ndarray, resample: np.ndarray, reference: int) -> tuple[np.ndarray, np.ndarray]:
@@ -236,6 +238,8 @@ def jod_interval(point: np.ndarray, boots: np.ndarray, wins: np.ndarray, referen
     - "percentile": the 2.5 and 97.5 % quantiles of the bootstrap fits.
     - "bca": bias-corrected and accelerated percentiles (Efron 1987): bias from the share of
       fits below the point, acceleration from a leave-one-rater-out jackknife (R more fits).
+    - "jackknife-t": point +/- t(0.975, R - 1) x the leave-one-rater-out jackknife standard
+      error, sqrt((R - 1) / R x sum (fit_-r - mean)^2) (R fits; boots unused).
     The reference's value is 0 in every fit, so its interval is [0, 0]."""
     from scipy.stats import norm, t as student_t
 
@@ -243,13 +247,16 @@ def jod_interval(point: np.ndarray, boots: np.ndarray, wins: np.ndarray, referen
         raise UsageError(None, "interval", f"{method!r} is not one of {', '.join(INTERVALS)}")
     if method == "percentile":
         return _percentile_interval(boots)
+    t_quantile = student_t.ppf(0.975, max(len(wins) - 1, 1))
     if method == "t":
-        n_raters = len(wins)
-        half = student_t.ppf(0.975, max(n_raters - 1, 1)) * boots.std(axis=0, ddof=1 if len(boots) > 1 else 0)
+        half = t_quantile * boots.std(axis=0, ddof=1 if len(boots) > 1 else 0)
         return point - half, point + half
     total = wins.sum(0)
     jack = np.array([fit_jod(total - w, reference) for w in wins])  # (R, M) leave one rater out
     d = jack.mean(0) - jack
+    if method == "jackknife-t":
+        half = t_quantile * np.sqrt((len(wins) - 1) / len(wins) * (d ** 2).sum(0))
+        return point - half, point + half
     spread = (d ** 2).sum(0)
     with np.errstate(invalid="ignore", divide="ignore"):
         # raters alike (or the reference): the jackknife spread is rounding noise, and so would
