@@ -7,9 +7,11 @@ measured coverage of the scale's 95 % intervals.
   median of 3 runs (1 with --quick). The study: 5 methods, 24 scenes (240 method-pair
   questions, 48 catch trials), 200 questions per rater (20 catch trials).
 - the table splits that time: loading and validating the files, scoring, writing the outputs.
-- coverage_95: the fraction of 95 % JOD intervals (4 non-reference methods x 50 seeded
-  repeats, 10 with --quick) that contain the true scale, for simulated studies of 20 raters x
-  40 answers, noise 1, ties 0.25 JOD, 200 bootstrap resamples; kendall_tau_mean beside it;
+- coverage_95: the fraction of the scorer's 95 % JOD intervals (jackknife-t; 4 non-reference
+  methods x 200 seeded repeats, 10 with --quick) that contain the true scale, for simulated
+  studies of 20 raters x 40 answers, noise 1, ties 0.25 JOD, 200 bootstrap resamples;
+  coverage_by_interval and width_by_interval: the same for every interval method on the same
+  studies (bootstrap-t, percentile, BCa, jackknife-t); kendall_tau_mean beside it;
   coverage_bootstrap_sd vs coverage_empirical_sd (the mean bootstrap sd of a JOD value against
   its sd over the repeats: equal when the intervals have the right width) and
   coverage_mean_bias_jod (the estimate minus the truth, averaged).
@@ -56,14 +58,17 @@ def run(args) -> dict:
         cov_study = make_study(res, tmp / "cov", per_rater=40, seed=1)
         t = time.perf_counter()
         cov = coverage_experiment(cov_study, parse_prefer(">".join(methods), cov_study["methods"], gap=0.5),
-                                  repeats=10 if quick else 50, raters=20, bootstrap=200, seed=0)
+                                  repeats=10 if quick else 200, raters=20, bootstrap=200, seed=0)
         cov_s = time.perf_counter() - t
     answers = sum(x["answers"] for x in out["raters"])
     return {
         "score_100x200_s": round(statistics.median(runs), 3),
         "runs_s": [round(x, 3) for x in runs],
         "raters": len(out["raters"]), "answers": answers, "excluded_raters": len(out["excluded_raters"]),
-        "coverage_95": round(cov["coverage"], 3), "coverage_per_method": cov["per_method"],
+        "coverage_95": round(cov["coverage"], 3), "coverage_interval": cov["interval"],
+        "coverage_by_interval": {k: round(v, 3) for k, v in cov["coverage_by_interval"].items()},
+        "width_by_interval": {k: round(v, 3) for k, v in cov["width_by_interval"].items()},
+        "coverage_per_method": cov["per_method"],
         "coverage_repeats": cov["repeats"], "kendall_tau_mean": round(cov["kendall_tau_mean"], 3),
         "coverage_bootstrap_sd": round(cov["bootstrap_sd_mean"], 4), "coverage_empirical_sd": round(cov["empirical_sd"], 4),
         "coverage_mean_bias_jod": round(cov["mean_bias"], 4),
