@@ -172,6 +172,10 @@ def test_jod_interval_known_answers():
     mixed = np.concatenate([wins[:3], np.array([[[0, 1], [3, 0]]] * 2, dtype=float)])
     lo, hi = score.jod_interval(point, boots, mixed, 0, "jackknife-t")
     assert lo[0] == hi[0] == 0.0 and hi[1] - lo[1] > 0.1 and hi[1] + lo[1] == pytest.approx(2 * point[1])
+    # the scorer's path makes no bootstrap fits for it and gives the same interval
+    p2, lo2, hi2, se = score.jod_bootstrap(mixed, score.rater_resample(5, 3, 0), 0)
+    lo3, hi3 = score.jod_interval(p2, boots, mixed, 0, "jackknife-t")
+    assert lo2 == pytest.approx(lo3) and hi2 == pytest.approx(hi3) and se[1] > 0
     with pytest.raises(UsageError):
         score.jod_interval(point, boots, wins, 0, "normal")
 

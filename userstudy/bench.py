@@ -3,7 +3,8 @@ measured coverage of the scale's 95 % intervals.
 
 - score_100x200_s: wall seconds of `score_files` (read and validate 100 response files of 200
   answers each, catch trials, matrices with 1000 bootstrap resamples over raters, sign tests,
-  JOD scale per difficulty and overall with 1000 resamples each, agreement, report and figures),
+  JOD scale per difficulty and overall with jackknife-t intervals (R refits each), agreement,
+  report and figures),
   median of 3 runs (1 with --quick). The study: 5 methods, 24 scenes (240 method-pair
   questions, 48 catch trials), 200 questions per rater (20 catch trials).
 - the table splits that time: loading and validating the files, scoring, writing the outputs.
@@ -74,6 +75,6 @@ def run(args) -> dict:
         "coverage_mean_bias_jod": round(cov["mean_bias"], 4),
         "coverage_seconds": round(cov_s, 1), "quick": quick,
         "table": [{"part": "load + validate 100 files", "seconds": round(t1 - t0, 3)},
-                  {"part": "score (bootstrap 1000, 3 groups)", "seconds": round(t2 - t1, 3)},
+                  {"part": "score (matrix bootstrap 1000, JOD jackknife, 3 groups)", "seconds": round(t2 - t1, 3)},
                   {"part": "figures + report", "seconds": round(t3 - t2, 3)}],
     }

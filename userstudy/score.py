@@ -274,7 +274,14 @@ def jod_interval(point: np.ndarray, boots: np.ndarray, wins: np.ndarray, referen
 def jod_bootstrap(wins: np.ndarray, resample: np.ndarray, reference: int, interval: str = DEFAULT_INTERVAL):
     """(point, low, high, sd), each (M,) JOD, from per-rater win matrices (R, M, M) and
     bootstrap rater weights (B, R) (multinomial counts): 95 % intervals by `interval` (see
-    jod_interval) and the bootstrap standard deviation."""
+    jod_interval) and the standard error behind them: the bootstrap sd, or for "jackknife-t"
+    (which makes no bootstrap fits, so `resample` is unused) the jackknife standard error."""
+    if interval == "jackknife-t":
+        point = fit_jod(wins.sum(0), reference)
+        lo, hi = jod_interval(point, np.empty((0, len(point))), wins, reference, interval)
+        from scipy.stats import t as student_t
+
+        return point, lo, hi, (hi - lo) / 2 / student_t.ppf(0.975, max(len(wins) - 1, 1))
     point, boots = jod_boot_samples(wins, resample, reference)
     lo, hi = jod_interval(point, boots, wins, reference, interval)
     return point, lo, hi, boots.std(axis=0)
