@@ -222,13 +222,7 @@ def read_queries(path: str | Path) -> pd.DataFrame:
     path = Path(path)
     if not path.is_file():
         raise UsageError(path, "queries", "no such queries table")
-    try:
-        df = pd.read_parquet(path)
-    except Exception as e:  # pyarrow raises several types for a damaged file
-        raise CuboidmapsError(path, "queries", f"not a readable Parquet table ({type(e).__name__})") from None
-    missing = [c for c in COLUMNS if c not in df]
-    if missing:
-        raise CuboidmapsError(path, "columns", f"missing {missing}")
+    df = schema.read_table(path, COLUMNS, "queries")
     if df["query_id"].duplicated().any():
         raise CuboidmapsError(path, "query_id", f"duplicated: {sorted(df.loc[df.query_id.duplicated(), 'query_id'])[:3]}")
     return df

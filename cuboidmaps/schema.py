@@ -655,6 +655,25 @@ def _parse_window(v: Any, r: _Reader, fld: str) -> Window | None:
 
 
 # ---------------------------------------------------------------- loaders that raise
+def read_table(path: str | os.PathLike, columns, what: str, missing_hint: str = ""):
+    """A Parquet table of a derived folder (queries, records, renders) as a pandas DataFrame,
+    refused with one problem naming the file when it is absent (`missing_hint` says how to make
+    it), not readable as Parquet, or lacks any of `columns`."""
+    import pandas as pd
+
+    path = Path(path)
+    if not path.is_file():
+        raise CuboidmapsError(path, what, "missing" + (f": {missing_hint}" if missing_hint else ""))
+    try:
+        df = pd.read_parquet(path)
+    except Exception as e:  # pyarrow raises several types for a damaged file
+        raise CuboidmapsError(path, what, f"not a readable Parquet table ({type(e).__name__})") from None
+    missing = [c for c in columns if c not in df.columns]
+    if missing:
+        raise CuboidmapsError(path, "columns", f"missing {', '.join(missing)}")
+    return df
+
+
 def load_with(path, parser):
     """Decode a JSON file and parse it with `parser(value, path) -> (object, problems)`;
     CuboidmapsError with every problem (file, field, expectation) when either step finds any."""

@@ -37,7 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
-from cuboidmaps import provenance
+from cuboidmaps import provenance, schema
 from cuboidmaps.errors import CuboidmapsError, Problem, UsageError
 from cuboidmaps.schema import read_json, write_json
 
@@ -117,19 +117,10 @@ def _round_robin(pools: list[list[str]], n: int) -> list[str]:
 def load_renders(results_dir: str | os.PathLike):
     """RESULTS/renders.parquet as a DataFrame, checked: the pinned columns, non-empty strings,
     PNG files that exist. Raises CuboidmapsError naming every problem."""
-    import pandas as pd
-
     results_dir = Path(results_dir)
     path = results_dir / "renders.parquet"
-    if not path.is_file():
-        raise CuboidmapsError(path, "", "missing: a RESULTS folder needs renders.parquet (contract 9)")
-    try:
-        df = pd.read_parquet(path)
-    except Exception as e:  # pyarrow raises several types for a broken file
-        raise CuboidmapsError(path, "", f"not a readable Parquet file ({type(e).__name__}: {e})") from None
-    missing = [c for c in RENDER_COLUMNS if c not in df.columns]
-    if missing:
-        raise CuboidmapsError(path, "columns", f"missing {', '.join(missing)} (needs {', '.join(RENDER_COLUMNS)})")
+    df = schema.read_table(path, RENDER_COLUMNS, "renders",
+                           "a RESULTS folder needs renders.parquet (`cuboidmaps evaluate`)")
     problems = []
     for col in ("query_id", "difficulty", "object", "method", "png"):
         bad = [i for i, v in enumerate(df[col]) if not isinstance(v, str) or not v]

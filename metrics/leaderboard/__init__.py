@@ -35,15 +35,8 @@ def load_results(results_dir: Path) -> tuple[pd.DataFrame, dict, pd.DataFrame | 
     unreadable file is a CuboidmapsError naming it."""
     results_dir = Path(results_dir)
     rec_path = results_dir / RECORDS
-    if not rec_path.is_file():
-        raise CuboidmapsError(rec_path, "records", "missing: run `cuboidmaps evaluate DATASET --out RESULTS` first")
-    try:
-        records = pd.read_parquet(rec_path)
-    except Exception as e:  # pyarrow raises several types for a damaged file
-        raise CuboidmapsError(rec_path, "records", f"not a readable Parquet table: {e}") from None
-    missing = [c for c in tables.RECORD_COLUMNS if c not in records.columns]
-    if missing:
-        raise CuboidmapsError(rec_path, "columns", f"missing {', '.join(missing)}")
+    records = schema.read_table(rec_path, tables.RECORD_COLUMNS, "records",
+                                "run `cuboidmaps evaluate DATASET --out RESULTS` first")
     meta: dict = {}
     rj = results_dir / RESULTS_JSON
     if rj.is_file():
