@@ -140,7 +140,10 @@ def pair_dataset(dataset: str | Path, labels: str | Path | None = None, out: str
     for row in rows[:64]:
         ldr = cv2.imread(str(out / row["crop_ldr"]))[..., ::-1]
         sheet.append((ldr, f"{row['home']} {row['source']}>{row['dest_room']} {'E' if row['difficulty'] == 'easy' else 'H'}"))
+    # columns in one order whether a home's rows were computed now or read back from its
+    # pairs.json (JSON keeps keys sorted): a resumed run writes the same bytes as a fresh one
     df = pd.DataFrame(rows)
+    df = df[sorted(df.columns)]
     tmp = out / f".{PAIRS_PARQUET}.tmp"
     df.to_parquet(tmp, index=False)
     tmp.replace(out / PAIRS_PARQUET)

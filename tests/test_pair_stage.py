@@ -74,6 +74,9 @@ def test_rerun_resumes_and_redoes_what_is_missing(tmp_path):
     pair_dataset(root, progress=False, size=16)
     out = root / "derived/pairs"
     first = pd.read_parquet(out / "pairs.parquet")
+    fresh_bytes = (out / "pairs.parquet").read_bytes()
+    pair_dataset(root, progress=False, size=16)  # every home read back from its pairs.json
+    assert (out / "pairs.parquet").read_bytes() == fresh_bytes
     crop = out / first.iloc[0]["crop_hdr"]
     other = out / first[first.home == "h0001"].iloc[0]["crop_hdr"]
     t_other = other.stat().st_mtime_ns
