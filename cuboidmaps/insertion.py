@@ -207,7 +207,39 @@ def object_yaw_to_camera(point, camera: dict) -> float:
 
 
 # ---------------------------------------------------------------- bpy side (child processes only)
-def _smooth_mesh_from_bmesh(name: str, bm):
+def vertex_normals(positions, faces, *, sphere: bool = False) -> np.ndarray:
+    """Smooth-shading vertex normals, computed in a fixed order: (V, 3) float32 unit vectors.
+
+    positions (V, 3) float, faces a list of vertex-index sequences (polygons, counter-clockwise
+    seen from outside). sphere=True: the mesh approximates a sphere centred at the origin, so
+    the normal is the exact one, position / |position|. Otherwise Blender's definition: the sum
+    over the faces at a vertex of the face normal (Newell) times the face's angle at that
+    vertex, normalised. Why not Blender's own: its lazily computed vertex normals differ in the
+    last bits between two builds of the same mesh (about 2 % of the sphere's components, pinned
+    to one core or not), and that moved lit pixels between fresh runs (docs/rendering.md)."""
+    pos = np.asarray(positions, dtype=np.float64)
+    if sphere:
+        return (pos / np.linalg.norm(pos, axis=1, keepdims=True)).astype(np.float32)
+    acc = np.zeros_like(pos)
+    for n in sorted({len(f) for f in faces}):
+        idx = np.array([f for f in faces if len(f) == n], dtype=np.int64)  # (F, n)
+        p = pos[idx]
+        nxt = np.roll(p, -1, axis=1)
+        fn = np.cross(p, nxt).sum(axis=1)  # Newell: twice the area vector
+        fn /= np.maximum(np.linalg.norm(fn, axis=1, keepdims=True), 1e-300)
+        to_next = nxt - p
+        to_prev = np.roll(p, 1, axis=1) - p
+        to_next /= np.maximum(np.linalg.norm(to_next, axis=2, keepdims=True), 1e-300)
+        to_prev /= np.maximum(np.linalg.norm(to_prev, axis=2, keepdims=True), 1e-300)
+        angle = np.arccos(np.clip((to_next * to_prev).sum(axis=2), -1.0, 1.0))  # (F, n)
+        np.add.at(acc, idx.ravel(), (angle[..., None] * fn[:, None, :]).reshape(-1, 3))  # in index order
+    return (acc / np.maximum(np.linalg.norm(acc, axis=1, keepdims=True), 1e-300)).astype(np.float32)
+
+
+def _smooth_mesh_from_bmesh(name: str, bm, *, sphere: bool = False):
+    """A smooth-shaded bpy mesh from `bm` (freed) whose vertex normals are `vertex_normals`'
+    (free normals: a float `custom_normal` attribute on the points, Blender 5's form), so two
+    builds of it render the same bytes."""
     import bpy
 
     mesh = bpy.data.meshes.new(name)
@@ -215,6 +247,11 @@ def _smooth_mesh_from_bmesh(name: str, bm):
     bm.free()
     for poly in mesh.polygons:
         poly.use_smooth = True
+    co = np.empty(len(mesh.vertices) * 3, np.float32)
+    mesh.vertices.foreach_get("co", co)
+    faces = [tuple(poly.vertices) for poly in mesh.polygons]
+    normals = mesh.attributes.new("custom_normal", "FLOAT_VECTOR", "POINT")
+    normals.data.foreach_set("vector", vertex_normals(co.reshape(-1, 3), faces, sphere=sphere).ravel())
     mesh.update()
     return mesh
 
@@ -260,7 +297,7 @@ def add_object(scene, name: str, point, radius: float, camera: dict | None = Non
         centre, half = (lo + hi) / 2, float(((hi - lo) / 2).max())
         for v in bm.verts:
             v.co = [(v.co[k] - centre[k]) / half for k in range(3)]
-    mesh = _smooth_mesh_from_bmesh(spec.name, bm)
+    mesh = _smooth_mesh_from_bmesh(spec.name, bm, sphere=spec.shape == "sphere")
     mesh.materials.append(_object_material(spec))
     obj = bpy.data.objects.new(spec.name, mesh)
     obj.location = [float(c) for c in point]
@@ -364,7 +401,7 @@ def apply_cycles(scene, cycles: dict) -> None:
 
 # ---------------------------------------------------------------- jobs and their outputs
 #: Bumped when what a render job writes changes: older outputs are then redone, not reused.
-RENDER_VERSION = 1
+RENDER_VERSION = 2
 #: Default Cycles seed of every insertion render (fixed: same job, same bytes; and every map of a
 #: query is sampled with the same random numbers, so their differences are the maps').
 SEED = 0

@@ -128,6 +128,32 @@ def test_query_jobs_from_queries_rows(tiny_dataset, tmp_path):
         query_jobs(tiny_dataset, [row], {("m", "q8"): env}, tmp_path / "r")
 
 
+def test_vertex_normals_known_answers():
+    """A cube's corner normals are the diagonals (three right angles of equal weight); faces
+    weigh by their angle at the vertex; the sphere option is position / |position|."""
+    cube = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], float)
+    idx = {tuple(v): i for i, v in enumerate(cube.astype(int).tolist())}
+    faces = []
+    for axis in range(3):
+        for side in (-1, 1):
+            u, w = [a for a in range(3) if a != axis]
+            quad = []
+            for a, b in ((-1, -1), (1, -1), (1, 1), (-1, 1)):
+                v = [0, 0, 0]
+                v[axis], v[u], v[w] = side, a, b
+                quad.append(idx[tuple(v)])
+            faces.append(quad if side * (1 if (axis != 1) else -1) > 0 else quad[::-1])
+    n = insertion.vertex_normals(cube, faces)
+    assert n.dtype == np.float32 and np.allclose(n, cube / math.sqrt(3), atol=1e-7)
+    # at vertex 0: a right angle in a face of normal +z, a 45-degree angle in a face of normal +y
+    pts = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 0, -1]], float)
+    fan = insertion.vertex_normals(pts, [(0, 1, 2), (0, 1, 3)])
+    want = math.pi / 2 * np.array([0.0, 0.0, 1.0]) + math.pi / 4 * np.array([0.0, 1.0, 0.0])
+    assert np.allclose(fan[0], want / np.linalg.norm(want), atol=1e-7)
+    pts = np.array([[3.0, 4.0, 0.0], [0.0, 0.0, -2.0]])
+    assert np.array_equal(insertion.vertex_normals(pts, [], sphere=True), np.array([[0.6, 0.8, 0], [0, 0, -1]], np.float32))
+
+
 # ---------------------------------------------------------------- Cycles (slow, tiny)
 def _patch_map(path, direction, h=16, w=32):
     """A dim map (0.1) with one bright patch (500) around `direction`: stored units."""
@@ -186,15 +212,13 @@ def test_same_jobs_same_renders_and_whole_outputs_reused(two_renders):
     again = render_insertions(jobs, tmp / "again", executor="local", workers=1, progress=False)
     for a, b in zip(res, again):
         assert open(a["mask"], "rb").read() == open(b["mask"], "rb").read()
-        # Cycles lighting from a world texture is not bit-stable from run to run: a few pixels
-        # differ in their last bits (docs/rendering.md); the image as a whole does not move
+        # a fresh Blender child renders the same pixels, bit for bit (the object's vertex normals
+        # are computed by insertion.vertex_normals, not lazily by Blender: docs/rendering.md)
         for k in ("composite", "object_exr", "shadow_exr"):
             x, y = (next(iter(hdrio.read_exr(r[k]).values())) for r in (a, b))
-            x, y = next(iter(x.values())).astype(np.float64), next(iter(y.values())).astype(np.float64)
-            rel = np.abs(x - y) / np.maximum(np.abs(y), 1e-6)
-            print(k, "max relative difference", float(rel.max()), "pixels over 1e-5:", int((rel > 1e-5).sum()))
-            assert (rel > 1e-5).mean() < 0.01, k
-            assert abs(x.mean() - y.mean()) <= 1e-5 * abs(y.mean()), k
+            x, y = next(iter(x.values())), next(iter(y.values()))
+            assert x.dtype == y.dtype and np.array_equal(x, y), (k, int((x != y).sum()))
+        assert open(a["png"], "rb").read() == open(b["png"], "rb").read()
     # resume: whole outputs are reused (no Blender child), a missing file is rendered again
     cached = render_insertions(jobs, tmp / "again", progress=False)
     assert all(r["cached"] for r in cached)
@@ -202,4 +226,4 @@ def test_same_jobs_same_renders_and_whole_outputs_reused(two_renders):
     shutil.rmtree(tmp / "again" / "litpx")
     redo = render_insertions(jobs, tmp / "again", progress=False)
     assert [r["cached"] for r in redo] == [False, False]
-    assert np.allclose(hdrio.read_rgb(redo[0]["composite"]), hdrio.read_rgb(res[0]["composite"]), rtol=1e-5)
+    assert np.array_equal(hdrio.read_rgb(redo[0]["composite"]), hdrio.read_rgb(res[0]["composite"]))

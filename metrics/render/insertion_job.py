@@ -28,7 +28,8 @@ def scene_key(job: dict) -> tuple:
     """Jobs with the same key render in the same scene (only the world map differs)."""
     cam = job["camera"]
     return (job["object"], tuple(job["point"]), job["radius"], job["floor_z"], tuple(cam["position"]), cam["yaw"],
-            cam["pitch"], cam["fov"], job["width"], job["height"], job["samples"], job["denoise"], job["seed"])
+            cam["pitch"], cam["fov"], job["width"], job["height"], job["samples"], job["denoise"], job["seed"],
+            repr(sorted((job.get("cycles_overrides") or {}).items())))
 
 
 def build_scene(job: dict, settings: dict):
@@ -47,6 +48,11 @@ def build_scene(job: dict, settings: dict):
 def harness_settings(job: dict) -> dict:
     """The Cycles settings of a job's render and why (recorded in result.json)."""
     s = insertion.object_settings(job["object"], job["samples"], denoise=job["denoise"])
+    # optional "cycles_overrides" {property: value}: the accuracy-time bench's knobs (bounces,
+    # light tree, adaptive sampling, path guiding); they are part of the job, so of its digest
+    if job.get("cycles_overrides"):
+        s["cycles"].update(job["cycles_overrides"])
+        s["reasons"]["cycles_overrides"] = "asked by the job: " + ", ".join(sorted(job["cycles_overrides"]))
     s.update(resolution=[job["width"], job["height"]], seed=job["seed"], hdr_scale=job["hdr_scale"],
              world_strength=1.0 / job["hdr_scale"], world_camera_visible=False, film_transparent=True,
              world_sampling="importance map at the map's width (128..1024): AUTOMATIC's finer map cost "
@@ -54,7 +60,8 @@ def harness_settings(job: dict) -> dict:
              plane={"material": "glossy", "roughness": insertion.PLANE_ROUGHNESS,
                     "half_size_radii": insertion.PLANE_HALF_SIZE_RADII},
              passes={"Combined": "object, premultiplied, coverage alpha" + (" (denoised)" if job["denoise"] else ""),
-                     "Shadow Catcher": "plane lit with / without the object (undenoised)"},
+                     "Shadow Catcher": "plane lit with / without the object"
+                                       + (" (denoised: Cycles denoises it with Combined)" if job["denoise"] else "")},
              composite="out = O + (1 - alpha) * S^2 * B (METHOD.md section 7)", renderer="harness")
     return s
 
