@@ -1,5 +1,6 @@
 """Panorama and camera geometry: rays of equirect pixels, depth lifting, perspective crops,
-bilinear equirect sampling (correct across the seam and over the poles), ray-box intersection.
+bilinear equirect sampling (correct across the seam and over the poles), ray-box intersection,
+the outward side of a floor-plan polygon's walls and a room's cuboid (`RoomCuboid`).
 
 All directions are in the panorama frame of `cuboidmaps.conventions` unless a pose is given.
 """
@@ -9,6 +10,7 @@ import functools
 import math
 import os
 from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
 
 import cv2
 import numpy as np
@@ -261,3 +263,86 @@ def ray_box(origins, dirs, box_min, box_max):
     exit_axis = 2 * axis + positive.astype(np.int64)
     hit = t_exit >= np.maximum(t_enter, 0.0)
     return t_enter, t_exit, hit, exit_axis
+
+
+# ---------------------------------------------------------------- floor-plan polygons and room cuboids
+def polygon_outward_normals(vertices) -> np.ndarray:
+    """Unit outward normals (N, 2) of a simple polygon's edges k -> k + 1 (vertices (N, 2), world
+    metres, either orientation, convex or not). "Outward" from the polygon's signed area: right of
+    the edge for a counter-clockwise ring, left for a clockwise one. The one implementation of
+    "which side of a wall is outside" (the vertex mean is not inside an L-shaped room)."""
+    v = np.asarray(vertices, dtype=np.float64)
+    e = np.roll(v, -1, axis=0) - v
+    area2 = float(np.sum(v[:, 0] * np.roll(v[:, 1], -1) - np.roll(v[:, 0], -1) * v[:, 1]))
+    n = np.stack([e[:, 1], -e[:, 0]], axis=1) if area2 > 0 else np.stack([-e[:, 1], e[:, 0]], axis=1)
+    return n / np.linalg.norm(n, axis=1, keepdims=True)
+
+
+_CUBOID_OUTWARD = {"wall_xmin": (-1.0, 0.0), "wall_xmax": (1.0, 0.0), "wall_ymin": (0.0, -1.0),
+                   "wall_ymax": (0.0, 1.0)}
+
+
+@dataclass(frozen=True)
+class RoomCuboid:
+    """A room's gravity-aligned box: centre (x, y) world metres; yaw radians (its local x axis,
+    counter-clockwise from world +x); width along local x, depth along local y, height, floor_z
+    metres; height_source "depth" or "floor plan". Wall faces are named in the local frame
+    (conventions.FACE_NAMES: wall_xmin is the wall at local x = -width/2, ...)."""
+
+    room: str
+    centre: tuple[float, float]
+    yaw: float
+    width: float
+    depth: float
+    floor_z: float
+    height: float
+    height_source: str
+
+    @classmethod
+    def from_json(cls, d: dict, room: str = "") -> "RoomCuboid":
+        """The one rebuild of a cuboid from its JSON form (labels.json's "cuboid": centre, yaw,
+        width, depth, floor_z, height, height_source)."""
+        return cls(room, (float(d["centre"][0]), float(d["centre"][1])), float(d["yaw"]), float(d["width"]),
+                   float(d["depth"]), float(d["floor_z"]), float(d["height"]), str(d.get("height_source", "")))
+
+    def to_json(self) -> dict:
+        """The JSON form (values rounded to micrometres / microradians: the last-bit noise of
+        numpy's SIMD functions must not change the bytes written for the same inputs)."""
+        r6 = (lambda x: round(float(x), 6))
+        return {"centre": [r6(c) for c in self.centre], "yaw": r6(self.yaw), "width": r6(self.width),
+                "depth": r6(self.depth), "height": r6(self.height), "floor_z": r6(self.floor_z),
+                "height_source": self.height_source}
+
+    def to_world(self, local_xy) -> np.ndarray:
+        c, s = math.cos(self.yaw), math.sin(self.yaw)
+        p = np.asarray(local_xy, dtype=np.float64)
+        return np.stack([c * p[..., 0] - s * p[..., 1] + self.centre[0],
+                         s * p[..., 0] + c * p[..., 1] + self.centre[1]], axis=-1)
+
+    def to_local(self, world_xy) -> np.ndarray:
+        c, s = math.cos(self.yaw), math.sin(self.yaw)
+        p = np.asarray(world_xy, dtype=np.float64) - np.asarray(self.centre)
+        return np.stack([c * p[..., 0] + s * p[..., 1], -s * p[..., 0] + c * p[..., 1]], axis=-1)
+
+    def outward_normal(self, face: str) -> np.ndarray:
+        """World xy unit outward normal (2,) of a wall face."""
+        n = _CUBOID_OUTWARD[face]
+        c, s = math.cos(self.yaw), math.sin(self.yaw)
+        return np.array([c * n[0] - s * n[1], s * n[0] + c * n[1]])
+
+    def face_frame(self, face: str):
+        """(origin (3,), u axis (3,), v axis (3,), extent_u, extent_v) of a face in world metres:
+        walls seen from inside with u to the right and v up (u x v points into the room); the
+        ceiling and floor with u = local x, v = local y."""
+        w, d, h = self.width, self.depth, self.height
+        c, s = math.cos(self.yaw), math.sin(self.yaw)
+        ex, ey = np.array([c, s, 0.0]), np.array([-s, c, 0.0])
+        ctr = np.array([self.centre[0], self.centre[1], self.floor_z])
+        up = np.array([0.0, 0.0, 1.0])
+        if face in ("ceiling", "floor"):
+            z = h if face == "ceiling" else 0.0
+            return ctr - ex * w / 2 - ey * d / 2 + up * z, ex, ey, w, d
+        n = np.array([*self.outward_normal(face), 0.0])
+        half, length = (w / 2, d) if face in ("wall_xmin", "wall_xmax") else (d / 2, w)
+        u = np.cross(n, up)  # facing the wall (looking along n), the right hand is n x up
+        return ctr + n * half - u * length / 2, u, up, length, h

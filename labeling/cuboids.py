@@ -16,7 +16,6 @@ left / right as the viewer sees them.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 from matplotlib.path import Path as MplPath
@@ -27,39 +26,9 @@ from cuboidmaps.cuboidmap import viewer_face_map
 from cuboidmaps.schema import Room
 
 WALL_FACES = ("wall_xmin", "wall_xmax", "wall_ymin", "wall_ymax")
-_OUTWARD = {"wall_xmin": (-1.0, 0.0), "wall_xmax": (1.0, 0.0), "wall_ymin": (0.0, -1.0), "wall_ymax": (0.0, 1.0)}
-
-
-@dataclass(frozen=True)
-class RoomCuboid:
-    """centre: (x, y) world metres; yaw: radians; width/depth/height: metres; floor_z: metres;
-    height_source: "depth" or "floor plan"."""
-
-    room: str
-    centre: tuple[float, float]
-    yaw: float
-    width: float
-    depth: float
-    floor_z: float
-    height: float
-    height_source: str
-
-    def to_world(self, local_xy) -> np.ndarray:
-        c, s = math.cos(self.yaw), math.sin(self.yaw)
-        p = np.asarray(local_xy, dtype=np.float64)
-        return np.stack([c * p[..., 0] - s * p[..., 1] + self.centre[0],
-                         s * p[..., 0] + c * p[..., 1] + self.centre[1]], axis=-1)
-
-    def to_local(self, world_xy) -> np.ndarray:
-        c, s = math.cos(self.yaw), math.sin(self.yaw)
-        p = np.asarray(world_xy, dtype=np.float64) - np.asarray(self.centre)
-        return np.stack([c * p[..., 0] + s * p[..., 1], -s * p[..., 0] + c * p[..., 1]], axis=-1)
-
-    def outward_normal(self, face: str) -> np.ndarray:
-        """World xy unit outward normal of a wall face."""
-        n = np.asarray(_OUTWARD[face])
-        c, s = math.cos(self.yaw), math.sin(self.yaw)
-        return np.array([c * n[0] - s * n[1], s * n[0] + c * n[1]])
+#: The room's cuboid lives in the kernel (cuboidmaps.geometry): the one rebuild from JSON
+#: (`RoomCuboid.from_json`) and face frames, shared with the generator and the converters.
+RoomCuboid = geometry.RoomCuboid
 
 
 def dominant_yaw(room: Room) -> float:
@@ -88,14 +57,9 @@ def plan_cuboid(room: Room) -> RoomCuboid:
 
 def edge_faces(room: Room, cuboid: RoomCuboid) -> list[str]:
     """For each polygon edge, the cuboid wall face its outward normal points at."""
-    v = room.vertices
-    area2 = float(np.sum(v[:, 0] * np.roll(v[:, 1], -1) - np.roll(v[:, 0], -1) * v[:, 1]))
+    normals = geometry.polygon_outward_normals(room.vertices)
     out = []
-    for k in range(len(v)):
-        e = v[(k + 1) % len(v)] - v[k]
-        # outward normal: right of the edge for counter-clockwise polygons, left for clockwise
-        n = np.array([e[1], -e[0]]) if area2 > 0 else np.array([-e[1], e[0]])
-        n /= np.linalg.norm(n)
+    for n in normals:
         out.append(max(WALL_FACES, key=lambda f: float(cuboid.outward_normal(f) @ n)))
     return out
 

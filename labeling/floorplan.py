@@ -7,22 +7,34 @@ one open3d point cloud (voxel-downsampled). Points at wall height (away from flo
 seen nearly horizontally are the walls; projected orthographically they form a wall raster, the
 scan's floor plan. The annotated plan's walls (polygon edges, openings removed) are sampled
 as 2D points; a 2D ICP (open3d point-to-point, z = 0) from the scan's wall points to them
-estimates the residual misalignment. The plan is accepted when the median distance of scan wall
-points to the annotated walls, at identity, is within `tolerance_m`; otherwise it is refused
-with the estimated correction in the message.
+estimates the residual misalignment. A correction of more than APPLY_MIN_M and at most
+`max_correction_m` is applied: the plan (rooms, passageways, windows) is moved onto the scan
+(`corrected_home`), and labelling and pairing use the corrected plan; a larger one, or fewer than
+half of the scan's wall points near a plan wall, refuses the floor with the estimated correction
+in the message.
+
+`load_plan` reads home.json for labelling and pairing: a passageway or window the parser refuses
+(off its wall, heights outside its room) is dropped and reported, not the whole home.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+import json
+from dataclasses import dataclass, replace
+from pathlib import Path
 
 import cv2
 import numpy as np
 import open3d as o3d
 from matplotlib.path import Path as MplPath
 
-from cuboidmaps import geometry
-from cuboidmaps.errors import CuboidmapsError
-from cuboidmaps.schema import Floor
+from cuboidmaps import geometry, schema
+from cuboidmaps.errors import CuboidmapsError, Problem
+from cuboidmaps.schema import Floor, Home
+
+#: Corrections below this (metres of the largest displacement) are ICP's noise, not applied.
+APPLY_MIN_M = 0.01
+#: Corrections above this refuse the floor: a plan that far off is a different plan.
+MAX_CORRECTION_M = 0.25
 
 
 @dataclass(frozen=True)
@@ -50,11 +62,13 @@ class Alignment:
     wall_points: int
     fitness: float
     correction_m: float
+    applied: bool = False
 
     def to_json(self) -> dict:
         # micrometres: ICP's reductions run multi-threaded in open3d and differ in the last
         # bits from run to run; rounded, the same inputs give the same bytes
-        d = {k: (round(v, 6) if isinstance(v, float) else v) for k, v in self.__dict__.items()}
+        d = {k: (round(v, 6) if isinstance(v, float) and not isinstance(v, bool) else v)
+             for k, v in self.__dict__.items()}
         d["translation_m"] = [round(v, 6) for v in self.translation_m]
         return d
 
@@ -105,9 +119,11 @@ def annotated_wall_points(floor: Floor, spacing_m: float = 0.02) -> np.ndarray:
 
 
 def align_floorplan(rec: FloorReconstruction, floor: Floor, *, tolerance_m: float = 0.05,
-                    path: str = "home.json") -> Alignment:
-    """Check the annotated plan against the scan; raise CuboidmapsError (naming `path` and
-    the floor) when the scan's walls sit more than `tolerance_m` (median) from the plan's."""
+                    max_correction_m: float = MAX_CORRECTION_M, path: str = "home.json") -> Alignment:
+    """Check the annotated plan against the scan; `applied` when the correction is worth
+    applying (more than APPLY_MIN_M); raise CuboidmapsError (naming `path` and the floor) when it
+    exceeds `max_correction_m` or fewer than half of the scan's wall points lie within the
+    correspondence gate (4 x `tolerance_m`, at least 0.25 m) of the plan's walls."""
     if len(rec.wall_points) < 20:
         raise CuboidmapsError(path, f"floors[{floor.id}]", f"only {len(rec.wall_points)} wall points in the "
                                                            "scan: too few panoramas or no depth to align the plan")
@@ -131,16 +147,18 @@ def align_floorplan(rec: FloorReconstruction, floor: Floor, *, tolerance_m: floa
     shift = float(np.hypot(T[0, 3], T[1, 3]) + abs(np.radians(rot)) * extent / 2)
     al = Alignment(residual_m=float(reg0.inlier_rmse), aligned_residual_m=float(reg.inlier_rmse),
                    rotation_deg=rot, translation_m=(float(T[0, 3]), float(T[1, 3])),
-                   wall_points=len(rec.wall_points), fitness=float(reg0.fitness), correction_m=shift)
+                   wall_points=len(rec.wall_points), fitness=float(reg0.fitness), correction_m=shift,
+                   applied=bool(APPLY_MIN_M < shift <= max_correction_m))
     why = None
     if reg0.fitness < 0.5:
         why = (f"only {reg0.fitness:.0%} of the scan's wall points lie within {max_corr:.2f} m of the plan's walls")
-    elif shift > tolerance_m:
+    elif shift > max_correction_m:
         why = (f"the best rigid correction rotates {rot:.2f} deg and moves ({T[0, 3]:.3f}, {T[1, 3]:.3f}) m, "
                f"displacing the plan by up to {shift:.3f} m")
     if why:
         raise CuboidmapsError(path, f"floors[{floor.id}]",
-                              f"the floor plan does not align with the depth scan (tolerance {tolerance_m} m): {why}")
+                              f"the floor plan does not align with the depth scan (largest correction applied "
+                              f"{max_correction_m} m): {why}")
     return al
 
 
@@ -184,3 +202,62 @@ def floorplan_iou(rec: FloorReconstruction, floor: Floor, metres_per_pixel: floa
     scan, plan, _, _ = floor_rasters(rec, floor, metres_per_pixel)
     union = (scan | plan).sum()
     return float((scan & plan).sum() / union) if union else 0.0
+
+
+# ---------------------------------------------------------------- the plan labelling and pairing use
+def _floor_moved(floor: Floor, rotation_deg: float, translation: tuple[float, float]) -> Floor:
+    """The floor's plan moved by the inverse of the scan-to-plan correction (p_scan = R^T (p_plan
+    - t)): rooms, passageways and windows in the scan's (the poses') frame."""
+    a = np.radians(rotation_deg)
+    R = np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
+    t = np.asarray(translation, dtype=np.float64)
+
+    def move(pts):
+        q = (np.asarray(pts, dtype=np.float64) - t) @ R  # row vectors: (p - t) R == R^T (p - t)
+        return tuple((round(float(x), 9), round(float(y), 9)) for x, y in q)
+
+    rooms = tuple(replace(r, polygon=move(r.polygon)) for r in floor.rooms)
+    passes = tuple(replace(p, segment=move(p.segment)) for p in floor.passageways)
+    wins = tuple(replace(w, segment=move(w.segment)) for w in floor.windows)
+    return replace(floor, rooms=rooms, passageways=passes, windows=wins)
+
+
+def corrected_home(home: Home, alignments: dict) -> Home:
+    """`home` with each floor whose alignment (Alignment.to_json(), by floor id) says `applied`
+    moved onto the scan; other floors as they are."""
+    floors = []
+    for f in home.floors:
+        al = alignments.get(f.id) or {}
+        floors.append(_floor_moved(f, al["rotation_deg"], tuple(al["translation_m"])) if al.get("applied") else f)
+    return replace(home, floors=tuple(floors))
+
+
+def _bad_opening(field: str):
+    """(floor index, "passageways"|"windows", index) when a problem's field names one opening."""
+    import re
+
+    m = re.match(r"floors\[(\d+)\]\.(passageways|windows)\[(\d+)\]", field or "")
+    return (int(m.group(1)), m.group(2), int(m.group(3))) if m else None
+
+
+def load_plan(home_dir) -> tuple[Home, list[Problem]]:
+    """home.json as labelling and pairing read it: (home, problems). A passageway or window the
+    parser refuses is dropped (reported, one problem each) and the rest of the home is kept; any
+    other problem raises CuboidmapsError as schema.load_home does."""
+    path = Path(home_dir) / schema.HOME_JSON
+    try:
+        return schema.load_home(home_dir), []
+    except CuboidmapsError as e:
+        bad = {_bad_opening(p.field) for p in e.problems}
+        if None in bad:
+            raise
+        problems = e.problems
+    raw = json.loads(path.read_text())
+    for fi, kind, j in sorted(bad, reverse=True):
+        del raw["floors"][fi][kind][j]
+    home, again = schema.parse_home(raw, str(path))
+    if again:
+        raise CuboidmapsError.from_problems(problems + again)
+    dropped = [Problem(p.path, p.field, f"{p.message}; this opening is left out, the rest of the home is labelled")
+               for p in problems]
+    return home, dropped

@@ -7,9 +7,10 @@ home.json and dataset.json — never the synthetic truth):
 2. each panorama is segmented into its room's faces (segmentation.py); the index mask, its legend
    and an overlay picture are written under homes/H/panos/P/;
 3. each room's cuboid: plan width and depth, height from depth (cuboids.py);
-4. per face of each room: lights (lights.py, the dataset's thresholds profile) on the panorama
-   that sees the face with the most pixels, ambient as the pixel-weighted mean over the room's
-   panoramas. A window's pixels belong to its wall (daylight through it is one of the wall's
+4. per face of each room: lights (lights.py, the dataset's thresholds profile) on every
+   panorama of the room, fused on the face plane (fuse_face_lights: one light seen by several
+   panoramas is measured on the one that sees it with most pixels), ambient as the
+   pixel-weighted mean over the room's panoramas. A window's pixels belong to its wall (daylight through it is one of the wall's
    lights, as in the thesis); pixels of a passageway (the next room), of an occluder in front of
    the face, or where the scan disagrees with the plan belong to no face.
    Light size is measured on the face itself: each light pixel's ray meets the face's plane,
@@ -27,6 +28,7 @@ values and classes side by side, faces named front / back / left / right from th
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -35,7 +37,7 @@ import numpy as np
 
 from cuboidmaps import conventions as cv
 from cuboidmaps.conventions import HALF_MAX
-from cuboidmaps import hdrio, schema
+from cuboidmaps import geometry, hdrio, schema
 from cuboidmaps.errors import CuboidmapsError, Problem
 
 from . import cuboids as cb
@@ -73,32 +75,14 @@ def face_masks(seg: sg.Segmentation, room, cuboid: cb.RoomCuboid) -> dict[str, n
     return {f: faces == i for f, i in code.items()}
 
 
-def _face_frame(cuboid: cb.RoomCuboid, face: str):
-    """(origin (3,), u axis (3,), v axis (3,), extent_u, extent_v) of a face in world metres:
-    walls seen from inside with u to the right and v up; ceiling u = local x, v = local y."""
-    w, d, h = cuboid.width, cuboid.depth, cuboid.height
-    c, s = math.cos(cuboid.yaw), math.sin(cuboid.yaw)
-    ex, ey = np.array([c, s, 0.0]), np.array([-s, c, 0.0])
-    ctr = np.array([cuboid.centre[0], cuboid.centre[1], cuboid.floor_z])
-    up = np.array([0.0, 0.0, 1.0])
-    if face in ("ceiling", "floor"):
-        z = h if face == "ceiling" else 0.0
-        return ctr - ex * w / 2 - ey * d / 2 + up * z, ex, ey, w, d
-    # walls: (outward axis, sign); u runs so that a viewer inside facing the wall has u to the right
-    table = {"wall_xmax": (ex, w / 2, None, d), "wall_xmin": (-ex, w / 2, None, d),
-             "wall_ymax": (ey, d / 2, None, w), "wall_ymin": (-ey, d / 2, None, w)}
-    n, off, _, length = table[face]
-    u = np.cross(n, up)  # facing the wall (looking along n), the right hand is n x up
-    origin = ctr + n * off - u * length / 2
-    return origin, u, up, length, h
-
-
-def light_geometry(det: lt.Detection, cuboid: cb.RoomCuboid, face: str, camera_to_world) -> dict:
-    """Size %, position and aspect of a face's lights measured on the face plane (module doc)."""
+def light_boxes(det: lt.Detection, cuboid: cb.RoomCuboid, face: str, camera_to_world) -> list[dict]:
+    """Each detected light of a face measured on the face plane: [{"box": (u0, v0, u1, v1)
+    metres in face coordinates (cuboid.face_frame), "pixels", "rgb" (3,), "scalar"}]; a light
+    none of whose rays meets the plane in front of the camera is left out."""
     if not det.lights:
-        return {}
+        return []
     h, w = det.shape
-    origin, u, v, eu, ev = _face_frame(cuboid, face)
+    origin, u, v, eu, ev = cuboid.face_frame(face)
     normal = np.cross(u, v)
     pose = np.asarray(camera_to_world, dtype=np.float64)
     cam = pose[:3, 3]
@@ -123,23 +107,89 @@ def light_geometry(det: lt.Detection, cuboid: cb.RoomCuboid, face: str, camera_t
         qu, qv = on_face(np.array([cx, cx + 1.0, cx]), np.array([cy, cy, cy + 1.0]))
         hu = 0.5 * (abs(qu[1] - qu[0]) + abs(qu[2] - qu[0])) if np.isfinite(qu).all() else 0.0
         hv = 0.5 * (abs(qv[1] - qv[0]) + abs(qv[2] - qv[0])) if np.isfinite(qv).all() else 0.0
-        boxes.append((max(0.0, pu[ok].min() - hu), max(0.0, pv[ok].min() - hv),
-                      min(eu, pu[ok].max() + hu), min(ev, pv[ok].max() + hv), light.pixels))
+        boxes.append({"box": (max(0.0, pu[ok].min() - hu), max(0.0, pv[ok].min() - hv),
+                              min(eu, pu[ok].max() + hu), min(ev, pv[ok].max() + hv)),
+                      "pixels": light.pixels,
+                      # a lights.Light has its strength; an emitter (face_emitters) its rgb
+                      "rgb": tuple(float(x) for x in getattr(light, "strength", getattr(light, "rgb", (0, 0, 0)))),
+                      "scalar": float(getattr(light, "strength_scalar", getattr(light, "luminance", 0.0)))})
+    return boxes
+
+
+def boxes_geometry(boxes: list[dict], eu: float, ev: float) -> dict:
+    """size_pct, position, aspect and boxes_m of a face's light boxes (light_boxes' entries) on a
+    face of extent eu x ev metres (module doc); {} for no boxes."""
     if not boxes:
         return {}
-    b = np.array(boxes, dtype=np.float64)
+    b = np.array([x["box"] for x in boxes], dtype=np.float64)
     area = (b[:, 2] - b[:, 0]) * (b[:, 3] - b[:, 1])
-    face_area = eu * ev
     big = int(np.argmax(area))
-    cu = ((b[:, 0] + b[:, 2]) / 2 / eu) @ (area / area.sum()) if area.sum() > 0 else float(((b[:, 0] + b[:, 2]) / 2 / eu).mean())
-    cvv = ((b[:, 1] + b[:, 3]) / 2 / ev) @ (area / area.sum()) if area.sum() > 0 else float(((b[:, 1] + b[:, 3]) / 2 / ev).mean())
+    wts = area / area.sum() if area.sum() > 0 else np.full(len(b), 1.0 / len(b))
+    cu = float(((b[:, 0] + b[:, 2]) / 2 / eu) @ wts)
+    cvv = float(((b[:, 1] + b[:, 3]) / 2 / ev) @ wts)
     bw, bh = b[big, 2] - b[big, 0], b[big, 3] - b[big, 1]
     # rounded (to far below what a label needs) so that the last-bit noise of numpy's SIMD
     # transcendental functions never changes the bytes written for the same inputs
-    return {"size_pct": round(float(min(100.0, 100.0 * area.sum() / face_area)), 6),
-            "position": [round(float(cu), 6), round(float(cvv), 6)],
+    return {"size_pct": round(float(min(100.0, 100.0 * area.sum() / (eu * ev))), 6),
+            "position": [round(cu, 6), round(cvv, 6)],
             "aspect": round(float(bw / bh), 6) if bh > 0 else None,
-            "boxes_m": [[round(float(x), 4) for x in row[:4]] for row in b]}
+            "boxes_m": [[round(float(x), 4) for x in row] for row in b]}
+
+
+def light_geometry(det: lt.Detection, cuboid: cb.RoomCuboid, face: str, camera_to_world) -> dict:
+    """Size %, position and aspect of one panorama's lights of a face, measured on the face plane
+    (module doc)."""
+    _, _, _, eu, ev = cuboid.face_frame(face)
+    return boxes_geometry(light_boxes(det, cuboid, face, camera_to_world), eu, ev)
+
+
+def _same_light(a, b) -> bool:
+    """Do two boxes (u0, v0, u1, v1) on one face, from two panoramas, show the same light? They
+    overlap by at least half of the smaller, or one's centre lies in the other (a small light
+    whose boxes are as coarse as the pixels of each view)."""
+    iw = min(a[2], b[2]) - max(a[0], b[0])
+    ih = min(a[3], b[3]) - max(a[1], b[1])
+    area = lambda r: max(r[2] - r[0], 0.0) * max(r[3] - r[1], 0.0)  # noqa: E731
+    if iw > 0 and ih > 0 and iw * ih >= 0.5 * min(area(a), area(b)):
+        return True
+    inside = lambda p, r: r[0] <= p[0] <= r[2] and r[1] <= p[1] <= r[3]  # noqa: E731
+    ca, cb_ = ((a[0] + a[2]) / 2, (a[1] + a[3]) / 2), ((b[0] + b[2]) / 2, (b[1] + b[3]) / 2)
+    return inside(ca, b) or inside(cb_, a)
+
+
+def fuse_face_lights(per_pano: list[tuple[str, list[dict]]]) -> list[dict]:
+    """A face's lights over every panorama of its room: per_pano [(panorama id, light_boxes)].
+    Boxes of different panoramas that show the same light (`_same_light`) are one light, measured
+    on the panorama that sees it with most pixels (the nearest, least oblique view); a light only
+    one panorama sees is kept (a ceiling panel behind a beam in one view, in plain view in the
+    next). Returns the chosen boxes, each with its "pano", in a fixed order."""
+    items = [dict(b, pano=pid) for pid, boxes in per_pano for b in boxes]
+    parent = list(range(len(items)))
+
+    def root(i):
+        while parent[i] != i:
+            parent[i] = parent[parent[i]]
+            i = parent[i]
+        return i
+
+    for i in range(len(items)):
+        for j in range(i + 1, len(items)):
+            if items[i]["pano"] != items[j]["pano"] and _same_light(items[i]["box"], items[j]["box"]):
+                parent[root(j)] = root(i)
+    groups: dict[int, list[dict]] = {}
+    for i, it in enumerate(items):
+        groups.setdefault(root(i), []).append(it)
+    chosen = []
+    for g in groups.values():
+        # the group's view: the panorama holding most of its pixels (ties: the lower id); all of
+        # that view's boxes in the group are kept, so two lamps one view merges and the next
+        # view separates stay two
+        px: dict[str, int] = {}
+        for it in g:
+            px[it["pano"]] = px.get(it["pano"], 0) + it["pixels"]
+        best = min(px, key=lambda k: (-px[k], k))
+        chosen.extend(it for it in g if it["pano"] == best)
+    return sorted(chosen, key=lambda x: (x["box"][0], x["box"][1], x["pano"]))
 
 
 def face_emitters(det: lt.EmitterDetection, mask: np.ndarray, cuboid: cb.RoomCuboid, face: str, camera_to_world,
@@ -216,6 +266,20 @@ def _overlay(rgb: np.ndarray, mask: np.ndarray, white: float) -> np.ndarray:
 
 
 # ---------------------------------------------------------------- per home
+def depth_invalid(depth: np.ndarray) -> int:
+    """How many depth pixels carry no measurement (NaN, 0 or negative; inf is "no hit")."""
+    return int(depth.size - np.count_nonzero(depth > 0))
+
+
+def _looks_like_float_ldr(prep, th) -> bool:
+    """An absolute profile whose light_min the panorama's values cannot reach by orders of
+    magnitude, with every value at most 1: display-referred [0, 1] input, not HDR."""
+    if th.relative:
+        return False
+    vals = prep.scalar if prep.valid is None else prep.scalar[prep.valid]
+    return bool(vals.size and float(vals.max()) <= 1.0 < th.light_min)
+
+
 def label_home(dataset: str, home_id: str, out: str, write_masks: bool = True) -> dict:
     """Label one home (module doc, steps 1-4); writes out/homes/<home>/labels.json and the
     masks; returns that JSON. Problems are recorded in it, never raised for bad data."""
@@ -225,13 +289,12 @@ def label_home(dataset: str, home_id: str, out: str, write_masks: bool = True) -
     meta = schema.load_dataset_meta(root)
     th = meta.thresholds
     try:
-        home = schema.load_home(hdir)
+        home, problems = fp.load_plan(hdir)
     except CuboidmapsError as e:  # a broken home.json: reported, and the other homes go on
         result = {"format_version": LABELS_FORMAT_VERSION, "home": home_id, "rooms": {}, "alignment": {},
-                  "problems": [p.to_json() for p in e.problems]}
+                  "panoramas": {}, "problems": [p.to_json() for p in e.problems]}
         schema.write_json(odir / HOME_LABELS, result)
         return result
-    problems: list[Problem] = []
     views = {}
     for ref in home.panoramas:
         pd = hdir / schema.PANOS_DIR / ref.id
@@ -244,11 +307,17 @@ def label_home(dataset: str, home_id: str, out: str, write_masks: bool = True) -
             pose = schema.load_pose(pd)
             if rgb.shape[:2] != depth.shape:
                 raise CuboidmapsError(pd / schema.DEPTH_EXR, "size", f"depth {depth.shape} differs from rgb {rgb.shape[:2]}")
+            bad = depth_invalid(depth)
+            if bad:
+                problems.append(Problem(str(pd / schema.DEPTH_EXR), "depth",
+                                        f"{bad} pixels ({100 * bad / depth.size:.2f} %) are NaN, 0 or negative: "
+                                        f"invalid (no face, never seen through)"))
             views[ref.id] = (ref, rgb, depth, pose)
         except CuboidmapsError as e:
             problems.extend(e.problems)
     rooms_out = {}
     alignments = {}
+    pano_info: dict[str, dict] = {}
     for floor in home.floors:
         fviews = [(v[2], v[3]) for v in views.values() if v[0].floor == floor.id]
         try:
@@ -256,44 +325,63 @@ def label_home(dataset: str, home_id: str, out: str, write_masks: bool = True) -
                 raise CuboidmapsError(hdir / schema.HOME_JSON, f"floors[{floor.id}]", "no panorama with depth on this floor")
             stride = max(1, fviews[0][0].shape[1] // 1024)
             rec = fp.fuse_floor(fviews, floor, stride=stride)
-            al = fp.align_floorplan(rec, floor, path=str(hdir / schema.HOME_JSON))
-            alignments[floor.id] = {**al.to_json(), "floorplan_iou": round(fp.floorplan_iou(rec, floor), 6)}
+            al = fp.align_floorplan(rec, floor, path=str(hdir / schema.HOME_JSON)).to_json()
+            # the plan moved onto the scan (when the correction is worth applying): what the
+            # rooms are segmented with, and what the pairs stage reads back from labels.json
+            floor = fp.corrected_home(replace(home, floors=(floor,)), {floor.id: al}).floors[0]
+            alignments[floor.id] = {**al, "floorplan_iou": round(fp.floorplan_iou(rec, floor), 6)}
         except CuboidmapsError as e:
             problems.extend(e.problems)
             continue
+        fhome = replace(home, floors=(floor,))
         for room in floor.rooms:
             rviews = [v for v in views.values() if v[0].room == room.id]
-            rooms_out[room.id] = _label_room(home, room, rviews, th, meta, odir, write_masks, problems)
+            rooms_out[room.id] = _label_room(fhome, room, rviews, th, meta, odir, write_masks, problems, pano_info)
     result = {"format_version": LABELS_FORMAT_VERSION, "home": home_id, "rooms": rooms_out,
-              "alignment": alignments, "problems": [p.to_json() for p in problems]}
+              "alignment": alignments, "panoramas": dict(sorted(pano_info.items())),
+              "problems": [p.to_json() for p in problems]}
     schema.write_json(odir / HOME_LABELS, result)
     return result
 
 
-def _label_room(home, room, rviews, th, meta, odir, write_masks, problems) -> dict:
+def _label_room(home, room, rviews, th, meta, odir, write_masks, problems, pano_info) -> dict:
     cuboid = cb.room_cuboid(room, [(v[2], v[3]) for v in rviews]) if rviews else cb.plan_cuboid(room)
-    per_face_pixels = {f: [] for f in FACES}  # [(pano id, pixels, Detection)]
+    heights = (cuboid.floor_z, cuboid.floor_z + cuboid.height)  # measured where depth saw them
+    per_face = {f: [] for f in FACES}  # [(pano id, pixels, Detection, pose, emitters, mask)]
     for ref, rgb, depth, pose in rviews:
-        seg = sg.segment_panorama(home, room.id, depth, pose)
+        seg = sg.segment_panorama(home, room.id, depth, pose, heights=heights)
         masks = face_masks(seg, room, cuboid)
-        prep = lt.prepare(rgb, path=f"homes/{home.id}/panos/{ref.id}/rgb.exr")
-        dets = lt.detect_faces(prep, masks, th)
+        where = f"homes/{home.id}/panos/{ref.id}/rgb.exr"
+        prep = lt.prepare(rgb, path=where)
+        pth = th
+        if _looks_like_float_ldr(prep, th):
+            pth = lt.RELATIVE_THRESHOLDS
+            problems.append(Problem(where, "RGB", f"every value is at most 1 while the profile's light_min is "
+                                                  f"{th.light_min:g}: display-referred (LDR) input, not HDR; "
+                                                  f"labelled with the relative profile (set dataset.json "
+                                                  f"thresholds to it to silence this)"))
+        dets = lt.detect_faces(prep, masks, pth)
         emitters = lt.detect_emitters(prep)
         for msg in panorama_warnings(prep):
-            problems.append(Problem(f"homes/{home.id}/panos/{ref.id}/rgb.exr", "RGB", msg))
+            problems.append(Problem(where, "RGB", msg))
+        used = next((d.thresholds for d in dets.values() if d.thresholds is not None), None)
+        pano_info[ref.id] = {"room": room.id, "profile": pth.name,
+                             "light_min": None if used is None else round(float(used.light_min), 6),
+                             "invalid_depth_pixels": depth_invalid(depth)}
         for f in FACES:
-            per_face_pixels[f].append((ref.id, int(masks[f].sum()), dets[f], pose, emitters, masks[f]))
+            per_face[f].append((ref.id, int(masks[f].sum()), dets[f], pose, emitters, masks[f]))
         if write_masks:
             pdir = odir / "panos" / ref.id
             pdir.mkdir(parents=True, exist_ok=True)
             _write_png(pdir / "mask.png", seg.mask.astype(np.uint16))
+            names = cb.edge_faces(room, cuboid)
             schema.write_json(pdir / "legend.json", {"legend": seg.legend, "faces": {
-                name: [e["index"] for e in seg.legend if e["kind"] == "wall" and cb.edge_faces(room, cuboid)[e["edge"]] == name]
+                name: [e["index"] for e in seg.legend if e["kind"] == "wall" and names[e["edge"]] == name]
                 for name in cb.WALL_FACES}})
-            _write_png(pdir / "overlay.png", _overlay(rgb, seg.mask, th.light_min))
+            _write_png(pdir / "overlay.png", _overlay(rgb, seg.mask, used.light_min if used else th.light_min))
     faces = {}
     for f in FACES:
-        entries = [e for e in per_face_pixels[f] if e[1] > 0]
+        entries = [e for e in per_face[f] if e[1] > 0]
         if not entries:
             faces[f] = {"pixels": 0, "ambient": None, "light": None, "source_pano": None}
             if rviews:
@@ -309,22 +397,33 @@ def _label_room(home, room, rviews, th, meta, odir, write_masks, problems) -> di
         best = max(entries, key=lambda e: (e[1], e[0]))
         light = None
         if f in LIT_FACES:
-            summ = lt.face_summary(best[2])
-            light = {"present": bool(summ["present"]), "count": int(summ["count"])}
-            if summ["present"]:
-                light.update(strength=summ["strength"], strength_scalar=summ["strength_scalar"],
-                             size_pct_pixels=summ["size_pct"], **light_geometry(best[2], cuboid, f, best[3]))
+            light = _fused_light(f, entries, cuboid)
         faces[f] = {"pixels": int(sum(e[1] for e in entries)), "ambient": ambient, "light": light,
                     "source_pano": best[0],
                     "emitters": face_emitters(best[4], best[5], cuboid, f, best[3], th)}
     if not rviews:
         problems.append(Problem(f"homes/{home.id}", f"rooms[{room.id}]", "room has no panoramas: only its plan "
                                                                         "cuboid is known, no face is labelled"))
-    r6 = (lambda x: round(float(x), 6))  # micrometres, microradians: see light_geometry
-    return {"cuboid": {"centre": [r6(c) for c in cuboid.centre], "yaw": r6(cuboid.yaw), "width": r6(cuboid.width),
-                       "depth": r6(cuboid.depth), "height": r6(cuboid.height), "floor_z": r6(cuboid.floor_z),
-                       "height_source": cuboid.height_source},
-            "kind": room.kind, "panoramas": [v[0].id for v in rviews], "faces": faces}
+    return {"cuboid": cuboid.to_json(), "kind": room.kind, "panoramas": [v[0].id for v in rviews], "faces": faces}
+
+
+def _fused_light(face: str, entries, cuboid: cb.RoomCuboid) -> dict:
+    """A lit face's light label over every panorama of the room that sees it (fuse_face_lights):
+    present, count, strength (pixel-weighted mean RGB of the chosen lights and its luminance),
+    geometry on the face plane (boxes_geometry), the panoramas the lights were measured on, and
+    size_pct_pixels: the thesis's pixel reading on the panorama with the most light pixels."""
+    per_pano = [(e[0], light_boxes(e[2], cuboid, face, e[3])) for e in entries]
+    chosen = fuse_face_lights(per_pano)
+    if not chosen:
+        return {"present": False, "count": 0}
+    n = np.array([c["pixels"] for c in chosen], dtype=np.float64)
+    rgb = np.array([c["rgb"] for c in chosen]).T @ (n / n.sum())
+    sc = float(np.array([c["scalar"] for c in chosen]) @ (n / n.sum()))
+    top = max(entries, key=lambda e: (sum(li.pixels for li in e[2].lights), e[0]))
+    _, _, _, eu, ev = cuboid.face_frame(face)
+    return {"present": True, "count": len(chosen), "strength": [round(float(v), 4) for v in rgb],
+            "strength_scalar": round(sc, 4), "size_pct_pixels": lt.face_summary(top[2]).get("size_pct"),
+            **boxes_geometry(chosen, eu, ev), "panoramas": sorted({c["pano"] for c in chosen})}
 
 
 def _write_png(path: Path, img: np.ndarray) -> None:
@@ -361,27 +460,27 @@ def inputs_digest(dataset: Path, home_id: str) -> str:
 
 
 #: Bump when labelling changes what it writes, so finished homes are redone.
-LABELS_CODE_VERSION = "labels-1"
+LABELS_CODE_VERSION = "labels-2"
 
 
 def viewpoints(home: schema.Home, room_id: str, cuboid: cb.RoomCuboid):
     """[(passageway id or None, other room or None, forward xy (2,))]: looking into the room
-    through each of its passageways (forward = the wall's normal pointing into the room), and
-    one view in the cuboid's own frame (forward = local +x) for every room."""
+    through each of its passageways (forward = the normal of the wall the passageway is on,
+    pointing into the room: the outward normal of that polygon edge, reversed), and one view in
+    the cuboid's own frame (forward = local +x) for every room. A passageway on none of the
+    room's edges (load_plan drops those) has no viewpoint."""
     out = []
     room = home.rooms()[room_id]
-    centre = room.vertices.mean(axis=0)
+    normals = geometry.polygon_outward_normals(room.vertices)
     for floor in home.floors:
         for p in floor.passageways:
             if room_id not in p.rooms:
                 continue
-            a, b = np.asarray(p.segment[0]), np.asarray(p.segment[1])
-            n = np.array([-(b - a)[1], (b - a)[0]])
-            n /= np.linalg.norm(n)
-            if n @ (centre - (a + b) / 2) < 0:
-                n = -n
+            found = schema.wall_edge(p.segment, room, p.thickness)
+            if found is None:
+                continue
             other = p.rooms[0] if p.rooms[1] == room_id else p.rooms[1]
-            out.append((p.id, other, n))
+            out.append((p.id, other, -normals[found[0]]))
     out.append((None, None, np.array([math.cos(cuboid.yaw), math.sin(cuboid.yaw)])))
     return out
 
@@ -405,13 +504,20 @@ def training_values(home_labels: list[dict]) -> dict:
     return {k: np.asarray(v, dtype=np.float64) for k, v in vals.items()}
 
 
+def labelled_plan(home_dir, home_labels: dict) -> tuple[schema.Home, list[Problem]]:
+    """(home, problems): the plan a home was labelled with: home.json as load_plan reads it (bad
+    openings dropped, one problem each), each floor moved by the alignment correction
+    labels.json records as applied."""
+    home, problems = fp.load_plan(home_dir)
+    return fp.corrected_home(home, home_labels.get("alignment") or {}), problems
+
+
 def label_rows(home_id: str, hl: dict, home: schema.Home, split: str, bins) -> list[dict]:
     """One row per room and viewpoint (module doc): continuous values and classes."""
     rows = []
     for room_id, room in sorted(hl["rooms"].items()):
         c = room["cuboid"]
-        cuboid = cb.RoomCuboid(room_id, tuple(c["centre"]), c["yaw"], c["width"], c["depth"], c["floor_z"],
-                               c["height"], c["height_source"])
+        cuboid = cb.RoomCuboid.from_json(c, room_id)
         size_cls = bins["cuboid_dimension"].classify((c["width"], c["depth"], c["height"])) \
             if "cuboid_dimension" in bins.parameters else None
         for pid, other, fwd in viewpoints(home, room_id, cuboid):

@@ -62,7 +62,7 @@ def _truth_classes(legend: list[dict], room: str) -> dict[int, str]:
 def _label_classes(legend: dict, room: str) -> dict[int, str]:
     from . import segmentation as sg
 
-    out = {sg.UNKNOWN: "unknown", sg.OCCLUDED: "occluder", sg.MISMATCH: "mismatch",
+    out = {sg.UNKNOWN: "unknown", sg.OCCLUDED: "occluder", sg.MISMATCH: "mismatch", sg.INVALID: "invalid",
            sg.FLOOR: f"{room}/floor", sg.CEILING: f"{room}/ceiling"}
     for face, ids in legend["faces"].items():
         for i in ids:
@@ -103,10 +103,7 @@ def _plane_coords(corners_world: np.ndarray, face: str) -> np.ndarray:
 def _label_boxes_world(room_labels: dict, face: str, boxes_m=None) -> list[np.ndarray]:
     """World corners (4, 3) of face boxes [u0, v0, u1, v1] (metres on the labelled cuboid's
     face): the face label's boxes_m, or `boxes_m` when given."""
-    c = room_labels["cuboid"]
-    cuboid = cb.RoomCuboid("", tuple(c["centre"]), c["yaw"], c["width"], c["depth"], c["floor_z"], c["height"],
-                           c["height_source"])
-    origin, u, v, _, _ = lb._face_frame(cuboid, face)
+    origin, u, v, _, _ = cb.RoomCuboid.from_json(room_labels["cuboid"]).face_frame(face)
     if boxes_m is None:
         boxes_m = (room_labels["faces"][face].get("light") or {}).get("boxes_m", [])
     out = []
@@ -332,14 +329,20 @@ def check_dataset(dataset: Path, out: Path, results: dict) -> dict:
                                                        truth, legend, room_id, th, f"{home_id}/{room_id}/{face}"))
                 if face not in lb.LIT_FACES or fv.get("light") is None:
                     continue
-                src = fv["source_pano"]
-                seen = seen_lights.get(src, {})
-                # true emitters the face's labelled panorama shows: (rect, strength, counts for
-                # the recall: big enough for the thesis's rule there, i.e. >= min_light_fraction
-                # of the face's pixels). Every window the panorama shows may be matched (a
-                # detection inside a window is light through it: the sun, a bright sky), but only
-                # windows whose sky is above light_min are owed to the recall.
-                floor_px = th.min_light_fraction * face_pixels.get((src, face), 0)
+                # the face's lights are fused over the room's panoramas (label.fuse_face_lights):
+                # a true emitter counts as shown by its best view, the panorama showing it with
+                # the most pixels, and is owed when big enough there for the thesis's rule
+                # (>= min_light_fraction of the face's pixels in that panorama). Every window
+                # shown may be matched (a detection inside a window is light through it: the
+                # sun, a bright sky), but only windows whose sky is above light_min are owed.
+                seen, seen_ratio = {}, {}
+                for pid, ids in seen_lights.items():
+                    fpx = face_pixels.get((pid, face), 0)
+                    for i, n_px in ids.items():
+                        if n_px > seen.get(i, 0):
+                            seen[i] = n_px
+                        if fpx and n_px / fpx > seen_ratio.get(i, 0.0):
+                            seen_ratio[i] = n_px / fpx
                 trues = []
                 for li in truth["lights"]:
                     if li["space"] == room_id and li["face"] == face:
@@ -347,7 +350,8 @@ def check_dataset(dataset: Path, out: Path, results: dict) -> dict:
                         n = seen.get(ent["id"], 0)
                         lum = float(np.asarray(li["rgb"]) @ LUM)
                         if n >= 4:
-                            trues.append((_plane_coords(li["corners"], face), lum, lum > th.light_min and n >= floor_px))
+                            trues.append((_plane_coords(li["corners"], face), lum,
+                                          lum > th.light_min and seen_ratio.get(ent["id"], 0.0) >= th.min_light_fraction))
                 for w in truth["windows"]:
                     sky = float(np.asarray(w["sky_rgb"]) @ LUM)
                     if w["space"] == room_id and w["face"] == face:
@@ -355,7 +359,7 @@ def check_dataset(dataset: Path, out: Path, results: dict) -> dict:
                         n = seen.get(ent["id"], 0)
                         if n >= 4:
                             trues.append((_plane_coords(w["corners"], face), sky,
-                                          sky > th.light_min and n >= floor_px))
+                                          sky > th.light_min and seen_ratio.get(ent["id"], 0.0) >= th.min_light_fraction))
                 boxes = _label_boxes_world(rl, face)
                 dets = [_plane_coords(b, face) for b in boxes]
                 found = set()

@@ -36,9 +36,10 @@ def default_out(dataset: Path) -> Path:
 
 
 def label_dataset(dataset: str | Path, out: str | Path | None = None, *, seed: int = 0,
-                  test_fraction: float = 0.1, bins_profile: str = "search", executor: str = "serial",
-                  workers: int = 1, progress: bool = True, check: bool = False) -> dict:
-    """Label every home (resuming), then split, bins and the labels table; returns the report."""
+                  test_fraction: float = 0.1, bins_profile: str = "search", bins_k: int = 3,
+                  executor: str = "serial", workers: int = 1, progress: bool = True, check: bool = False) -> dict:
+    """Label every home (resuming), then split, bins (`bins_k` per parameter when searched) and
+    the labels table; returns the report."""
     root = Path(dataset)
     if not (root / schema.DATASET_JSON).is_file():
         raise UsageError(root, "dataset", "not a dataset folder (no dataset.json)")
@@ -67,15 +68,18 @@ def label_dataset(dataset: str | Path, out: str | Path | None = None, *, seed: i
         params, missing = {}, []
         for name, values in train.items():
             # fewer distinct training values than bins (a tiny dataset, no lit ceiling in the
-            # training homes): that parameter keeps the thesis's bins, and the report says so
-            if len(set(values.ravel().tolist())) < 3 * (3 if name in bn.VECTOR_PARAMETERS else 1):
+            # training homes): that parameter keeps the thesis's bins when k is the thesis's 3,
+            # and is left out (no classes) for another k; provenance says which
+            if len(set(values.ravel().tolist())) < bins_k * (3 if name in bn.VECTOR_PARAMETERS else 1):
                 missing.append(name)
-                params[name] = bn.THESIS_BINS[name]
+                if bins_k == bn.THESIS_BINS.k:
+                    params[name] = bn.THESIS_BINS[name]
             else:
-                params[name] = bn.search_parameter(name, values, 3)
-        bset = bn.BinSet(profile="search", k=3, parameters=params,
+                params[name] = bn.search_parameter(name, values, bins_k)
+        bset = bn.BinSet(profile="search", k=bins_k, parameters=params,
                          provenance={"train_homes": len(split["train"]), "split_seed": seed,
-                                     "dataset": meta.name, "from_thesis": missing})
+                                     "dataset": meta.name,
+                                     ("from_thesis" if bins_k == bn.THESIS_BINS.k else "too_few_values"): missing})
     else:
         bset = bn.get_bins_profile(bins_profile)
     bn.write_bins(out / bn.BINS_JSON, bset)
@@ -84,7 +88,7 @@ def label_dataset(dataset: str | Path, out: str | Path | None = None, *, seed: i
     for h in homes:
         if not results[h]["rooms"]:
             continue  # nothing labelled (its problems are in the report)
-        home = schema.load_home(root / schema.HOMES_DIR / h)
+        home, _ = lb.labelled_plan(root / schema.HOMES_DIR / h, results[h])
         rows.extend(lb.label_rows(h, results[h], home, which[h], bset))
     table = pd.DataFrame(rows)
     tmp = out / f".{LABELS_PARQUET}.tmp"
@@ -140,6 +144,8 @@ def register(sub) -> None:
     p.add_argument("--test-fraction", type=float, default=0.1)
     p.add_argument("--bins", default="search", help="'search' (on the training homes) or a fixed profile: "
                                                     + ", ".join(bn.BIN_PROFILES))
+    p.add_argument("--bins-k", type=int, default=3, help="bins per parameter when searched (default 3, "
+                                                        "the thesis's)")
     p.add_argument("--executor", default="serial", choices=("serial", "local", "ray"))
     p.add_argument("--workers", type=int, default=1)
     p.set_defaults(func=main)
@@ -148,6 +154,10 @@ def register(sub) -> None:
 def main(args) -> int:
     if args.bins != "search" and args.bins not in bn.BIN_PROFILES:
         raise UsageError(None, "--bins", f"expected 'search' or one of {', '.join(bn.BIN_PROFILES)}, got {args.bins!r}")
+    if args.bins_k < 1:
+        raise UsageError(None, "--bins-k", f"must be >= 1, got {args.bins_k}")
+    if args.bins_k != 3 and args.bins != "search":
+        raise UsageError(None, "--bins-k", f"only with --bins search (the {args.bins!r} profile has fixed bins)")
     if args.workers < 1:
         raise UsageError(None, "--workers", f"must be >= 1, got {args.workers}")
     if not 0 <= args.test_fraction < 1:
@@ -155,7 +165,7 @@ def main(args) -> int:
     if not Path(args.dataset).is_dir():
         raise UsageError(args.dataset, "dataset", "dataset folder not found")
     report = label_dataset(args.dataset, args.out, seed=args.seed, test_fraction=args.test_fraction,
-                           bins_profile=args.bins, executor=args.executor, workers=args.workers,
+                           bins_profile=args.bins, bins_k=args.bins_k, executor=args.executor, workers=args.workers,
                            progress=not args.json, check=args.check)
     if args.json:
         print(json.dumps(report, indent=1))

@@ -2,8 +2,10 @@
 centred on the passageway, HDR and LDR, and the 3D anchor that places the predicted cuboid.
 
 Tone mapping (LDR): ``ldr = round(255 * clip(hdr / white, 0, 1) ** (1 / 2.2))`` with one white
-point per dataset, ``white = thresholds.light_min`` (15000 in the thesis's units: a light maps to
-white, ambient levels keep their differences). A fixed, dataset-wide exposure rather than a
+point per dataset, the light threshold labelling used (pair_stage.crop_white: the median over the
+panoramas of the resolved light_min; 15000 under the thesis's profile; light_min x the reference
+level under the relative one, whose light_min is a multiplier): a light maps to white, ambient
+levels keep their differences. A fixed, dataset-wide exposure rather than a
 per-image one, because the model must tell dark rooms from bright ones. `inverse_tone_map` is
 the inverse (for LDR-output baselines, thesis §4.1); values at 255 are clipped and stay at white.
 

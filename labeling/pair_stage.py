@@ -13,8 +13,10 @@ labels.parquet, split.json): finds every pair (pairs.py), cuts each pair's model
                            a rerun skips a home whose digest (inputs, labels, crop size) holds
     report.json            counts, problems and, with --check, the scores against the truth
 Easy when a light of the destination room (from its labels: each light's box on its face) is
-visible in the input: a point of the light, seen from the source camera, falls inside the crop
-and the source depth there reaches it (not hidden). Hard otherwise.
+visible in the input: a point of the light, seen from the source camera, falls inside the crop,
+faces the camera, and the source depth there reaches it within a tolerance thinner than a wall
+(not hidden). Hard otherwise. The crops' white point is `crop_white` (what labelling used as
+the light threshold, whatever the profile).
 """
 from __future__ import annotations
 
@@ -37,40 +39,54 @@ from . import label as lb
 from . import label_stage
 from . import model_inputs as mi
 from . import splits
-from .pairs import PanoView, find_pairs
+from .pairs import PanoView, _depth_range, find_pairs
 
 DEFAULT_OUT = Path("derived") / "pairs"
 PAIRS_PARQUET = "pairs.parquet"
 
 
-def light_points(room_labels: dict, per_light: int = 9) -> np.ndarray:
-    """(N, 3) world points on the room's labelled lights (a 3x3 grid on each light's box)."""
-    c = room_labels["cuboid"]
-    cuboid = cb.RoomCuboid("", tuple(c["centre"]), c["yaw"], c["width"], c["depth"], c["floor_z"], c["height"],
-                           c["height_source"])
-    pts = []
+def light_points(room_labels: dict, per_light: int = 9) -> tuple[np.ndarray, np.ndarray]:
+    """(points (N, 3), normals (N, 3)): world points on the room's labelled lights (a 3x3 grid on
+    each light's box, a hair in front of its face) and the unit normal each light faces along
+    (into the room: a light shines from its face's inner side only)."""
+    cuboid = cb.RoomCuboid.from_json(room_labels["cuboid"])
+    pts, nrm = [], []
     for face, fv in room_labels["faces"].items():
         li = fv.get("light")
         if not li or not li.get("present") or "boxes_m" not in li:
             continue
-        origin, u, v, _, _ = lb._face_frame(cuboid, face)
-        # a hair inside the room, so the point is in front of the surface the depth measures
-        # (a wall's u x v points into the room; the ceiling's and floor's point up)
+        origin, u, v, _, _ = cuboid.face_frame(face)
+        # a wall's u x v points into the room; the ceiling faces down and the floor up
         inward = {"ceiling": np.array([0.0, 0.0, -1.0]), "floor": np.array([0.0, 0.0, 1.0])}.get(face, np.cross(u, v))
         for u0, v0, u1, v1 in li["boxes_m"]:
             g = np.linspace(0.2, 0.8, int(round(math.sqrt(per_light))))
             for a in g:
                 for b in g:
                     pts.append(origin + u * (u0 + a * (u1 - u0)) + v * (v0 + b * (v1 - v0)) + 0.01 * inward)
-    return np.asarray(pts, dtype=np.float64).reshape(-1, 3)
+                    nrm.append(inward)
+    return np.asarray(pts, dtype=np.float64).reshape(-1, 3), np.asarray(nrm, dtype=np.float64).reshape(-1, 3)
 
 
-def is_easy(points: np.ndarray, src: PanoView, yaw: float, pitch: float, fov: float, tol_m: float = 0.05) -> bool:
-    """Is any of the world points visible in the crop (in its field of view, not hidden)?"""
+#: Easy/Hard's depth tolerance: a light point counts as reached when the source depth there is at
+#: least its distance less EASY_TOL_ABS_M + EASY_TOL_REL x distance: 3.5 cm at 3 m, 6 cm at 8 m,
+#: thinner than any interior wall (0.1 m and more), so a light behind a wall is never "seen".
+EASY_TOL_ABS_M = 0.02
+EASY_TOL_REL = 0.005
+
+
+def is_easy(points: np.ndarray, src: PanoView, yaw: float, pitch: float, fov: float,
+            normals: np.ndarray | None = None) -> bool:
+    """Is any of the world points (N, 3) of a light visible in the crop: in its field of view,
+    facing the source camera (its light's normal (N, 3) towards the camera: a lamp on the far
+    side of the door wall shines away from the viewer), and not hidden (the source depth of its
+    2x2 pixels reaches it within EASY_TOL_ABS_M + EASY_TOL_REL x distance; invalid depth never
+    does)?"""
     if len(points) == 0:
         return False
     pose = src.pose
-    rel = cv.rotate(points - pose[:3, 3], pose[:3, :3].T)
+    cam = pose[:3, 3]
+    facing = np.ones(len(points), bool) if normals is None else np.sum((cam - points) * normals, axis=1) > 0
+    rel = cv.rotate(points - cam, pose[:3, :3].T)
     dist = np.linalg.norm(rel, axis=1)
     d = rel / dist[:, None]
     fwd, right, up = _basis(yaw, pitch)
@@ -78,15 +94,26 @@ def is_easy(points: np.ndarray, src: PanoView, yaw: float, pitch: float, fov: fl
     t = math.tan(fov / 2)
     with np.errstate(divide="ignore", invalid="ignore"):
         a, b = cv.dot3(d, right) / z, cv.dot3(d, up) / z
-    inside = (z > 0) & (np.abs(a) <= t) & (np.abs(b) <= t)
+    inside = facing & (z > 0) & (np.abs(a) <= t) & (np.abs(b) <= t)
     if not inside.any():
         return False
     h, w = src.depth.shape
     x, y = cv.direction_to_pixel(rel[inside], h, w)
-    i = np.clip(y.astype(int), 0, h - 1)
-    j = x.astype(int) % w
-    seen = src.depth[i, j] >= dist[inside] - max(tol_m, 0.0) - 0.03 * dist[inside]
+    _, hi, valid = _depth_range(src.depth, x, y)
+    di = dist[inside]
+    seen = valid & (np.where(valid, hi, 0.0) >= di - EASY_TOL_ABS_M - EASY_TOL_REL * di)
     return bool(seen.any())
+
+
+def crop_white(home_labels: list[dict], fallback: float) -> float:
+    """The dataset-wide white point of the LDR crops: the median over the labelled panoramas of
+    the light threshold labelling used there (labels.json "panoramas"[P]["light_min"]: the
+    profile's light_min for an absolute profile, light_min x the panorama's reference level for
+    the relative one), so lights map to white and ambient levels keep their differences under
+    any profile; `fallback` (the profile's light_min) when no panorama recorded one."""
+    vals = sorted(float(p["light_min"]) for hl in home_labels for p in (hl.get("panoramas") or {}).values()
+                  if p.get("light_min") is not None and p["light_min"] > 0)
+    return round(float(np.median(vals)), 6) if vals else float(fallback)
 
 
 def _basis(yaw, pitch):
@@ -115,9 +142,10 @@ def pair_dataset(dataset: str | Path, labels: str | Path | None = None, out: str
     table = pd.read_parquet(labels / label_stage.LABELS_PARQUET)
     # the destination's labels row of each (home, room, viewpoint), looked up once per pair
     dest_labels = {(r["home"], r["room"], r["viewpoint"]): r for r in table.to_dict("records")}
-    white = meta.thresholds.light_min
-    rows, problems = [], []
     homes = schema.home_dirs(root)
+    home_labels = [schema.read_json(labels / "homes" / h.name / lb.HOME_LABELS)[0] or {} for h in homes]
+    white = crop_white(home_labels, meta.thresholds.light_min)
+    rows, problems = [], []
     for hdir in tqdm(homes, desc="pair", unit="home", disable=not progress, file=sys.stderr):
         hl_path = labels / "homes" / hdir.name / lb.HOME_LABELS
         digest = _home_digest(root, hdir.name, hl_path, fov_deg, size, white)
@@ -168,7 +196,7 @@ def pair_dataset(dataset: str | Path, labels: str | Path | None = None, out: str
 
 PAIRS_JSON = "pairs.json"
 #: Bump when pairing changes what it writes, so finished homes are redone.
-PAIRS_CODE_VERSION = "pairs-1"
+PAIRS_CODE_VERSION = "pairs-2"
 
 
 def _home_digest(root: Path, home_id: str, labels_json: Path, fov_deg: float, size: int, white: float) -> str:
@@ -192,12 +220,13 @@ def _pair_home(hdir: Path, hl_path: Path, out: Path, fov_deg: float, size: int, 
     rows: list[dict] = []
     problems: list[Problem] = []
     try:
-        home = schema.load_home(hdir)
-    except CuboidmapsError as e:  # e.g. a passageway not on a shared wall: reported, rest goes on
+        hl, pr = schema.read_json(hl_path)
+        if pr:
+            return rows, pr
+        home, dropped = lb.labelled_plan(hdir, hl)  # the plan labelling used: bad openings out, aligned
+        problems.extend(dropped)
+    except CuboidmapsError as e:
         return rows, list(e.problems)
-    hl, pr = schema.read_json(hl_path)
-    if pr:
-        return rows, pr
     views, rgbs = [], {}
     for ref in home.panoramas:
         pd_ = hdir / schema.PANOS_DIR / ref.id
@@ -223,7 +252,8 @@ def _pair_home(hdir: Path, hl_path: Path, out: Path, fov_deg: float, size: int, 
                                               allow_nonfinite=True)
         m = mi.make_model_input(rgbs[pr_.source], src.depth, src.pose, passes[pr_.passageway], pr_.centre_dir,
                                 fov=math.radians(fov_deg), size=size, white=white)
-        easy = is_easy(light_points(dest_labels), src, m.yaw, m.pitch, m.fov)
+        pts, nrm = light_points(dest_labels)
+        easy = is_easy(pts, src, m.yaw, m.pitch, m.fov, nrm)
         name = f"{pr_.source}__{pr_.passageway}__{pr_.dest_room}"
         cdir = out / "crops" / home.id
         cdir.mkdir(parents=True, exist_ok=True)

@@ -6,7 +6,9 @@ the destination. Two tests, each from depth, poses and home.json only:
 
 - **panorama test** (the thesis's): the destination panorama's floor point (the floor under its
   camera) is projected into the source, lifted again with the source depth, and the pair holds
-  when the lifted point lands within `tol_m` of it (the thesis says "the destination panorama's
+  when the lifted point lands within `tol_m` of it and the line of sight to it passes through
+  this passageway's opening (`through_opening`: a destination seen through door d0 makes no pair
+  for door d1) (the thesis says "the destination panorama's
   location"; a camera centre is empty air that no depth sensor returns, so we test the floor
   point under it, and the camera centre too where the depth shows it). The lifted point uses the
   depth of the neighbouring pixels (their range, widened by `tol_m`), so the answer does not
@@ -19,6 +21,9 @@ the destination. Two tests, each from depth, poses and home.json only:
 
 The passageway's bounding box in the source panorama is the box of its projected rectangle
 (columns may wrap across the seam: x0 > x1 then).
+
+Depth pixels that are NaN, 0 or negative carry no measurement: a test point whose depth
+neighbourhood holds one is neither seen nor seen through (inf is a measurement: no hit).
 """
 from __future__ import annotations
 
@@ -70,13 +75,16 @@ def _project(points: np.ndarray, pose: np.ndarray, h: int, w: int):
 
 
 def _depth_range(depth: np.ndarray, x: np.ndarray, y: np.ndarray):
-    """min and max depth of the 2x2 pixels around continuous pixel coordinates (wrapping in x)."""
+    """(min, max, valid) of the depth of the 2x2 pixels around continuous pixel coordinates
+    (wrapping in x); valid is False where one of them is NaN, 0 or negative (min and max are
+    then NaN)."""
     h, w = depth.shape
     x0 = np.floor(x - 0.5).astype(int)
     y0 = np.clip(np.floor(y - 0.5).astype(int), 0, h - 1)
     y1 = np.clip(y0 + 1, 0, h - 1)
     vals = np.stack([depth[y0, x0 % w], depth[y0, (x0 + 1) % w], depth[y1, x0 % w], depth[y1, (x0 + 1) % w]])
-    return vals.min(0), vals.max(0)
+    valid = np.all(vals > 0, axis=0)  # NaN compares False
+    return np.where(valid, vals.min(0), np.nan), np.where(valid, vals.max(0), np.nan), valid
 
 
 def panorama_visible(src: PanoView, dest_point: np.ndarray, tol_m: float = 0.05) -> bool:
@@ -84,8 +92,24 @@ def panorama_visible(src: PanoView, dest_point: np.ndarray, tol_m: float = 0.05)
     point's pixel land within tol_m of it?"""
     h, w = src.depth.shape
     x, y, dist, _ = _project(dest_point[None], src.pose, h, w)
-    lo, hi = _depth_range(src.depth, x, y)
-    return bool(lo[0] - tol_m <= dist[0] <= hi[0] + tol_m)
+    lo, hi, valid = _depth_range(src.depth, x, y)
+    return bool(valid[0] and lo[0] - tol_m <= dist[0] <= hi[0] + tol_m)
+
+
+def through_opening(origin: np.ndarray, point: np.ndarray, p: Passageway) -> bool:
+    """Does the straight line from `origin` (3,) to `point` (3,) pass through passageway `p`'s
+    rectangle (its segment on the wall's centre line, bottom_z..top_z)?"""
+    a, b = np.asarray(p.segment[0], dtype=np.float64), np.asarray(p.segment[1], dtype=np.float64)
+    o, q = np.asarray(origin, dtype=np.float64), np.asarray(point, dtype=np.float64)
+    d, e = q[:2] - o[:2], b - a
+    den = d[0] * (-e[1]) - d[1] * (-e[0])
+    if abs(den) < 1e-12:
+        return False  # the line of sight runs along the wall
+    r = a - o[:2]
+    t = (r[0] * (-e[1]) - r[1] * (-e[0])) / den  # along the line of sight
+    s = (d[0] * r[1] - d[1] * r[0]) / den  # along the passageway
+    z = o[2] + t * (q[2] - o[2])
+    return bool(0.0 < t < 1.0 and 0.0 <= s <= 1.0 and p.bottom_z <= z <= p.top_z)
 
 
 def opening_grid(p: Passageway, floor_z: float, n_u: int = 9, n_z: int = 9, inset: float = 0.1) -> np.ndarray:
@@ -105,8 +129,8 @@ def opening_view(src: PanoView, p: Passageway, tol_m: float = 0.05):
     h, w = src.depth.shape
     grid = opening_grid(p, 0.0)
     x, y, dist, _ = _project(grid, src.pose, h, w)
-    lo, hi = _depth_range(src.depth, x, y)
-    through = np.where(np.isfinite(lo), lo, np.inf) > dist + tol_m
+    lo, _, valid = _depth_range(src.depth, x, y)
+    through = valid & (np.where(valid, lo, 0.0) > dist + tol_m)  # inf: no hit, seen through
     frac = float(through.mean())
     corners = opening_grid(p, 0.0, n_u=17, n_z=17, inset=0.0)
     cx, cy, _, _ = _project(corners, src.pose, h, w)
@@ -147,9 +171,10 @@ def find_pairs(home: Home, panos: list[PanoView], *, tol_m: float = 0.05, min_op
                 mid = (np.asarray(p.segment[0]) + np.asarray(p.segment[1])) / 2
                 for src in by_room.get(src_room, []):
                     frac, bbox, cdir = opening_view(src, p, tol_m)
+                    o = src.pose[:3, 3]
                     seen = [d for d in dests
-                            if panorama_visible(src, np.array([d.pose[0, 3], d.pose[1, 3], fz]), tol_m)
-                            or panorama_visible(src, d.pose[:3, 3], tol_m)]
+                            if any(panorama_visible(src, q, tol_m) and through_opening(o, q, p)
+                                   for q in (np.array([d.pose[0, 3], d.pose[1, 3], fz]), d.pose[:3, 3]))]
                     tests = []
                     if seen:
                         tests.append("panorama")

@@ -8,27 +8,35 @@ the floor as the polygon at their heights), and the measured depth decides what 
 - depth agrees with the nearest surface (within max(tol_abs, tol_rel * distance)): that face;
 - depth is shorter: something stands in front (``occluded``: furniture, people, the camera rig);
 - depth is longer (or no hit) where the wall has a passageway or a window: that opening;
-- depth is longer elsewhere: ``mismatch`` (the floor plan disagrees with the scan).
+- depth is longer elsewhere: ``mismatch`` (the floor plan disagrees with the scan);
+- depth is NaN, 0 or negative: ``invalid`` (no measurement: never a face, an occluder or seen
+  through). inf is a measurement: the ray met nothing (the sky through a window, an open arch).
+
+The room's floor and ceiling heights are the depth-measured ones where the caller has them
+(`heights`, from cuboids.fit_height): a plan whose heights are wrong must not decide which
+pixels are ceiling. An opening that reaches the plan's floor reaches the measured floor.
 
 Index mask values (int16): see `LEGEND_KINDS`; walls are numbered by polygon edge, openings by
 their order in home.json. `legend` lists each value used with its kind, room, wall edge or id.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from matplotlib.path import Path as MplPath
 
 from cuboidmaps import conventions as cv
+from cuboidmaps import geometry
 from cuboidmaps.errors import CuboidmapsError
 from cuboidmaps.schema import Home, Room, wall_edge
 
-UNKNOWN, FLOOR, CEILING, OCCLUDED, MISMATCH = 0, 1, 2, 3, 4
+UNKNOWN, FLOOR, CEILING, OCCLUDED, MISMATCH, INVALID = 0, 1, 2, 3, 4, 5
 WALL_BASE = 10  # wall edge k -> 10 + k
 PASSAGE_BASE = 1000  # passageway j of the floor -> 1000 + j
 WINDOW_BASE = 2000  # window j of the floor -> 2000 + j
-LEGEND_KINDS = {UNKNOWN: "unknown", FLOOR: "floor", CEILING: "ceiling", OCCLUDED: "occluded", MISMATCH: "mismatch"}
+LEGEND_KINDS = {UNKNOWN: "unknown", FLOOR: "floor", CEILING: "ceiling", OCCLUDED: "occluded", MISMATCH: "mismatch",
+                INVALID: "invalid"}
 
 
 @dataclass(frozen=True)
@@ -115,13 +123,10 @@ class _ConvexBands:
         self.ct = np.cos(theta).astype(np.float32)[:, None]
         self.st = np.sin(theta).astype(np.float32)[:, None]
         v = room.vertices
-        area2 = float(np.sum(v[:, 0] * np.roll(v[:, 1], -1) - np.roll(v[:, 0], -1) * v[:, 1]))
         self.planes = []  # (surface id, outward normal (3,), signed distance of the camera inside)
-        for k in range(len(v)):
-            a, b = v[k], v[(k + 1) % len(v)]
-            e = b - a
-            n = np.array([e[1], -e[0], 0.0]) if area2 > 0 else np.array([-e[1], e[0], 0.0])
-            n /= np.linalg.norm(n)
+        for k, n2 in enumerate(geometry.polygon_outward_normals(v)):
+            a = v[k]
+            n = np.array([n2[0], n2[1], 0.0])
             self.planes.append((WALL_BASE + k, n, float(n[:2] @ (a - self.o[:2]))))
         self.planes.append((CEILING, np.array([0.0, 0.0, 1.0]), room.ceiling_z - self.o[2]))
         self.planes.append((FLOOR, np.array([0.0, 0.0, -1.0]), self.o[2] - room.floor_z))
@@ -178,13 +183,8 @@ class _UprightBands:
         v = room.vertices
         hd = np.full(w, np.inf)
         wall = np.full(w, UNKNOWN, np.int16)
-        for k in range(len(v)):
-            a, b = v[k], v[(k + 1) % len(v)]
-            e = b - a
-            n = np.array([e[1], -e[0]])
-            n /= np.linalg.norm(n)
-            if n @ (v.mean(axis=0) - a) > 0:  # outward, whatever the polygon's orientation
-                n = -n
+        for k, n in enumerate(geometry.polygon_outward_normals(v)):
+            a = v[k]
             num = float(n @ (a - o[:2]))
             den = n[0] * self.dx + n[1] * self.dy
             with np.errstate(divide="ignore", invalid="ignore"):
@@ -224,42 +224,56 @@ class _UprightBands:
         return inside, cols
 
 
-def _openings_on_wall(home: Home, room: Room):
+def _openings_on_wall(home: Home, room: Room, heights=None):
     """[(edge k, kind "passageway"|"window", index value, id, (s0, s1) metres along the edge,
-    (z0, z1))] for every opening of `room` lying on one of its edges."""
+    (z0, z1))] for every opening of `room` lying on one of its edges. With `heights` (the
+    measured floor and ceiling), a passageway that reaches the plan's floor (the higher of its
+    two rooms', where a plan clamps it) starts at the measured floor, and one that reaches the
+    plan's ceiling ends at the measured ceiling."""
+    rooms = home.rooms()
     out = []
     for floor in home.floors:
         if room not in floor.rooms:
             continue
-        items = [(PASSAGE_BASE + j, "passageway", p.id, p.segment, p.bottom_z, p.top_z, p.thickness)
+        items = [(PASSAGE_BASE + j, "passageway", p.id, p.segment, p.bottom_z, p.top_z, p.thickness, p.rooms)
                  for j, p in enumerate(floor.passageways) if room.id in p.rooms]
-        items += [(WINDOW_BASE + j, "window", w.id, w.segment, w.sill_z, w.head_z, w.thickness)
+        items += [(WINDOW_BASE + j, "window", w.id, w.segment, w.sill_z, w.head_z, w.thickness, ())
                   for j, w in enumerate(floor.windows) if w.room == room.id]
-        for value, kind, oid, seg, z0, z1, thick in items:
+        for value, kind, oid, seg, z0, z1, thick, joins in items:
             found = wall_edge(seg, room, thick)
+            if heights is not None and joins:
+                if z0 <= max(rooms[r].floor_z for r in joins if r in rooms) + 0.02:
+                    z0 = min(z0, heights[0])
+                if z1 >= min(rooms[r].ceiling_z for r in joins if r in rooms) - 0.02:
+                    z1 = max(z1, heights[1])
             if found is not None:
                 out.append((found[0], kind, value, oid, found[1], (z0, z1)))
     return out
 
 
 def segment_panorama(home: Home, room_id: str, depth: np.ndarray, camera_to_world, *,
-                     tol_abs: float = 0.05, tol_rel: float = 0.02) -> Segmentation:
+                     tol_abs: float = 0.05, tol_rel: float = 0.02, heights=None) -> Segmentation:
     """Segment one panorama taken inside room `room_id` of `home`.
 
-    depth: (H, W) metres along the ray (inf = no hit); camera_to_world: (4, 4). Tolerance for
-    "the depth agrees with the surface": max(tol_abs m, tol_rel x distance).
+    depth: (H, W) metres along the ray (inf = no hit; NaN, 0 or negative = invalid);
+    camera_to_world: (4, 4). Tolerance for "the depth agrees with the surface": max(tol_abs m,
+    tol_rel x distance). heights: (floor_z, ceiling_z) metres measured from depth, used instead
+    of the plan's (module doc); None keeps the plan's.
     """
     rooms = home.rooms()
     if room_id not in rooms:
         raise CuboidmapsError(None, "room", f"room {room_id!r} is not in home {home.id!r}")
     room = rooms[room_id]
+    plan_room = room
+    if heights is not None:
+        room = replace(room, floor_z=float(heights[0]), ceiling_z=float(heights[1]))
     depth = np.asarray(depth)
     if depth.ndim != 2:
         raise CuboidmapsError(None, "depth", f"expected (H, W) depth, got shape {depth.shape}")
     h, w = depth.shape
     pose = np.asarray(camera_to_world, dtype=np.float64)
     origin = pose[:3, 3]
-    openings = _openings_on_wall(home, room)
+    openings = _openings_on_wall(home, plan_room, None if heights is None else (room.floor_z, room.ceiling_z))
     v = room.vertices
     mask = np.empty((h, w), np.int16)
     model = np.empty((h, w), np.float32)
@@ -305,6 +319,10 @@ def segment_panorama(home: Home, room_id: str, depth: np.ndarray, camera_to_worl
         np.subtract(t, tol, out=diff)
         np.less(db, diff, out=agree)  # shorter than the surface: something stands in front
         mb[agree] = OCCLUDED
+        # no measurement (NaN, 0, negative): not a face, not an occluder, never seen through
+        np.greater(db, np.float32(0.0), out=agree)
+        np.logical_not(agree, out=agree)
+        mb[agree] = INVALID
         for k, kind, value, oid, (s0, s1), (z0, z1) in openings:
             a_, b_ = v[k], v[(k + 1) % len(v)]
             e = np.array([*(b_ - a_) / np.linalg.norm(b_ - a_), 0.0])
@@ -316,7 +334,7 @@ def segment_panorama(home: Home, room_id: str, depth: np.ndarray, camera_to_worl
                 sub = mb[:, cols]
                 # an opening shows whatever is behind it: longer depth, or the same depth where
                 # a door leaf or window pane closes it, so both count (not an occluder in front)
-                inside &= (surface[:, cols] == WALL_BASE + k) & (sub != OCCLUDED)
+                inside &= (surface[:, cols] == WALL_BASE + k) & (sub != OCCLUDED) & (sub != INVALID)
                 sub[inside] = value
                 mb[:, cols] = sub
                 continue
@@ -333,7 +351,7 @@ def segment_panorama(home: Home, room_id: str, depth: np.ndarray, camera_to_worl
                 za = hk[:, 2]
             inside = (sa >= s0) & (sa <= s1) & (za >= z0) & (za <= z1)
             sel = np.flatnonzero(on)[inside]
-            keep = mb.reshape(-1)[sel] != OCCLUDED
+            keep = (mb.reshape(-1)[sel] != OCCLUDED) & (mb.reshape(-1)[sel] != INVALID)
             mb.reshape(-1)[sel[keep]] = value
         if mb is not bufs[6]:
             mask[r0:r1] = mb
@@ -343,7 +361,8 @@ def segment_panorama(home: Home, room_id: str, depth: np.ndarray, camera_to_worl
     legend = {FLOOR: {"index": FLOOR, "kind": "floor", "room": room_id},
               CEILING: {"index": CEILING, "kind": "ceiling", "room": room_id},
               OCCLUDED: {"index": OCCLUDED, "kind": "occluded", "room": room_id},
-              MISMATCH: {"index": MISMATCH, "kind": "mismatch", "room": room_id}}
+              MISMATCH: {"index": MISMATCH, "kind": "mismatch", "room": room_id},
+              INVALID: {"index": INVALID, "kind": "invalid", "room": room_id}}
     for k in range(len(room.vertices)):
         legend[WALL_BASE + k] = {"index": WALL_BASE + k, "kind": "wall", "room": room_id, "edge": k}
     for k, kind, value, oid, _, _ in openings:

@@ -79,7 +79,7 @@ def test_floor_fusion_and_alignment(tiny):
     assert fp.floorplan_iou(rec, home.floors[0]) > 0.7
 
 
-@pytest.mark.parametrize("dx,dy,deg", [(0.3, 0, 0), (0, 0.1, 0), (0, 0, 3), (0.6, 0.2, 0)])
+@pytest.mark.parametrize("dx,dy,deg", [(0.3, 0, 0), (0, 0, 6), (0.6, 0.2, 0)])
 def test_misaligned_plan_refused(tiny, dx, dy, deg):
     _, home, panos = tiny
     rec = fp.fuse_floor(panos.values(), home.floors[0])
@@ -93,6 +93,22 @@ def test_small_misalignment_accepted_and_reported(tiny):
     rec = fp.fuse_floor(panos.values(), home.floors[0])
     al = fp.align_floorplan(rec, _moved(home, 0.03).floors[0])
     assert abs(al.translation_m[0] - 0.03) < 0.005  # the motion taking the scan onto the plan
+
+
+@pytest.mark.parametrize("dx,dy,deg", [(0.03, 0, 0), (0, 0.1, 0), (0.08, -0.05, 2)])
+def test_alignment_correction_applied(tiny, dx, dy, deg):
+    # issue 14, fault 7: the correction was estimated and never applied; now the plan is moved
+    # onto the scan, so the corrected plan's walls are where the depth says
+    _, home, panos = tiny
+    moved = _moved(home, dx, dy, deg)
+    rec = fp.fuse_floor(panos.values(), moved.floors[0])
+    al = fp.align_floorplan(rec, moved.floors[0])
+    assert al.applied
+    fixed = fp.corrected_home(moved, {"f0": al.to_json()})
+    for a, b in zip(fixed.rooms()["r0"].vertices, home.rooms()["r0"].vertices):
+        assert np.hypot(*(a - b)) < 0.01
+    d0 = np.asarray(fixed.floors[0].passageways[0].segment)
+    assert np.abs(d0 - np.asarray(home.floors[0].passageways[0].segment)).max() < 0.01
 
 
 def test_room_cuboid_from_depth(tiny):

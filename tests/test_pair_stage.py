@@ -36,8 +36,8 @@ def test_pairs_table(paired):
 def test_easy_needs_a_visible_light(paired):
     root, _, _ = paired
     hl = json.loads((root / "derived/labels/homes/h0000/labels.json").read_text())
-    pts = light_points(hl["rooms"]["r1"])
-    assert len(pts) == 9 and np.allclose(pts[:, 0], 7 - 0.01)
+    pts, nrm = light_points(hl["rooms"]["r1"])
+    assert len(pts) == 9 and np.allclose(pts[:, 0], 7 - 0.01) and np.allclose(nrm, [-1, 0, 0])
     depth = np.full((64, 128), 100.0, np.float32)
     pose = np.eye(4)
     pose[:3, 3] = [2.0, 1.5, 1.5]
@@ -54,14 +54,18 @@ def test_pair_needs_labels(tmp_path):
         pair_dataset(root, progress=False)
 
 
-def test_bad_home_reported_rest_processed(tmp_path):
+def test_bad_passageway_reported_rest_processed(tmp_path):
+    # issue 14, fault 7: a passageway off its wall drops that passageway, not the home
     root = make_tiny_dataset(tmp_path / "ds", homes=2)
     hj = root / "homes/h0001/home.json"
     v = json.loads(hj.read_text())
     v["floors"][0]["passageways"][0]["segment"] = [[2, 1], [2, 2]]  # not on a shared wall
     hj.write_text(json.dumps(v))
     lrep = label_dataset(root, progress=False)
-    assert any("wall shared" in p["message"] for p in lrep["problems"])
+    assert any("wall shared" in p["message"] and "left out" in p["message"] for p in lrep["problems"])
+    table = pd.read_parquet(root / "derived/labels/labels.parquet")
+    assert set(table[table.home == "h0001"]["room"]) == {"r0", "r1"}  # the home is labelled
+    assert table[table.home == "h0001"]["viewpoint"].isna().all()  # without the bad passageway
     prep = pair_dataset(root, progress=False, size=16)
     assert any("wall shared" in p["message"] for p in prep["problems"])
     df = pd.read_parquet(root / "derived/pairs/pairs.parquet")
