@@ -229,6 +229,49 @@ def _remap_parallel(src: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray
     return out
 
 
+# ---------------------------------------------------------------- a floor-plan polygon's cuboid frame
+#: Outward normals (x, y) of a cuboid's walls in its own frame (conventions.FACE_NAMES).
+_FRAME_OUTWARD = (("wall_xmin", (-1.0, 0.0)), ("wall_xmax", (1.0, 0.0)), ("wall_ymin", (0.0, -1.0)),
+                  ("wall_ymax", (0.0, 1.0)))
+
+
+def dominant_yaw(vertices) -> float:
+    """A floor-plan polygon's wall direction modulo 90 degrees (vertices (N, 2) metres): the
+    length-weighted circular mean of 4x the edge angles, radians in [-pi/4, pi/4). The frame a
+    room's cuboid is built in (`plan_box`)."""
+    v = np.asarray(vertices, dtype=np.float64)
+    e = np.roll(v, -1, axis=0) - v
+    ang = np.arctan2(e[:, 1], e[:, 0])
+    w = np.linalg.norm(e, axis=1)
+    m = np.angle((w * np.exp(4j * ang)).sum()) / 4.0
+    return float((m + math.pi / 4) % (math.pi / 2) - math.pi / 4)
+
+
+def plan_box(vertices) -> tuple[tuple[float, float], float, float, float]:
+    """The gravity-aligned box a floor-plan polygon (N, 2) (metres, either orientation, convex
+    or not) is given as a cuboid: (centre (x, y) world metres, yaw radians (`dominant_yaw`),
+    width along the yaw's local x, depth along local y), from the polygon's bounding box in
+    that frame. The one construction of a room's cuboid from home.json's polygon."""
+    yaw = dominant_yaw(vertices)
+    c, s = math.cos(yaw), math.sin(yaw)
+    v = np.asarray(vertices, dtype=np.float64)
+    loc = np.stack([c * v[:, 0] + s * v[:, 1], -s * v[:, 0] + c * v[:, 1]], axis=1)
+    lo, hi = loc.min(0), loc.max(0)
+    mid = (lo + hi) / 2
+    centre = (float(c * mid[0] - s * mid[1]), float(s * mid[0] + c * mid[1]))
+    return centre, yaw, float(hi[0] - lo[0]), float(hi[1] - lo[1])
+
+
+def face_of_normal(yaw: float, normal_xy) -> str:
+    """The wall (conventions.FACE_NAMES) of a cuboid at `yaw` (radians) whose outward normal is
+    nearest the horizontal world direction `normal_xy` (2,) (need not be unit): the cuboid
+    face a wall of that outward normal belongs to."""
+    n = np.asarray(normal_xy, dtype=np.float64)[:2]
+    c, s = math.cos(yaw), math.sin(yaw)
+    local = (c * n[0] + s * n[1], -s * n[0] + c * n[1])
+    return max(_FRAME_OUTWARD, key=lambda f: f[1][0] * local[0] + f[1][1] * local[1])[0]
+
+
 # ---------------------------------------------------------------- ray-box intersection
 def ray_box(origins, dirs, box_min, box_max):
     """Slab-method intersection of rays with an axis-aligned box.

@@ -61,7 +61,7 @@ def test_passageways_lie_on_the_shared_wall_of_the_two_spaces():
     for p in ALL:
         for o in p.passageways:
             a, b = (p.space(sid) for sid in o.spaces)
-            assert o.kind in ("door", "arch") and o.thickness == p.wall_thickness
+            assert o.kind in ("door", "arch") and o.thickness in p.wall_thicknesses
             for s, face in zip((a, b), o.faces):
                 axis, plane, inward = s.wall_plane(face)
                 assert axis == o.axis
@@ -99,6 +99,8 @@ def test_windows_are_on_exterior_walls_below_the_ceiling():
             s = p.space(w.spaces[0])
             axis, plane, inward = s.wall_plane(w.faces[0])
             assert plane in ((0.0, W) if axis == 0 else (0.0, D))
+            lo, hi = s.wall_extent(w.faces[0])  # on the wall, not across a notch
+            assert lo <= w.lo < w.hi <= hi
             assert w.coord == pytest.approx(plane - inward * w.thickness / 2)
             assert 0 < w.bottom < w.top <= s.height - 0.1
 
@@ -109,7 +111,7 @@ def test_cameras_are_clear_of_walls_and_furniture():
         for c in p.cameras:
             s = p.space(c.space)
             x, y, z = c.position
-            assert s.x0 + 0.3 <= x <= s.x1 - 0.3 and s.y0 + 0.3 <= y <= s.y1 - 0.3, (p.id, c.id)
+            assert s.inside(x, y, 0.3), (p.id, c.id)
             assert 1.2 <= z <= 1.7
             for f in p.furniture:
                 assert not (f.x0 - 0.5 < x < f.x1 + 0.5 and f.y0 - 0.5 < y < f.y1 + 0.5), (p.id, c.id, f.id)
@@ -131,8 +133,14 @@ def test_lights_sit_on_their_faces_within_the_thesis_range():
             assert 0 <= li.u0 < li.u1 <= U and 0 <= li.v0 < li.v1 <= V
             assert P.LIGHT_STRENGTH[0] <= li.strength <= P.LIGHT_STRENGTH[1]
             assert np.mean(li.colour) == pytest.approx(1.0, abs=1e-3)
-            if li.face != "ceiling":  # wall lamps keep off the openings of their wall
-                lo = s.wall_extent(li.face)[0]
+            if li.face == "ceiling":  # ceiling fixtures keep off the notches
+                for n in s.notches:
+                    x0, y0, x1, y1 = s.x0 + li.u0, s.y0 + li.v0, s.x0 + li.u1, s.y0 + li.v1
+                    assert x1 <= n[0] or x0 >= n[2] or y1 <= n[1] or y0 >= n[3], (p.id, li.id)
+            if li.face != "ceiling":  # wall lamps keep off the openings of their wall and the notches
+                lo = s.wall_origin(li.face)
+                e_lo, e_hi = s.wall_extent(li.face)
+                assert e_lo <= lo + li.u0 and lo + li.u1 <= e_hi
                 for o in p.passageways + p.windows:
                     for sid, f in zip(o.spaces, o.faces):
                         if sid == s.id and f == li.face:
@@ -157,6 +165,9 @@ def test_rects_are_consistent_with_the_legend_and_face_inward():
         for r in rects:
             c = r.corners()
             n = np.cross(c[1] - c[0], c[2] - c[1])
+            if isinstance(r, S.Quad):  # a door leaf: a vertical rectangle
+                assert abs(n[2]) < 1e-9 and abs(np.dot(c[1] - c[0], c[3] - c[0])) < 1e-9
+                continue
             assert n[r.axis] * r.normal > 0 and abs(n[[k for k in range(3) if k != r.axis]]).max() < 1e-9
 
 
@@ -293,3 +304,203 @@ def test_stale_temporaries_of_dead_processes_are_removed(tmp_path):
     alive.mkdir()
     assert gen.remove_stale_temporaries(tmp_path) == [dead.name]
     assert not dead.exists() and alive.exists()
+
+
+# ---------------------------------------------------------------- harder homes (issue 14)
+def _shoelace(ring) -> float:
+    v = np.asarray(ring[:-1], dtype=np.float64)
+    return 0.5 * float(np.sum(v[:, 0] * np.roll(v[:, 1], -1) - np.roll(v[:, 0], -1) * v[:, 1]))
+
+
+def _convex(ring) -> bool:
+    v = np.asarray(ring[:-1], dtype=np.float64)
+    e = np.roll(v, -1, axis=0) - v
+    cross = e[:, 0] * np.roll(e[:, 1], -1) - e[:, 1] * np.roll(e[:, 0], -1)
+    return bool(np.all(cross >= -1e-9) or np.all(cross <= 1e-9))
+
+
+def test_notched_rooms_are_non_convex_and_their_plan_polygon_has_their_area():
+    notched = 0
+    for p in STD:
+        home = S.to_home(p)
+        for s, room in zip(p.spaces, home.floors[0].rooms):
+            ring = [tuple(v) for v in room.polygon]
+            assert _shoelace(ring) == pytest.approx(s.area, abs=1e-3)  # counter-clockwise, the notches out
+            assert _convex(ring) == (not s.notches), (p.id, s.id)
+            if s.notches:
+                notched += 1
+                assert len(ring) - 1 == 4 + 2 * len(s.notches)
+                mb = s.main_box()
+                assert (mb[2] - mb[0]) >= P.STANDARD.notch_min_arm - 1e-6
+                assert all(s.inside((mb[0] + mb[2]) / 2, (mb[1] + mb[3]) / 2) for _ in (0,))
+    assert notched >= 5
+
+
+def test_rotating_a_home_preserves_areas_and_what_its_cameras_see():
+    from dataclasses import replace
+    upright = replace(P.STANDARD, world_yaw_deg=(0.0, 0.0))
+    for i in (0, 2):
+        a, b = P.generate_home(0, i, upright), P.generate_home(0, i, P.STANDARD)
+        assert a.world_yaw == 0.0 and abs(b.world_yaw) > 0.05
+        ra, rb = S.to_home(a).floors[0].rooms, S.to_home(b).floors[0].rooms
+        for x, y in zip(ra, rb):
+            assert _shoelace([tuple(v) for v in y.polygon]) == pytest.approx(_shoelace([tuple(v) for v in x.polygon]), abs=2e-3)
+        # the cameras turn with the home: the same masks and depths, poses turned by the yaw
+        for ca, cb in list(zip(a.cameras, b.cameras))[:2]:
+            ma, da = S.truth_mask(a, ca, 16, 32)
+            mb, db = S.truth_mask(b, cb, 16, 32)
+            assert (ma == mb).mean() > 0.995
+            np.testing.assert_allclose(da[ma == mb], db[ma == mb], rtol=1e-6, atol=1e-6)
+            np.testing.assert_allclose(P.home_to_world(b.world_yaw) @ ca.camera_to_world, cb.camera_to_world, atol=1e-12)
+        # truth.json names faces as the rooms' cuboids do: the same sizes whichever the turn
+        ta, tb = S.truth_json(a), S.truth_json(b)
+        for x, y in zip(ta["spaces"], tb["spaces"]):
+            assert sorted(x["size"][:2]) == pytest.approx(sorted(y["size"][:2]), abs=2e-3)
+
+
+def test_cameras_are_tilted_a_few_degrees_and_the_pose_records_it():
+    tilts = []
+    for p in STD[:10] + SMALLS[:5]:
+        for c in p.cameras:
+            assert abs(c.pitch) <= math.radians(3.0) + 1e-9 and abs(c.roll) <= math.radians(3.0) + 1e-9
+            m = np.asarray(schema.pose_json(c.camera_to_world)["camera_to_world"])
+            assert cv_check(m) is None
+            tilt = math.degrees(math.acos(min(1.0, m[2, 2])))  # the panorama's up against world up
+            tilts.append(tilt)
+            # the tilt of the pose is the drawn pitch and roll (cos tilt = cos pitch cos roll)
+            assert math.cos(math.radians(tilt)) == pytest.approx(math.cos(c.pitch) * math.cos(c.roll), abs=1e-9)
+    assert max(tilts) > 1.5 and min(tilts) < 1.0
+
+
+def cv_check(m):
+    from cuboidmaps import conventions
+
+    return conventions.check_rigid(m)
+
+
+def test_walls_vary_in_thickness_and_passageways_take_their_walls():
+    assert all(len(p.wall_thicknesses) >= 2 for p in STD[:10])
+    for p in STD[:10]:
+        lo, hi = P.STANDARD.wall_thickness
+        assert all(lo - 1e-9 <= t <= hi + 1e-9 for t in p.wall_thicknesses)
+        for o in p.passageways:
+            a, b = (p.space(sid) for sid in o.spaces)
+            gap = (b.x0 - a.x1) if o.axis == 0 else (b.y0 - a.y1)
+            assert o.thickness == pytest.approx(gap, abs=1e-6)
+
+
+def test_plan_height_error_changes_only_home_json():
+    cfg = gen.resolve_config("demo")
+    assert cfg.plan.plan_height_error == 0.2
+    assert gen.resolve_config("demo", plan_height_error=0.0).plan.plan_height_error == 0.0
+    assert gen.resolve_config("tiny").plan.plan_height_error == 0.0
+    exact = gen.resolve_config("demo", plan_height_error=0.0).plan
+    with pytest.raises(UsageError):
+        gen.resolve_config("demo", plan_height_error=-0.1)
+    off = []
+    for i in range(3):
+        a, b = P.generate_home(0, i, exact), P.generate_home(0, i, cfg.plan)
+        assert S.scene_rects(a) == S.scene_rects(b)  # the same home is rendered
+        ha, hb = S.to_home(a), S.to_home(b)
+        _, problems = schema.parse_home(hb.to_json(), "home.json")
+        assert problems == []
+        ta, tb = S.truth_json(a), S.truth_json(b)
+        for s, ra, rb, sa, sb in zip(b.spaces, ha.floors[0].rooms, hb.floors[0].rooms, ta["spaces"], tb["spaces"]):
+            assert (ra.floor_z, ra.ceiling_z) == (0.0, s.height)  # an exact plan has the true heights
+            assert abs(rb.floor_z) <= 0.2 + 1e-9 and abs(rb.ceiling_z - s.height) <= 0.2 + 1e-9
+            off += [abs(rb.floor_z), abs(rb.ceiling_z - s.height)]
+            assert (sb["floor_z"], sb["ceiling_z"]) == (0.0, s.height) == (sa["floor_z"], sa["ceiling_z"])
+        assert ta["legend"] == tb["legend"] and ta["sees"] == tb["sees"]
+    assert max(off) > 0.1 and np.mean(off) > 0.05
+    # the identity of the dataset records the error and every distribution number
+    ident = gen.dataset_meta(cfg).to_json()["generator"]
+    assert ident["version"] == P.GENERATOR_VERSION >= 5
+    assert ident["plan"]["plan_height_error"] == 0.2 and ident["plan"]["door_width"] == [0.8, 0.95]
+    assert P.PlanConfig.from_json(ident["plan"]) == cfg.plan
+
+
+def test_the_demo_preset_holds_every_harder_feature():
+    cfg = gen.resolve_config("demo")
+    for n in (2, cfg.homes):  # the check's two homes already, and the demo's eight
+        plans = [P.generate_home(cfg.seed, i, cfg.plan) for i in range(n)]
+        assert any(s.notches for p in plans for s in p.spaces)  # an L-shaped room
+        assert all(abs(math.sin(2 * p.world_yaw)) > 0.05 for p in plans[:1])  # turned, not by a right angle
+        assert all(c.pitch or c.roll for p in plans for c in p.cameras)
+        assert any(len(p.wall_thicknesses) > 1 for p in plans)
+        assert any(d.state == "half_open" for p in plans for d in p.door_leaves)
+        assert any(d.state == "open" for p in plans for d in p.door_leaves)
+        assert any(p.skirting for p in plans)
+
+
+def test_door_leaves_are_quads_the_caster_hits_and_that_block_the_view():
+    plan = _two_rooms([("r0", (2.0, 1.45, 1.5)), ("r1", (6.0, 1.45, 1.5))])
+    before = {(s["panorama"], s["space"]): s["visible_fraction"] for s in S.visibility(plan)["sees"]}
+    # a leaf hinged at the door's y = 1.0 jamb on r0's side, swung 45 degrees into r0
+    L = 0.85
+    a = np.array([4.0 - 0.005, 1.02])
+    b = a + L * np.array([-math.sin(math.radians(45)), math.cos(math.radians(45))])
+    leaf = P.DoorLeaf("d0", "p0", "r0", "half_open", 45.0,
+                      ((a[0], a[1], 0.01), (b[0], b[1], 0.01), (b[0], b[1], 2.09), (a[0], a[1], 2.09)))
+    mats = dict(plan.materials, d0=P.Material("diffuse", albedo=(0.4, 0.3, 0.2)))
+    from dataclasses import replace
+    leafy = replace(plan, door_leaves=(leaf,), materials=mats)
+    after = {(s["panorama"], s["space"]): s["visible_fraction"] for s in S.visibility(leafy)["sees"]}
+    assert after.get(("k0", "r1"), 0.0) < before[("k0", "r1")] == 1.0
+    # a ray straight at the leaf's middle from k0 hits it at the known distance
+    mid = (a + b) / 2
+    caster = S.Caster(S.scene_rects(leafy))
+    o = np.array([2.0, 1.45, 1.0])
+    d = np.array([mid[0], mid[1], 1.0]) - o
+    t, k = caster.cast(o, d[None])
+    assert caster.rects[k[0]].key == "d0" and t[0] == pytest.approx(1.0, abs=1e-9)
+    mask, _ = S.truth_mask(leafy, leafy.cameras[0], 32, 64)
+    ids = {e["key"]: e["id"] for e in S.legend(leafy)}
+    assert (mask == ids["d0"]).any()
+
+
+def test_skirting_lines_the_walls_and_counts_as_the_wall():
+    p = next(q for q in STD if q.skirting and any(s.notches for s in q.spaces))
+    rects = S.scene_rects(p)
+    skirt = [r for r in rects if r.material == "skirting"]
+    assert skirt and all(r.key.split("/")[1].startswith("wall_") for r in skirt)
+    h, d = next(iter(p.skirting.values()))
+    assert all(r.hi[-1] <= h + 1e-9 for r in skirt if r.axis != 2) and all(r.c == h for r in skirt if r.axis == 2)
+    # no two skirting tops overlap (no z-fighting between the walls' masks)
+    tops = [r for r in skirt if r.axis == 2]
+    for i in range(len(tops)):
+        for j in range(i + 1, len(tops)):
+            a, b = tops[i], tops[j]
+            ov = min(a.hi[0], b.hi[0]) - max(a.lo[0], b.lo[0]), min(a.hi[1], b.hi[1]) - max(a.lo[1], b.lo[1])
+            assert not (ov[0] > 1e-9 and ov[1] > 1e-9), (a, b)
+
+
+def test_truth_names_faces_as_the_labelling_cuboid_does():
+    from cuboidmaps.labeling import cuboids as cb
+
+    for p in STD[:6]:
+        home = S.to_home(p)
+        tr = S.truth_json(p)
+        for room, ts in zip(home.floors[0].rooms, tr["spaces"]):
+            c = cb.plan_cuboid(room)
+            assert (c.width, c.depth) == pytest.approx((ts["cuboid"]["width"], ts["cuboid"]["depth"]), abs=1e-4)
+            assert c.yaw == pytest.approx(ts["cuboid"]["yaw"], abs=1e-6)
+            # each polygon edge's cuboid face (labelling) is the truth's name of that wall
+            names = {e["face"] for e in tr["legend"] if e["kind"] == "space_face" and e["space"] == room.id}
+            assert set(cb.edge_faces(room, c)) <= names
+
+
+def test_kernel_plan_box_and_face_of_normal_known_answers():
+    yaw = math.radians(30)
+    R = np.array([[math.cos(yaw), -math.sin(yaw)], [math.sin(yaw), math.cos(yaw)]])
+    L = np.array([(0, 0), (4, 0), (4, 2), (2, 2), (2, 3), (0, 3)], dtype=float)  # an L, 4 x 3 box
+    centre, y, w, d = geometry.plan_box(L @ R.T + (10.0, -5.0))
+    assert y == pytest.approx(yaw) and (w, d) == pytest.approx((4.0, 3.0))
+    assert np.allclose(centre, R @ (2.0, 1.5) + (10.0, -5.0))
+    assert geometry.face_of_normal(yaw, R @ (1.0, 0.0)) == "wall_xmax"
+    assert geometry.face_of_normal(yaw, R @ (0.0, -1.0)) == "wall_ymin"
+    # turned by more than 45 degrees the frame is the nearest quarter turn: +x of the home is +y of the cuboid
+    yaw2 = math.radians(100)
+    R2 = np.array([[math.cos(yaw2), -math.sin(yaw2)], [math.sin(yaw2), math.cos(yaw2)]])
+    _, y2, w2, d2 = geometry.plan_box(L @ R2.T)
+    assert y2 == pytest.approx(math.radians(10)) and (w2, d2) == pytest.approx((3.0, 4.0))
+    assert geometry.face_of_normal(y2, R2 @ (1.0, 0.0)) == "wall_ymax"

@@ -1,6 +1,7 @@
 """End to end on tiny Cycles renders: validate, truth against the renders, same bytes whichever
 executor, resume after kill -9, crash retry. Slow (Blender children), about a minute in all."""
 import hashlib
+import math
 import json
 import os
 import signal
@@ -157,3 +158,48 @@ def test_a_crashing_home_is_retried_and_reported_the_rest_completes(tmp_path, mo
     again = gen.generate(out, cfg, executor="serial", progress=False)
     assert again["skipped"] == 1 and again["rendered"] == 1
     assert validate_dataset(out) == []
+
+
+#: A small home with every harder feature (issue 14): turned by ~124 degrees, two notches (a
+#: non-convex room), a half-open door leaf, skirting, tilted cameras, varied walls, plan heights off.
+HARD = dict(notch_prob=1.0, world_yaw_deg=(0.0, 360.0), max_panos_per_space=1, half_open_prob=1.0,
+            skirting_prob=1.0, door_leaf_prob=1.0, plan_height_error=0.2)
+HARD_INDEX = 8
+
+
+def test_a_turned_tilted_non_convex_home_renders_as_the_caster_says(tmp_path):
+    from dataclasses import replace
+
+    from cuboidmaps import executor as ex
+    from cuboidmaps.datasets.synthetic import plan as P
+
+    cfg = gen.SynthConfig(preset="tiny", homes=HARD_INDEX + 1, seed=0, resolution=128, samples=4,
+                          plan=replace(P.SMALL, **HARD))
+    plan = generate_home(0, HARD_INDEX, cfg.plan)
+    assert any(s.notches for s in plan.spaces) and abs(math.sin(2 * plan.world_yaw)) > 0.3
+    assert any(d.state == "half_open" for d in plan.door_leaves) and plan.skirting and plan.plan_heights
+    out = tmp_path / "hard"
+    (out / "homes").mkdir(parents=True)
+    schema.write_json(out / schema.DATASET_JSON, gen.dataset_meta(cfg).to_json())
+    (r,) = ex.run_jobs([gen.home_job(out, cfg, HARD_INDEX)], executor="serial", workers=2, progress=False)
+    assert r.ok, r.error
+    assert validate_dataset(out) == []
+    home = out / "homes" / plan.id
+    ids = {e["key"]: e["id"] for e in S.legend(plan)}
+    leaf_px = 0
+    for cam in plan.cameras:
+        d = home / "panos" / cam.id
+        np.testing.assert_array_equal(schema.load_pose(d), cam.camera_to_world)
+        mask = hdrio.read_channel(d / FACES_EXR, FACES_CHANNEL).astype(np.int64)
+        depth = hdrio.read_depth(d / "depth.exr")
+        tm, td = S.truth_mask(plan, cam, 64, 128)
+        same = tm == mask
+        assert same.mean() > 0.99, (cam.id, same.mean())
+        assert np.median(np.abs(td[same] - depth[same])) < 1e-3
+        leaf_px += int(np.isin(mask, [ids[dl.id] for dl in plan.door_leaves]).sum())
+    assert leaf_px > 20  # the leaves are drawn where the caster puts them
+    truth = json.loads((home / "truth.json").read_text())
+    rooms = schema.load_home(home).rooms()
+    for s in truth["spaces"]:  # home.json's heights are off, truth.json's are the real ones
+        assert s["floor_z"] == 0.0 and rooms[s["id"]].floor_z == s["plan_heights"][0]
+        assert abs(rooms[s["id"]].floor_z) <= 0.2 and abs(rooms[s["id"]].ceiling_z - s["ceiling_z"]) <= 0.2

@@ -1,7 +1,8 @@
 """`cuboidmaps synth`: generate the embedded default dataset (procedural homes, Cycles renders).
 
     cuboidmaps synth --out DIR [--preset tiny|demo|paper] [--homes N] [--seed S]
-                     [--resolution W] [--samples N] [--executor serial|local|ray] [--workers N]
+                     [--resolution W] [--samples N] [--plan-height-error M]
+                     [--executor serial|local|ray] [--workers N]
 
 Prints a JSON summary on stdout. Rerunning the same command resumes: finished homes are kept,
 the rest are rendered. Exit 0 when every home is complete, 1 when some home failed every
@@ -29,6 +30,9 @@ def register(sub) -> None:
     p.add_argument("--seed", type=int, default=0, help="dataset seed, >= 0 (default 0)")
     p.add_argument("--resolution", type=int, help="panorama width in pixels, even (height = width / 2)")
     p.add_argument("--samples", type=int, help="Cycles samples per pixel")
+    p.add_argument("--plan-height-error", type=float, metavar="M",
+                   help="home.json's floor and ceiling heights off by up to M metres (seeded; truth.json keeps "
+                        "the real ones; default: the preset's, 0.2 for demo, 0 otherwise)")
     p.add_argument("--executor", default="local", choices=("serial", "local", "ray"),
                    help="serial: one home at a time with all workers' threads; local: one subprocess per "
                         "home, --workers at a time; ray: Ray tasks in fresh workers (RAY_ADDRESS for a cluster)")
@@ -41,7 +45,7 @@ def register(sub) -> None:
 
 def main(args) -> int:
     cfg = resolve_config(args.preset, homes=args.homes, seed=args.seed, resolution=args.resolution,
-                         samples=args.samples)
+                         samples=args.samples, plan_height_error=args.plan_height_error)
     try:
         summary = generate(args.out, cfg, executor=args.executor, workers=args.workers, retries=args.retries,
                            timeout=args.timeout, progress=not args.no_progress)

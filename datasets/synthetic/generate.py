@@ -16,7 +16,7 @@ import json
 import os
 import shutil
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Callable
 
@@ -36,7 +36,7 @@ DATASET_NAME = "cuboidmaps-synthetic"
 #: (1000 homes, 8K), to run on a cluster (docs/architecture.md, "Synthetic homes").
 PRESETS = {
     "tiny": {"homes": 2, "resolution": 128, "samples": 16, "plan": SMALL},
-    "demo": {"homes": 8, "resolution": 256, "samples": 16, "plan": STANDARD},
+    "demo": {"homes": 8, "resolution": 256, "samples": 16, "plan": replace(STANDARD, plan_height_error=0.2)},
     "paper": {"homes": 1000, "resolution": 8192, "samples": 512, "plan": STANDARD},
 }
 MAX_RESOLUTION = 16384
@@ -62,8 +62,9 @@ class SynthConfig:
 
 
 def resolve_config(preset: str = "demo", homes: int | None = None, seed: int = 0, resolution: int | None = None,
-                   samples: int | None = None) -> SynthConfig:
-    """A preset with the given overrides; UsageError for any value out of range."""
+                   samples: int | None = None, plan_height_error: float | None = None) -> SynthConfig:
+    """A preset with the given overrides; UsageError for any value out of range.
+    plan_height_error: metres, >= 0 (PlanConfig.plan_height_error; default: the preset's)."""
     if preset not in PRESETS:
         raise UsageError(None, "--preset", f"expected one of {', '.join(PRESETS)}, got {preset!r}")
     p = PRESETS[preset]
@@ -77,7 +78,13 @@ def resolve_config(preset: str = "demo", homes: int | None = None, seed: int = 0
     if resolution % 2 or resolution > MAX_RESOLUTION:
         raise UsageError(None, "--resolution", f"the panorama width must be even and at most {MAX_RESOLUTION} "
                                                f"(the height is half of it), got {resolution}")
-    return SynthConfig(preset=preset, homes=homes, seed=seed, resolution=resolution, samples=samples, plan=p["plan"])
+    plan = p["plan"]
+    if plan_height_error is not None:
+        if isinstance(plan_height_error, bool) or not isinstance(plan_height_error, (int, float)) \
+                or not 0 <= plan_height_error <= 1.0:
+            raise UsageError(None, "--plan-height-error", f"must be metres in 0..1, got {plan_height_error!r}")
+        plan = replace(plan, plan_height_error=float(plan_height_error))
+    return SynthConfig(preset=preset, homes=homes, seed=seed, resolution=resolution, samples=samples, plan=plan)
 
 
 def dataset_meta(cfg: SynthConfig) -> schema.DatasetMeta:

@@ -78,8 +78,9 @@ def _material(name: str, mat: Material):
 
 
 def build_scene(plan: HomePlan, width: int, settings: dict, *, threads: int | None = None):
-    """A bpy scene of the home: one object per legend entry (pass_index = its legend id), the
-    sky as the world, the sun, a light portal at every window. Returns the scene."""
+    """A bpy scene of the home: one object per legend entry (pass_index = its legend id), its
+    surfaces (`scene.scene_rects`, home frame) turned into the world by the plan's world_yaw,
+    the sky as the world, the sun, a light portal at every window. Returns the scene."""
     import bpy
     from mathutils import Vector
 
@@ -87,6 +88,7 @@ def build_scene(plan: HomePlan, width: int, settings: dict, *, threads: int | No
     scene.render.use_persistent_data = True  # keep the synced scene between the panoramas
     settings_mod.apply(scene, settings)
     ids = {e["key"]: e["id"] for e in sc_mod.legend(plan)}
+    to_world = plan.to_world[:3, :3]
     by_key: dict[str, list] = {}
     for r in sc_mod.scene_rects(plan):
         by_key.setdefault(r.key, []).append(r)
@@ -97,7 +99,7 @@ def build_scene(plan: HomePlan, width: int, settings: dict, *, threads: int | No
             if r.material not in slots:
                 slots.append(r.material)
             base = len(verts)
-            verts += [tuple(float(c) for c in p) for p in r.corners()]
+            verts += [tuple(float(c) for c in p) for p in r.corners() @ to_world.T]
             faces.append((base, base + 1, base + 2, base + 3))
             mat_idx.append(slots.index(r.material))
         mesh = bpy.data.meshes.new(key)
@@ -139,10 +141,11 @@ def build_scene(plan: HomePlan, width: int, settings: dict, *, threads: int | No
         centre = [0.0, 0.0, (w.bottom + w.top) / 2]
         centre[axis] = plane
         centre[1 - axis] = (w.lo + w.hi) / 2
-        po.location = centre
-        outward = [0.0, 0.0, 0.0]
+        po.location = [float(c) for c in to_world @ np.asarray(centre)]
+        outward = np.zeros(3)
         outward[axis] = -inward  # the portal emits along its -Z: into the room
-        po.rotation_euler = Vector(outward).to_track_quat("Z", "Y").to_euler()
+        # its local Y (the rectangle's size_y) stays vertical: track Z outward, Y up
+        po.rotation_euler = Vector([float(c) for c in to_world @ outward]).to_track_quat("Z", "Y").to_euler()
         scene.collection.objects.link(po)
     return scene
 
