@@ -16,6 +16,7 @@ import sys
 import tempfile
 from pathlib import Path
 
+from . import blender_job
 from . import conventions as cv
 from .errors import CuboidmapsError
 
@@ -45,6 +46,9 @@ def run_job(target: str, kwargs: dict, *, timeout: float | None = None, threads:
             if log_path:
                 log.close()
         out = proc.stdout.decode("utf-8", "replace") if proc.stdout else ""
+        if proc.returncode == blender_job.FAILED and res_p.exists():
+            err = json.loads(res_p.read_text(encoding="utf-8")).get(blender_job.ERROR_KEY, {})
+            raise BlenderJobError(None, target, err.get("message", "failed"))
         if proc.returncode != 0 or not res_p.exists():
             tail = "\n".join(out.strip().splitlines()[-15:])
             raise BlenderJobError(None, target, f"exited with code {proc.returncode}"

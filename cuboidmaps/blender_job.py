@@ -1,7 +1,9 @@
 """Child-process entry point for `cuboidmaps.blender.run_job`: python -m cuboidmaps.blender_job ARGS RESULT.
 
 Imports the target, calls it with the JSON keyword arguments, writes the JSON result atomically.
-Any exception exits non-zero with its traceback on stderr (the parent reports the tail).
+An OSError (full disk, read-only folder) or a CuboidmapsError exits 3 with a one-line message as
+the result; any other exception exits non-zero with its traceback on stderr (the parent
+reports the tail).
 On Linux the child asks the kernel to kill it when the process that started it dies, so a
 driver killed with SIGKILL leaves no orphan render running.
 """
@@ -9,6 +11,11 @@ import importlib
 import json
 import os
 import sys
+
+#: a job that raised OSError or CuboidmapsError exits FAILED with {ERROR_KEY: {"kind",
+#: "message"}} as its result: the parent reports that one line instead of a traceback
+ERROR_KEY = "__cuboidmaps_error__"
+FAILED = 3
 
 
 def _die_with_parent() -> None:
@@ -27,13 +34,35 @@ def _die_with_parent() -> None:
         os._exit(1)
 
 
+def _fail(result_path: str, message: str, kind: str) -> int:
+    """Write {ERROR_KEY: {"kind", "message"}} as the result and exit 3."""
+    tmp = result_path + ".tmp"
+    with open(tmp, "w", encoding="utf-8") as fh:
+        json.dump({ERROR_KEY: {"kind": kind, "message": message}}, fh)
+    os.replace(tmp, result_path)
+    return FAILED
+
+
 def main(argv) -> int:
     _die_with_parent()
     args_path, result_path = argv[1], argv[2]
     with open(args_path, encoding="utf-8") as fh:
         spec = json.load(fh)
     mod, fn = spec["target"].split(":")
-    result = getattr(importlib.import_module(mod), fn)(**spec["kwargs"])
+    try:
+        result = getattr(importlib.import_module(mod), fn)(**spec["kwargs"])
+    except OSError as e:
+        # a full disk or a read-only folder is the machine's state, not a bug: one line for
+        # the parent (who reports it as the job's error), no traceback
+        from cuboidmaps.errors import os_error_line
+
+        return _fail(result_path, os_error_line(e), "OSError")
+    except Exception as e:
+        from cuboidmaps.errors import CuboidmapsError
+
+        if not isinstance(e, CuboidmapsError):
+            raise
+        return _fail(result_path, "; ".join(str(p) for p in e.problems), type(e).__name__)
     tmp = result_path + ".tmp"
     with open(tmp, "w", encoding="utf-8") as fh:
         json.dump(result if result is not None else {}, fh)

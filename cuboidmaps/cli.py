@@ -3,7 +3,8 @@
 Each stage module exposes `register(subparsers)`; add it to COMMAND_MODULES. Exit codes:
 0 success, 1 problems found or the job failed on bad data, 2 usage errors, 130 interrupted.
 Bad input never produces a traceback: stages raise CuboidmapsError, printed here in one line
-per problem.
+per problem; an OSError (read-only folder, full disk, permission) is one line naming the path,
+exit 1.
 """
 from __future__ import annotations
 
@@ -11,7 +12,7 @@ import argparse
 import importlib
 import sys
 
-from .errors import CuboidmapsError, UsageError
+from .errors import CuboidmapsError, UsageError, os_error_line
 
 COMMAND_MODULES = (
     "cuboidmaps.validate",
@@ -59,6 +60,11 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"cuboidmaps {args.command}: interrupted; rerun the same command to resume", file=sys.stderr)
         return 130
+    except OSError as e:
+        # a read-only folder, a full disk, a missing permission: the stage's own writes have
+        # already removed their temporaries (cuboidmaps.durable) and kept what was whole
+        print(f"cuboidmaps {args.command}: error: {os_error_line(e)}", file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":

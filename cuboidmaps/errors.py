@@ -47,3 +47,14 @@ class CuboidmapsError(Exception):
 
 class UsageError(CuboidmapsError):
     """Bad command-line usage (exit code 2)."""
+
+
+def os_error_line(e: OSError) -> str:
+    """One line for an OSError: 'PATH: reason' ('SRC -> DST: reason' for a rename), the reason
+    in the system's words (e.g. 'No space left on device'); what the CLI prints, no traceback."""
+    reason = e.strerror or str(e) or type(e).__name__
+    if e.filename is not None and e.filename2 is not None:
+        return f"{e.filename} -> {e.filename2}: {reason}"
+    if e.filename is not None:
+        return f"{e.filename}: {reason}"
+    return f"{reason} ({type(e).__name__}; the system did not name the file)"

@@ -2,7 +2,8 @@
 
 Every read decodes the whole file (a truncated EXR opens fine and even reports its header; only
 decoding finds the damage) and checks the values; every write goes to a temporary file in the
-same folder and is renamed into place, so a crash never leaves a partial file under the real name.
+same folder, fsynced and renamed into place (`durable.atomic_path`), so a crash never leaves a partial
+file under the real name.
 
 Layouts understood on read:
 - our own files: one part, channel group ``RGB`` (rgb.exr) or ``Z`` (depth.exr);
@@ -12,12 +13,12 @@ Layouts understood on read:
 from __future__ import annotations
 
 import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 import OpenEXR
 
+from . import durable
 from .conventions import BLENDER_BACKGROUND_DEPTH, HALF_MAX
 from .errors import CuboidmapsError
 
@@ -158,12 +159,6 @@ def read_channel(path: str | os.PathLike, name: str) -> np.ndarray:
 
 
 # ---------------------------------------------------------------- writing
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
-
-
 def write_exr(path: str | os.PathLike, channels: dict[str, np.ndarray], *, half: bool = False,
               compression: str = "zip", parts: dict[str, dict[str, np.ndarray]] | None = None) -> Path:
     """Write an EXR atomically (temporary file in the same folder, then rename).
@@ -203,23 +198,17 @@ def write_exr(path: str | os.PathLike, channels: dict[str, np.ndarray], *, half:
                                              f"the half-float maximum {HALF_MAX:g}; write float32 instead")
             prepared[pname][cname] = np.ascontiguousarray(a, dtype=dtype)
     header = {"compression": _COMPRESSION[compression], "type": OpenEXR.scanlineimage}
-    p.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent)
-    os.close(fd)
-    try:
-        if parts is None:
-            OpenEXR.File(header, prepared[""]).write(tmp)
-        else:
-            ex = [OpenEXR.Part(dict(header), ch, name=name) for name, ch in prepared.items()]
-            OpenEXR.File(ex).write(tmp)
-        # mkstemp makes the file private (0600); a written image is as readable as any other
-        # file the user makes (a study kit or leaderboard is served from a static host)
-        os.chmod(tmp, 0o666 & ~_umask())
-        os.replace(tmp, p)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    # durable.atomic_path: a temporary in the same folder, fsynced, renamed, the folder fsynced;
+    # removed on any failure (a full disk leaves no partial file behind)
+    with durable.atomic_path(p) as tmp:
+        try:
+            if parts is None:
+                OpenEXR.File(header, prepared[""]).write(str(tmp))
+            else:
+                ex = [OpenEXR.Part(dict(header), ch, name=name) for name, ch in prepared.items()]
+                OpenEXR.File(ex).write(str(tmp))
+        except (RuntimeError, ValueError) as e:  # the binding's word for a failed write (full disk, I/O)
+            raise ExrError(p, "", f"cannot be written: {e}") from None
     return p
 
 

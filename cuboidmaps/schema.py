@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from . import durable
 from .conventions import FORMAT_VERSION, UNITS, check_rigid
 from .errors import CuboidmapsError, Problem
 
@@ -303,14 +304,10 @@ def read_json(path: str | os.PathLike) -> tuple[Any, list[Problem]]:
 
 
 def write_json(path: str | os.PathLike, value: Any) -> Path:
-    """Write JSON atomically (temporary file in the same folder, then rename), sorted keys and
-    a trailing newline so that the same value gives the same bytes."""
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    tmp = p.with_name(f".{p.name}.{os.getpid()}.tmp")
-    tmp.write_text(json.dumps(value, indent=1, sort_keys=True) + "\n", encoding="utf-8")
-    os.replace(tmp, p)
-    return p
+    """Write JSON atomically and durably (`durable.write_text`: a temporary file in the same
+    folder, fsynced, renamed, the folder fsynced; removed on failure), sorted keys and a
+    trailing newline so that the same value gives the same bytes."""
+    return durable.write_text(path, json.dumps(value, indent=1, sort_keys=True) + "\n")
 
 
 # ---------------------------------------------------------------- parsers
