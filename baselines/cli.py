@@ -23,6 +23,7 @@ import numpy as np
 import pandas as pd
 from tqdm import tqdm
 
+from cuboidmaps import durable
 from cuboidmaps import hdrio, provenance, schema
 from cuboidmaps.errors import CuboidmapsError, UsageError
 
@@ -119,9 +120,8 @@ def predict_queries(name: str, method: mt.Method, queries: list[mt.Query], out_d
 
 def _write_index(path: Path, rows: dict) -> pd.DataFrame:
     table = pd.DataFrame([rows[k] for k in sorted(rows)], columns=INDEX_COLUMNS)
-    tmp = path.with_name(f".{path.name}.tmp")
-    table.to_parquet(tmp, index=False)
-    tmp.replace(path)
+    with durable.atomic_path(path) as tmp:  # fsynced, renamed; removed on failure
+        table.to_parquet(tmp, index=False)
     return table
 
 

@@ -27,6 +27,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from cuboidmaps import durable
 from cuboidmaps import conventions as cv
 from cuboidmaps import hdrio, schema
 from cuboidmaps.errors import CuboidmapsError, UsageError
@@ -211,10 +212,8 @@ def select_queries(df: pd.DataFrame, n: int | None, seed: int = 0) -> pd.DataFra
 def write_queries(path: str | Path, df: pd.DataFrame) -> Path:
     """Writes the table atomically (temporary name, then rename)."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
-    df.to_parquet(tmp, index=False)
-    tmp.replace(path)
+    with durable.atomic_path(path) as tmp:  # fsynced, renamed; removed on failure
+        df.to_parquet(tmp, index=False)
     return path
 
 

@@ -36,6 +36,7 @@ from typing import Any, Callable, Mapping
 import numpy as np
 import torch
 
+from cuboidmaps import durable
 from cuboidmaps import provenance
 from cuboidmaps.errors import CuboidmapsError
 from cuboidmaps.schema import read_json, write_json
@@ -184,13 +185,9 @@ def read_checkpoint(path: str | os.PathLike) -> dict:
 
 
 def _atomic_save(obj, path: Path) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    with open(tmp, "wb") as f:
-        torch.save(obj, f)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
+    with durable.atomic_path(path) as tmp:  # fsynced before and after the rename; removed on failure
+        with open(tmp, "wb") as f:
+            torch.save(obj, f)
 
 
 class _TorchSettings:

@@ -17,6 +17,7 @@ Geometry (world metres, z up; conventions of cuboidmaps.conventions):
 from __future__ import annotations
 
 import copy
+import errno
 import math
 import os
 from dataclasses import dataclass, field
@@ -560,7 +561,7 @@ def write_outputs(out_dir, job: dict, digest: str, *, composite: np.ndarray, obj
     extra: more JSON-able keys for the result (e.g. paths of further files already written)."""
     import cv2
 
-    from . import hdrio, schema
+    from . import durable, hdrio, schema
 
     paths = job_paths(out_dir, job["id"])
     d = paths["result_json"].parent
@@ -570,10 +571,9 @@ def write_outputs(out_dir, job: dict, digest: str, *, composite: np.ndarray, obj
     hdrio.write_rgb(paths["shadow_exr"], shadow)
     for key, img in (("png", tone_png(composite, white)[..., ::-1]),
                      ("mask", np.rint(255.0 * np.clip(alpha, 0.0, 1.0)).astype(np.uint8))):
-        tmp = d / f".{paths[key].name}.{os.getpid()}.png"
-        if not cv2.imwrite(str(tmp), img):
-            raise OSError(f"{tmp}: cannot write PNG")
-        os.replace(tmp, paths[key])
+        with durable.atomic_path(paths[key], suffix=".png") as tmp:  # fsynced, renamed; removed on failure
+            if not cv2.imwrite(str(tmp), img):
+                raise OSError(errno.EIO, "cannot write the PNG (full disk?)", str(paths[key]))
     res = {"id": job["id"], **{k: str(paths[k]) for k in FILES}, "seconds": round(float(seconds), 4),
            "settings": settings, "white": white, "digest": digest, **(extra or {})}
     schema.write_json(paths["result_json"], res)

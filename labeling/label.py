@@ -35,6 +35,7 @@ from types import SimpleNamespace
 import cv2
 import numpy as np
 
+from cuboidmaps import durable
 from cuboidmaps import conventions as cv
 from cuboidmaps.conventions import HALF_MAX
 from cuboidmaps import geometry, hdrio, schema
@@ -427,10 +428,9 @@ def _fused_light(face: str, entries, cuboid: cb.RoomCuboid) -> dict:
 
 
 def _write_png(path: Path, img: np.ndarray) -> None:
-    tmp = path.with_name(f".{path.name}.tmp.png")
-    if not cv2.imwrite(str(tmp), img):
-        raise CuboidmapsError(path, "", "could not be written")
-    tmp.replace(path)
+    with durable.atomic_path(path, suffix=".png") as tmp:  # fsynced, renamed; removed on failure
+        if not cv2.imwrite(str(tmp), img):
+            raise CuboidmapsError(path, "", "could not be written")
 
 
 # ---------------------------------------------------------------- the dataset

@@ -19,6 +19,7 @@ from pathlib import Path
 import pandas as pd
 from tqdm import tqdm
 
+from cuboidmaps import durable
 from cuboidmaps import schema
 from cuboidmaps.errors import CuboidmapsError, UsageError
 
@@ -91,9 +92,8 @@ def label_dataset(dataset: str | Path, out: str | Path | None = None, *, seed: i
         home, _ = lb.labelled_plan(root / schema.HOMES_DIR / h, results[h])
         rows.extend(lb.label_rows(h, results[h], home, which[h], bset))
     table = pd.DataFrame(rows)
-    tmp = out / f".{LABELS_PARQUET}.tmp"
-    table.to_parquet(tmp, index=False)
-    tmp.replace(out / LABELS_PARQUET)
+    with durable.atomic_path(out / LABELS_PARQUET) as tmp:  # fsynced, renamed; removed on failure
+        table.to_parquet(tmp, index=False)
     problems = [p for hl in home_labels for p in hl["problems"]]
     report = {"dataset": str(root), "out": str(out), "homes": len(homes), "labelled_now": len(todo),
               "rows": len(table), "rooms": int(sum(len(hl["rooms"]) for hl in home_labels)),

@@ -20,6 +20,7 @@ the light threshold, whatever the profile).
 """
 from __future__ import annotations
 
+import errno
 import json
 import math
 import sys
@@ -30,6 +31,7 @@ import numpy as np
 import pandas as pd
 from tqdm import tqdm
 
+from cuboidmaps import durable
 from cuboidmaps import conventions as cv
 from cuboidmaps import hdrio, schema
 from cuboidmaps.errors import CuboidmapsError, Problem, UsageError
@@ -172,9 +174,8 @@ def pair_dataset(dataset: str | Path, labels: str | Path | None = None, out: str
     # pairs.json (JSON keeps keys sorted): a resumed run writes the same bytes as a fresh one
     df = pd.DataFrame(rows)
     df = df[sorted(df.columns)]
-    tmp = out / f".{PAIRS_PARQUET}.tmp"
-    df.to_parquet(tmp, index=False)
-    tmp.replace(out / PAIRS_PARQUET)
+    with durable.atomic_path(out / PAIRS_PARQUET) as tmp:  # fsynced, renamed; removed on failure
+        df.to_parquet(tmp, index=False)
     if sheet:
         _contact_sheet(out / "contact_sheet.png", sheet)
     homes_in_two = int(df.groupby("home")["split"].nunique().gt(1).sum()) if len(df) else 0
@@ -257,9 +258,7 @@ def _pair_home(hdir: Path, hl_path: Path, out: Path, fov_deg: float, size: int, 
         name = f"{pr_.source}__{pr_.passageway}__{pr_.dest_room}"
         cdir = out / "crops" / home.id
         cdir.mkdir(parents=True, exist_ok=True)
-        tmp = cdir / f".{name}.tmp.png"
-        cv2.imwrite(str(tmp), m.ldr[..., ::-1])
-        tmp.replace(cdir / f"{name}.png")
+        _write_png(cdir / f"{name}.png", m.ldr[..., ::-1])
         hdrio.write_rgb(cdir / f"{name}.exr", m.hdr)
         rows.append({"home": home.id, "source": pr_.source, "source_room": pr_.source_room,
                      "dest_pano": pr_.dest_pano, "dest_room": pr_.dest_room, "passageway": pr_.passageway,
@@ -282,9 +281,15 @@ def _contact_sheet(path: Path, items, cols: int = 8, cell: int = 160) -> None:
         img[y0:y0 + cell, c * cell:(c + 1) * cell] = tile
         cv2.putText(img, caption[:26], (c * cell + 2, y0 + cell + 13), cv2.FONT_HERSHEY_SIMPLEX, 0.36,
                     (230, 230, 230), 1, cv2.LINE_AA)
-    tmp = path.with_name(f".{path.name}.tmp.png")
-    cv2.imwrite(str(tmp), img)
-    tmp.replace(path)
+    _write_png(path, img)
+
+
+def _write_png(path: Path, img: np.ndarray) -> None:
+    """Write a PNG atomically and durably (OpenCV reports a failed write, e.g. a full disk, only
+    by returning False: an OSError naming the path here)."""
+    with durable.atomic_path(path, suffix=".png") as tmp:
+        if not cv2.imwrite(str(tmp), img):
+            raise OSError(errno.EIO, "cannot write the PNG (full disk?)", str(path))
 
 
 def register(sub) -> None:

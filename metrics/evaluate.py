@@ -41,6 +41,7 @@ import numpy as np
 import pandas as pd
 from tqdm import tqdm
 
+from cuboidmaps import durable
 from cuboidmaps import hdrio, insertion, provenance, schema
 from cuboidmaps.baselines import queries as qs
 from cuboidmaps.errors import CuboidmapsError, UsageError
@@ -409,9 +410,8 @@ def evaluate(dataset, pairs_dir, methods: list[str], out, *, runs=(), prediction
 
 
 def _write_parquet(path: Path, df: pd.DataFrame) -> None:
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    df.to_parquet(tmp, index=False)
-    os.replace(tmp, path)
+    with durable.atomic_path(path) as tmp:  # fsynced, renamed; removed on failure
+        df.to_parquet(tmp, index=False)
 
 
 def _assemble(out, sources, items, phys_rows, qrows, failures, settings, ident, code, renderer, physical,

@@ -37,6 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
+from cuboidmaps import durable
 from cuboidmaps import provenance, schema
 from cuboidmaps.errors import CuboidmapsError, Problem, UsageError
 from cuboidmaps.schema import read_json, write_json
@@ -181,10 +182,9 @@ def wrong_render(truth_png: Path, out_png: Path) -> None:
     if img is None:
         raise CuboidmapsError(truth_png, "", "not a readable image")
     wrong = np.ascontiguousarray(255 - img[:, :, [1, 2, 0]])
-    tmp = out_png.with_name(f".{out_png.name}.tmp.png")
-    if not cv2.imwrite(str(tmp), wrong):
-        raise CuboidmapsError(out_png, "", "could not write the image")
-    os.replace(tmp, out_png)
+    with durable.atomic_path(out_png, suffix=".png") as tmp:  # fsynced, renamed; removed on failure
+        if not cv2.imwrite(str(tmp), wrong):
+            raise CuboidmapsError(out_png, "", "could not write the image")
 
 
 # ---------------------------------------------------------------- the kit
@@ -305,11 +305,9 @@ def make_study(results_dir: str | os.PathLike, out_dir: str | os.PathLike, *, pe
     final = out_dir / "images"
     if final.exists():
         shutil.rmtree(final)
-    os.replace(images, final)
+    durable.replace(images, final)
     for name in PAGE_FILES:
-        tmp = out_dir / f".{name}.tmp"
-        shutil.copyfile(PAGE_DIR / name, tmp)
-        os.replace(tmp, out_dir / name)
+        durable.write_bytes(out_dir / name, (PAGE_DIR / name).read_bytes())
     write_manifest_js(out_dir, manifest)
     write_json(out_dir / "manifest.json", manifest)
     return manifest
@@ -318,10 +316,8 @@ def make_study(results_dir: str | os.PathLike, out_dir: str | os.PathLike, *, pe
 def write_manifest_js(out_dir: Path, manifest: dict) -> None:
     import json
 
-    tmp = out_dir / ".manifest.js.tmp"
-    tmp.write_text("window.STUDY_MANIFEST = " + json.dumps(manifest, indent=1, sort_keys=True) + ";\n",
-                   encoding="utf-8")
-    os.replace(tmp, out_dir / "manifest.js")
+    durable.write_text(out_dir / "manifest.js",
+                       "window.STUDY_MANIFEST = " + json.dumps(manifest, indent=1, sort_keys=True) + ";\n")
 
 
 def load_manifest(study_dir: str | os.PathLike) -> dict:

@@ -35,6 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
+from cuboidmaps import durable
 from cuboidmaps.errors import CuboidmapsError, UsageError
 from cuboidmaps.schema import read_json, write_json
 
@@ -446,9 +447,8 @@ def report_markdown(res: dict) -> str:
 
 
 def _save_figure(fig, path: Path) -> None:
-    tmp = path.with_name(f".{path.stem}.tmp.png")
-    fig.savefig(tmp, dpi=110, metadata={"Software": None})
-    os.replace(tmp, path)
+    with durable.atomic_path(path, suffix=".png") as tmp:  # fsynced, renamed; removed on failure
+        fig.savefig(tmp, dpi=110, metadata={"Software": None})
 
 
 def plot_matrices(res: dict, path: Path) -> None:
@@ -521,9 +521,7 @@ def score_files(paths: list, study_dir, out_dir, *, bootstrap: int = 1000, seed:
     out_dir.mkdir(parents=True, exist_ok=True)
     plot_matrices(res, out_dir / "matrices.png")
     plot_jod(res, out_dir / "jod.png")
-    tmp = out_dir / ".report.md.tmp"
-    tmp.write_text(report_markdown(res), encoding="utf-8")
-    os.replace(tmp, out_dir / "report.md")
+    durable.write_text(out_dir / "report.md", report_markdown(res))
     res["files"] = ["score.json", "report.md", "matrices.png", "jod.png"]
     write_json(out_dir / "score.json", res)
     return res

@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from cuboidmaps import durable
 from cuboidmaps.errors import CuboidmapsError
 
 from .. import method as mt
@@ -99,11 +100,11 @@ def maps_sheet(path: Path, pred_dirs: dict, query_ids: list[str]) -> Path | None
                 ax.set_title(n, fontsize=8)
         axes[i][0].text(-0.05, 0.5, qid, transform=axes[i][0].transAxes, fontsize=5, ha="right", va="center")
     fig.subplots_adjust(left=0.16, right=0.99, top=0.93, bottom=0.01, wspace=0.05, hspace=0.08)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp.png")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(tmp, dpi=90)
-    plt.close(fig)
-    os.replace(tmp, path)
+    try:
+        with durable.atomic_path(path, suffix=".png") as tmp:  # fsynced, renamed; removed on failure
+            fig.savefig(tmp, dpi=90)
+    finally:
+        plt.close(fig)
     return path
 
 

@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from cuboidmaps import durable
 from cuboidmaps.schema import write_json
 
 from .data import FACES, PARAMETER_TITLES, PARAMETERS, TASKS
@@ -112,17 +113,16 @@ def write_tables(scores: dict, out_dir: Path) -> dict[str, Path]:
 
 
 def _write_text(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(text, encoding="utf-8")
-    os.replace(tmp, path)
+    durable.write_text(path, text)  # fsynced, renamed; removed on failure
 
 
 def _save_fig(fig, path: Path) -> Path:
     import matplotlib.pyplot as plt
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp.png")
-    fig.savefig(tmp, dpi=90, metadata={"Software": None})
-    plt.close(fig)
-    os.replace(tmp, path)
+    try:
+        with durable.atomic_path(path, suffix=".png") as tmp:  # fsynced, renamed; removed on failure
+            fig.savefig(tmp, dpi=90, metadata={"Software": None})
+    finally:
+        plt.close(fig)
     return path
 
 

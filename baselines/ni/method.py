@@ -15,6 +15,7 @@ Training runs through the project's one loop, `baselines.training.run_training`.
 """
 from __future__ import annotations
 
+import errno
 import hashlib
 import sys
 import time
@@ -27,6 +28,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+from cuboidmaps import durable
 from cuboidmaps import conventions as cv
 from cuboidmaps import provenance
 from cuboidmaps.errors import CuboidmapsError, UsageError
@@ -263,10 +265,9 @@ def training_example(query: Query, opts: Mapping[str, Any], source: tuple | None
 
 
 def _save_npz(path: Path, arrays: dict) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    with open(tmp, "wb") as f:
-        np.savez(f, **arrays)
-    tmp.replace(path)
+    with durable.atomic_path(path) as tmp:  # fsynced, renamed; removed on failure
+        with open(tmp, "wb") as f:
+            np.savez(f, **arrays)
 
 
 def warp_cache(queries: list[Query], run_dir: Path, opts: Mapping[str, Any], *, progress: bool = True):
@@ -336,10 +337,9 @@ def held_out_log_l1(model: "NIPlusPlus", queries: list[Query], mean_rgb: np.ndar
             rows.append(np.concatenate([tone_map(m, white) for m in (truth, w.rgb, pred)], axis=1))
     out = {k: round(float(np.mean(v)), 4) for k, v in scores.items()} | {"test_queries": len(queries)}
     if figure is not None:
-        figure.parent.mkdir(parents=True, exist_ok=True)
-        tmp = figure.with_name(f".{figure.name}.tmp.png")
-        cv2.imwrite(str(tmp), np.concatenate(rows, axis=0)[..., ::-1])
-        tmp.replace(figure)
+        with durable.atomic_path(figure, suffix=".png") as tmp:  # fsynced, renamed; removed on failure
+            if not cv2.imwrite(str(tmp), np.concatenate(rows, axis=0)[..., ::-1]):
+                raise OSError(errno.EIO, "cannot write the PNG (full disk?)", str(figure))
         out["files"] = [str(figure)]
     return out
 

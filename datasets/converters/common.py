@@ -20,6 +20,7 @@ import cv2
 import numpy as np
 from tqdm import tqdm
 
+from cuboidmaps import durable
 from cuboidmaps import conventions as cv
 from cuboidmaps import hdrio, schema
 from cuboidmaps.errors import CuboidmapsError, Problem, UsageError
@@ -369,7 +370,7 @@ def write_home(out: Path, home: dict, panoramas: dict) -> None:
         schema.write_json(tmp / schema.HOME_JSON, home)
         if final.exists():
             shutil.rmtree(final)
-        os.replace(tmp, final)
+        durable.replace(tmp, final)  # the folder and its files are on disk before and after the rename
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise

@@ -12,6 +12,7 @@ from pathlib import Path
 
 import pandas as pd
 
+from cuboidmaps import durable
 from cuboidmaps import schema
 from cuboidmaps.errors import CuboidmapsError
 
@@ -25,9 +26,7 @@ FILES = ("leaderboard.json", "leaderboard.md", "leaderboard.html")
 
 
 def _write_text(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(text, encoding="utf-8")
-    os.replace(tmp, path)
+    durable.write_text(path, text)  # fsynced, renamed; removed on failure
 
 
 def load_results(results_dir: Path) -> tuple[pd.DataFrame, dict, pd.DataFrame | None]:

@@ -10,11 +10,14 @@ names; a folder that is a raw dataset (the synth stage's) gets PNG previews of i
 """
 from __future__ import annotations
 
+import errno
 import html
 import os
 from pathlib import Path
 
 import numpy as np
+
+from cuboidmaps import durable
 
 PICTURES = (".png", ".jpg", ".jpeg")
 TABLES = (".md", ".csv", ".html")
@@ -67,10 +70,9 @@ def panorama_previews(dataset: Path, out_dir: Path, limit: int = MAX_FOUND) -> l
             if not path.is_file():
                 rgb = hdrio.read_rgb(pano / schema.RGB_EXR, allow_nonfinite=True)
                 rgb = cv2.resize(np.nan_to_num(rgb, nan=0.0, posinf=0.0), (256, 128), interpolation=cv2.INTER_AREA)
-                path.parent.mkdir(parents=True, exist_ok=True)
-                tmp = path.with_name(f".{path.name}.{os.getpid()}.png")
-                cv2.imwrite(str(tmp), insertion.tone_png(rgb, insertion.white_point(rgb))[..., ::-1])
-                os.replace(tmp, path)
+                with durable.atomic_path(path, suffix=".png") as tmp:  # fsynced, renamed; removed on failure
+                    if not cv2.imwrite(str(tmp), insertion.tone_png(rgb, insertion.white_point(rgb))[..., ::-1]):
+                        raise OSError(errno.EIO, "cannot write the PNG (full disk?)", str(path))
             made.append(path)
     return made
 
@@ -165,8 +167,6 @@ def demo_stage(ctx) -> dict:
     results = {k: v for k, v in ctx.results.items() if k != "index"}
     page = render(results, ctx.out, seconds)
     path = ctx.out / INDEX
-    tmp = path.with_name(f".{INDEX}.{os.getpid()}.tmp")
-    tmp.write_text(page, encoding="utf-8")
-    os.replace(tmp, path)
+    durable.write_text(path, page)
     n = sum(len(stage_files(k, v if isinstance(v, dict) else {}, ctx.out)) for k, v in results.items())
     return {"stages": len(results), "links": n, "files": [INDEX]}
