@@ -24,6 +24,7 @@ BENCHES = {
     "study": "cuboidmaps.userstudy.bench:run",
     "train": "cuboidmaps.baselines.cuboid.bench:run_train",
     "train-sweep": "cuboidmaps.baselines.cuboid.bench:run_sweep",
+    "accuracy-time": "cuboidmaps.metrics.accuracy_time:run",
 }
 
 
@@ -64,6 +65,9 @@ def register(sub) -> None:
     p.add_argument("--quick", action="store_true", help="fewer repetitions (a smoke run, not for reporting)")
     p.add_argument("--dataset", help="the dataset a bench reads, for benches that read one (warp)")
     p.add_argument("--pairs", help="its pairs folder (default DATASET/derived/pairs)")
+    p.add_argument("--out", help="folder for a bench's plots and tables, for benches that write them (accuracy-time)")
+    p.add_argument("--train-budget", type=float, help="accuracy-time: run train-sweep's full grid, starting no new "
+                                                      "milestone after this many seconds (default: its quick shape)")
     p.set_defaults(func=main)
 
 

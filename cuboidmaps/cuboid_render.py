@@ -71,11 +71,19 @@ def render_envmap(cmap: CuboidMap, point, height: int, width: int, *, yaw: float
     ux, uy = np.cos(psi), np.sin(psi)
     amb = np.array([cmap.ambient[f] for f in cv.FACE_NAMES], dtype=np.float64)
     out = np.empty((H, 3 * W), dtype=np.float32)  # flat (H, W*3): contiguous loops, no 3-wide inner loops
-    _draw_ambient(out, amb, p, half, psi, ux, uy, H, W)
-    _corner_columns(out, amb, p, half, rot, H, W)
+    corners = _corner_positions(p, half, rot, W)
+    _draw_ambient(out, amb, p, half, psi, ux, uy, H, W, corners)
+    if corners is not None:
+        _corner_columns(out, amb, p, half, rot, H, W, corners)
     exact: list = []
+    walls = []
     for lt in _face_pieces(cmap):
-        _draw_light(out, lt, p, half, rot, ux, uy, H, W, amb[cv.FACE_NAMES.index(lt.face)], exact)
+        if FACE_NORMAL[lt.face][0] == 2:
+            _draw_light(out, lt, p, half, rot, ux, uy, H, W, amb[cv.FACE_NAMES.index(lt.face)], exact)
+        else:
+            walls.append(lt)
+    if walls:
+        _draw_wall_lights(out, walls, p, half, rot, ux, uy, H, W, amb, exact)
     if exact:
         _apply_exact(out, exact, W)
     _check_finite_map(out, "envmap")
@@ -121,11 +129,12 @@ def _footprint(gx, gy):
 
 def _interval_cov(e, hw, gx, gy):
     """Coverage in [0, 1] of |e| <= hw by a pixel whose footprint has sides gx, gy along the
-    axis (e: the pixel centre's offset from the interval's centre; all float32, consumed):
+    axis (e: the pixel centre's offset from the interval's centre; hw a scalar or an array
+    broadcasting with e; all float32, e, gx, gy consumed):
     F((hw - e) / A) + F((hw + e) / A) - 1, one term when the footprint is narrower than hw."""
     A, inv_a, k, c1, inv2k = _footprint(gx, gy)
     a = np.abs(e)
-    if float(A.max()) <= hw:  # then F((hw + |e|) / A) = 1: one edge at a time
+    if bool((A <= hw).all()):  # then F((hw + |e|) / A) = 1: one edge at a time
         u = np.subtract(hw, a, out=a)
         u *= inv_a
         return _cdf(u, k, c1, inv2k)
@@ -137,9 +146,10 @@ def _interval_cov(e, hw, gx, gy):
     return np.maximum(c, 0.0, out=c)
 
 
-def _draw_ambient(out, amb, p, half, psi, ux, uy, H, W) -> None:
+def _draw_ambient(out, amb, p, half, psi, ux, uy, H, W, corners) -> None:
     """The six faces' ambient into out (H, 3W) float32: per column a wall colour (corners
-    mixed by azimuth overlap) between the ceiling and floor boundary curves."""
+    mixed by azimuth overlap) between the ceiling and floor boundary curves. corners:
+    `_corner_positions` (or None when two wall corners share a column)."""
     a, b, c = (float(x) for x in half)
     px, py, pz = (float(x) for x in p)
     # horizontal distance r from p to the walls along each column's azimuth, and dr/dpsi
@@ -152,7 +162,16 @@ def _draw_ambient(out, amb, p, half, psi, ux, uy, H, W) -> None:
     t_x = np.divide(uy, ux, out=np.zeros(W), where=ux != 0)
     t_y = np.divide(ux, uy, out=np.zeros(W), where=uy != 0)
     dr = np.where(on_x, r * t_x, -r * t_y)
-    wall = _wall_colours(a, b, px, py, psi, W, amb).astype(np.float32).reshape(-1)  # (3W,)
+    if corners is None:
+        wall = _wall_colours(a, b, px, py, psi, W, amb).astype(np.float32).reshape(-1)  # (3W,)
+    else:
+        # a column without a corner lies on one wall (the one its centre sees); a column with
+        # one is that corner's two walls mixed by the parts of its width left and right of it
+        face = np.where(on_x, np.where(ux >= 0, _FACE_XMAX, _FACE_XMIN), np.where(uy >= 0, _FACE_YMAX, _FACE_YMIN))
+        wall3 = amb.astype(np.float32)[face]
+        for k, (col, xc) in enumerate(zip(*corners)):
+            wall3[col] = xc * amb[_WALL_IDX[k]] + (1.0 - xc) * amb[_WALL_IDX[k - 1]]
+        wall = wall3.reshape(-1)
     ceil3 = np.tile(amb[1].astype(np.float32), W)
     floor3 = np.tile(amb[0].astype(np.float32), W)
     yrow = _rows(H)[4]
@@ -215,53 +234,83 @@ def _ramp_integral(alpha, beta, xa, xb):
     return np.where(flat, level, slanted)
 
 
-def _corner_columns(out, amb, p, half, rot, H, W) -> None:
-    """Redraw the four pixel columns that hold a wall corner, exactly (out (H, 3W) float32):
-    each column is split at the corner's azimuth into the two walls' parts; in each part the
-    ceiling and floor boundaries are straight lines (value and slope at the part's middle) and
-    a pixel takes ceiling x its area above the ceiling line + floor x its area below the floor
-    line + that wall x the rest. `_draw_ambient` draws one boundary per column, which is wrong
-    by up to the kink's area where the ceiling line bends at the corner."""
+def _corner_positions(p, half, rot, W):
+    """Where the four vertical wall corners fall in the map: (columns, fractions), lists of 4
+    (corner k of _WALLS_CCW, the start of wall k, sits in column cols[k] at xc[k] of its width
+    from the column's left edge), or None when two corners share a column (a wall narrower than
+    a pixel: `_wall_colours` then mixes by overlap). Plain float math."""
+    a, b = float(half[0]), float(half[1])
+    px, py = float(p[0]), float(p[1])
+    cols, xcs = [], []
+    for cx, cy in ((a - px, -b - py), (a - px, b - py), (-a - px, b - py), (-a - px, -b - py)):
+        xpos = ((0.5 - (math.atan2(cy, cx) - rot) / (2 * math.pi)) * W) % W
+        col = min(int(math.floor(xpos)), W - 1)
+        cols.append(col)
+        xcs.append(xpos - col)
+    if len(set(cols)) < 4:
+        return None
+    return cols, xcs
+
+
+def _corner_columns(out, amb, p, half, rot, H, W, corners) -> None:
+    """Redraw the pixels of the four wall-corner columns that a ceiling or floor boundary
+    crosses, exactly (out (H, 3W) float32; corners from `_corner_positions`): each column is
+    split at the corner's azimuth into the two walls' parts; in each part the boundary is a
+    straight line (value and slope at the part's middle) and a pixel takes ceiling (floor) x its
+    area above (below) the line + the part's wall x the rest. `_draw_ambient` draws one boundary
+    per column, wrong by up to the kink's area where the line bends at the corner; the rows
+    between the two boundaries it draws right (the walls mixed by width)."""
     a, b, c = (float(x) for x in half)
     px, py, pz = (float(x) for x in p)
-    cx = np.array([a, a, -a, -a]) - px  # start corners of _WALLS_CCW, as in _wall_colours
-    cy = np.array([-b, b, b, -b]) - py
-    kap = np.arctan2(cy, cx)
-    xpos = np.mod((0.5 - (kap - rot) / (2 * np.pi)) * W, W)
-    cols = np.minimum(np.floor(xpos).astype(np.int64), W - 1)
-    if len(set(cols.tolist())) < 4:  # two corners in one column: a wall narrower than a pixel
+    dist = (a - px, b - py, a + px, b + py)  # from p to each wall of _WALLS_CCW
+    dpsi = 2 * math.pi / W
+    cols, xcs = corners
+    # parts: corner k's column left of the corner (larger azimuth: wall k) and right (wall k-1)
+    parts = [(k, k, 0.0, xcs[k]) for k in range(4)] + [(k, (k - 1) % 4, xcs[k], 1.0) for k in range(4)]
+    lines = {0: [], 1: []}  # per boundary (ceiling, floor): (row at x = 0, slope) per part
+    for k, wall, xa, xb in parts:
+        xm = 0.5 * (xa + xb)
+        ang = (0.5 - cols[k] / W) * 2 * math.pi + rot - xm * dpsi - _WALL_NORMAL_AZ[wall]
+        r = dist[wall] / math.cos(ang)
+        dr = r * math.tan(ang)
+        for side, dz in ((0, c - pz), (1, -c - pz)):
+            yb = H * (0.5 - math.atan2(dz, r) / math.pi)
+            slope = -(2.0 * H / W) * dz * dr / (r * r + dz * dz)  # d row / d x
+            lines[side].append((yb - slope * xm, slope))
+    xa = np.array([q[2] for q in parts])
+    xb = np.array([q[3] for q in parts])
+    wall_rgb = amb[_WALL_IDX][[q[1] for q in parts]]  # (8, 3)
+    y0 = np.array([[q[0] for q in lines[0]], [q[0] for q in lines[1]]])  # (2, 8)
+    slope = np.array([[q[1] for q in lines[0]], [q[1] for q in lines[1]]])
+    ranges = []
+    for side in (0, 1):
+        ends = (y0[side] + slope[side] * xa, y0[side] + slope[side] * xb)
+        ranges.append((_clip_row(math.floor(float(min(ends[0].min(), ends[1].min()))) - 1, H),
+                       _clip_row(math.ceil(float(max(ends[0].max(), ends[1].max()))) + 1, H)))
+    (c0, c1), (f0, f1) = ranges
+    # the rows a boundary crosses (ceiling band, floor band; one run where they meet): both
+    # areas are computed for every such row (the other boundary's is exactly 0 there)
+    rows = np.arange(c0, f1) if c1 >= f0 else np.concatenate([np.arange(c0, c1), np.arange(f0, f1)])
+    if not rows.size:
         return
-    xc = xpos - cols
-    dist = np.array([a - px, b - py, a + px, b + py])
-    dpsi = 2 * np.pi / W
-    # parts: corner k's column, left of the corner (larger azimuth: wall k) and right (wall k-1)
-    wall = np.concatenate([np.arange(4), (np.arange(4) - 1) % 4])
-    col = np.concatenate([cols, cols])
-    xa = np.concatenate([np.zeros(4), xc])
-    xb = np.concatenate([xc, np.ones(4)])
-    xm = 0.5 * (xa + xb)
-    psi_m = (0.5 - col / W) * 2 * np.pi + rot - xm * dpsi
-    ang = psi_m - _WALL_NORMAL_AZ[wall]
-    r = dist[wall] / np.cos(ang)
-    dr = r * np.tan(ang)
-    dzs = np.array([c - pz, -c - pz])[:, None]  # ceiling, floor
-    yb = H * (0.5 - np.arctan2(dzs, r[None, :]) / np.pi)                    # (2, 8) boundary rows
-    slope = -(2.0 * H / W) * dzs * dr[None, :] / (r[None, :] ** 2 + dzs * dzs)  # d row / d x
-    lo = _clip_row(math.floor(float((yb - np.abs(slope)).min())) - 1, H)  # rows a boundary crosses
-    hi = _clip_row(math.ceil(float((yb + np.abs(slope)).max())) + 2, H)
-    rows = np.arange(lo, hi, dtype=np.float64)[None, :, None]
-    # ceiling: clip(yb(x) - i); floor: clip(i + 1 - yb(x)); yb(x) = yb + slope (x - xm)
-    sgn = np.array([1.0, -1.0])[:, None, None]
-    alpha = sgn * ((yb - slope * xm)[:, None, :] - rows) + (sgn < 0)
-    beta = np.broadcast_to(sgn * slope[:, None, :], alpha.shape)
-    area = _ramp_integral(alpha, beta, xa, xb)
-    ceil_area, floor_area = area[0], area[1]
-    wall_rgb = amb[_WALL_IDX][wall]  # (8, 3)
-    part = (ceil_area[..., None] * amb[1] + floor_area[..., None] * amb[0]
-            + ((xb - xa)[None, :] - ceil_area - floor_area)[..., None] * wall_rgb)  # (H, 8, 3)
-    val = part[:, :4] + part[:, 4:]
-    for k in range(4):
-        out[lo:hi, 3 * cols[k]:3 * cols[k] + 3] = val[:, k]
+    ri = rows.astype(np.float64)[None, :, None]
+    # the area of row i above y(x) = y0 + slope x is the integral of clip(y(x) - i) over the
+    # part (ceiling); below it, of clip(i + 1 - y(x)) (floor)
+    alpha = _SIGNS * (y0[:, None, :] - ri) + _FLOOR_ONE
+    area = _ramp_integral(alpha, np.broadcast_to(_SIGNS * slope[:, None, :], alpha.shape), xa, xb)  # (2, rows, 8)
+    part = (area[0][..., None] * amb[1] + area[1][..., None] * amb[0]
+            + ((xb - xa) - area[0] - area[1])[..., None] * wall_rgb)  # (rows, 8, 3)
+    val = (part[:, :4] + part[:, 4:]).astype(np.float32)  # (rows, 4, 3)
+    view = out.reshape(H, W, 3)
+    if c1 >= f0 or f1 <= f0 or c1 <= c0:  # one contiguous run of rows
+        view[rows[0]:rows[-1] + 1, cols] = val
+    else:
+        view[rows[:, None], np.asarray(cols)[None, :]] = val
+
+
+#: Ceiling (+1) and floor (-1) rows of `_corner_columns`' areas, and the floor's offset of 1.
+_SIGNS = np.array([1.0, -1.0])[:, None, None]
+_FLOOR_ONE = np.array([0.0, 1.0])[:, None, None]
 
 
 def _clip_row(i: int, H: int) -> int:
@@ -292,6 +341,8 @@ def _wall_colours(a, b, px, py, psi, W, amb) -> np.ndarray:
 
 
 _WALL_IDX = [cv.FACE_NAMES.index(f) for f in _WALLS_CCW]
+_FACE_XMIN, _FACE_XMAX, _FACE_YMIN, _FACE_YMAX = (cv.FACE_NAMES.index(f) for f in
+                                                  ("wall_xmin", "wall_xmax", "wall_ymin", "wall_ymax"))
 
 
 def _box_overlap(e, fw, half_ext):
@@ -341,7 +392,8 @@ def _light_region(lt: Light, p, half, rot, H, W):
 
 
 def _draw_light(out, lt: Light, p, half, rot, ux, uy, H, W, amb_face, exact: list) -> None:
-    """Add one light rectangle to `out` (H, 3W) float32 in place: out += coverage x (strength -
+    """Add one ceiling or floor light rectangle (wall lights: `_draw_wall_lights`, all at once)
+    to `out` (H, 3W) float32 in place: out += coverage x (strength -
     ambient of its face), where the coverage is the fraction of the pixel's rays that leave the
     box through the rectangle. Adding (not compositing "over") is exact for any set of
     rectangles that do not overlap (`_face_pieces` cuts overlapping ones apart): abutting
@@ -355,8 +407,10 @@ def _draw_light(out, lt: Light, p, half, rot, ux, uy, H, W, amb_face, exact: lis
     is 0 or 1); where it crosses both (near a corner, or a light smaller than a pixel) the exact
     area of parallelogram and rectangle (`_exact_cover`, for all lights at once: those pixels
     are appended to `exact` and corrected by `_apply_exact`). Zero for rays that leave away from
-    the plane. Rows whose every footprint lies inside the rectangle along t skip the per-pixel
-    work, and the polar cap wholly inside a ceiling / floor light is filled."""
+    the plane. Why it is fast: a pixel whose footprint (bounded by a disc or box of its half
+    extent) lies wholly inside the rectangle along an axis has coverage 1 there, wholly outside
+    0, so the block gets only those cheap tests and the coverage formulas run on the few pixels
+    near an edge (gathered flat); the polar cap wholly inside a ceiling / floor light is filled."""
     (i0, i1), slices = _light_region(lt, p, half, rot, H, W)
     if i1 <= i0:
         return
@@ -370,6 +424,9 @@ def _draw_light(out, lt: Light, p, half, rot, ux, uy, H, W, amb_face, exact: lis
     rgb = np.asarray(lt.strength, dtype=np.float32)
     drgb = (np.asarray(lt.strength, dtype=np.float64) - amb_face).astype(np.float32)
     f32 = np.float32
+    # a footprint's half extent along an axis is c1 A = (max + max(min, KMIN max)) / 2 <=
+    # (gx + gy) (1 + KMIN) / 2 (_footprint); the slack keeps float32 rounding on the safe side
+    grow = 0.5 * (1.0 + _KMIN) * (1.0 + 1e-4)
     if n == 2:  # only rows on the face's side of the horizon
         i0, i1 = (i0, min(i1, H // 2)) if sgn > 0 else (max(i0, (H + 1) // 2), i1)
         if i1 <= i0:
@@ -385,93 +442,133 @@ def _draw_light(out, lt: Light, p, half, rot, ux, uy, H, W, amb_face, exact: lis
             inside = rho + ra + rb <= d_edge
             run = inside if sgn > 0 else inside[::-1]
             full = int(np.argmin(run)) if not run.all() else run.size
-        rc, ra32, rb32 = (delta * cot).astype(f32), ra.astype(f32), rb.astype(f32)
         e0, e1 = (full, i1 - i0) if sgn > 0 else (0, i1 - i0 - full)  # rows needing pixel work
         cap = (i0, i0 + full) if sgn > 0 else (i1 - full, i1)
+        rc = (delta * cot[e0:e1]).astype(f32)
+        # the footprint's sides along s and t are ra |u_y| + rb |u_x| and ra |u_x| + rb |u_y|,
+        # both at most hypot(ra, rb): one bound per row
+        hf = (np.hypot(ra[e0:e1], rb[e0:e1]) * grow).astype(f32)[:, None]
         for j0, j1 in slices:
             if cap[1] > cap[0]:
                 out[cap[0]:cap[1], 3 * j0:3 * j1] = np.tile(rgb, j1 - j0)
             if e1 <= e0:
                 continue
             cx, cy = ux[j0:j1].astype(f32), uy[j0:j1].astype(f32)
-            ax, ay = np.abs(cx), np.abs(cy)
-            r_, a_, b_ = rc[e0:e1], ra32[e0:e1], rb32[e0:e1]
-            es = np.multiply.outer(r_, cx)
+            es = np.multiply.outer(rc, cx)
             es += f32(p[0] - cs)
-            et = np.multiply.outer(r_, cy)
+            et = np.multiply.outer(rc, cy)
             et += f32(p[1] - ct)
-            cov = _interval_cov(es, f32(hs), np.multiply.outer(a_, ay), np.multiply.outer(b_, ax))
-            cov_t = _interval_cov(et, f32(ht), np.multiply.outer(a_, ax), np.multiply.outer(b_, ay))
-            both = _both_fractional(cov, cov_t)
-            cov *= cov_t
-            if both is not None:  # footprints over edges of both axes: the exact area there
-                ri, cj = both
-                exact.append((i0 + e0 + ri, j0 + cj, cov[ri, cj], drgb, hs, ht, es[ri, cj], et[ri, cj],
-                              ra[e0 + ri] * -uy[j0 + cj], ra[e0 + ri] * ux[j0 + cj],
-                              rb[e0 + ri] * ux[j0 + cj], rb[e0 + ri] * uy[j0 + cj]))
+            aes, aet = np.abs(es), np.abs(et)
+            cov = ((aes <= hs - hf) & (aet <= ht - hf)).astype(f32)  # wholly inside: 1
+            near = (aes < hs + hf) & (aet < ht + hf)
+            near &= cov == 0                                          # neither 1 nor surely 0
+            ri, cj = np.nonzero(near)
+            if ri.size:
+                a_, b_ = ra[e0 + ri].astype(f32), rb[e0 + ri].astype(f32)
+                ax, ay = np.abs(cx[cj]), np.abs(cy[cj])
+                es_e, et_e = es[ri, cj], et[ri, cj]
+                c_s = _interval_cov(es_e.copy(), f32(hs), a_ * ay, b_ * ax)
+                c_t = _interval_cov(et_e.copy(), f32(ht), a_ * ax, b_ * ay)
+                both = _both_fractional(c_s, c_t)
+                c_s *= c_t
+                cov[ri, cj] = c_s
+                if both is not None:  # footprints over edges of both axes: the exact area there
+                    (k,) = both
+                    rk, ck = ri[k], j0 + cj[k]
+                    exact.append((i0 + e0 + rk, ck, c_s[k], drgb, hs, ht, es_e[k], et_e[k],
+                                  ra[e0 + rk] * -uy[ck], ra[e0 + rk] * ux[ck],
+                                  rb[e0 + rk] * ux[ck], rb[e0 + rk] * uy[ck]))
             _add_light(out[i0 + e0:i0 + e1, 3 * j0:3 * j1], drgb, cov)
         return
-    ctt = cos_t[i0:i1]
-    tt = tan_t[i0:i1]
-    for j0, j1 in slices:
-        un, um = (ux[j0:j1], uy[j0:j1]) if n == 0 else (uy[j0:j1], ux[j0:j1])
-        ok = delta * un > 0
-        all_ok = bool(ok.all())
-        if not all_ok and not ok.any():
+    raise AssertionError(f"{lt.face}: wall lights are drawn by _draw_wall_lights")
+
+
+def _draw_wall_lights(out, lights, p, half, rot, ux, uy, H, W, amb, exact: list) -> None:
+    """Add every wall light (rectangles that do not overlap, `_face_pieces`) to `out` (H, 3W)
+    float32 in one batch: out += coverage x (strength - the wall's ambient), as `_draw_light`
+    defines it. The lights' column ranges (`_light_region`) are laid side by side and share
+    the rows of all their regions, so each numpy call serves every wall light at once (at
+    128 x 256 a call's fixed cost is most of its time).
+
+    Per column (a wall's s is constant down a column, since the box and the map are upright):
+    s at the pixel centre and the column's width there give the exact box-filtered coverage
+    along s. Per pixel: t at the centre and its footprint (sides from the column and the row
+    derivative); wholly inside along t is 1, wholly outside 0, the pixels between (near the top
+    or bottom edge) get the 1-D coverage; where they also sit over an s edge (a light's corner)
+    the exact area is deferred to `_apply_exact`. Rays leaving away from a wall's plane see 0."""
+    f32 = np.float32
+    dpsi, dth = 2 * np.pi / W, np.pi / H
+    grow = 0.5 * (1.0 + _KMIN) * (1.0 + 1e-4)  # as in _draw_light: a bound on c1 A per unit (gx + gy)
+    spans, params = [], []  # per column run: (j0, j1); (n, delta, cs, ct, hs, ht, drgb)
+    r0, r1 = H, 0
+    for lt in lights:
+        (i0, i1), slices = _light_region(lt, p, half, rot, H, W)
+        if i1 <= i0:
             continue
-        inv = 1.0 / un if all_ok else np.where(ok, 1.0 / np.where(ok, un, 1.0), 0.0)
-        es = float(p[1 - n]) + delta * um * inv - cs       # s offset, per column
-        inv2 = inv * inv
-        fws = inv2 * (ad * dpsi) if all_ok else np.where(ok, inv2 * (ad * dpsi), 1.0)  # s footprint (exact box)
-        cov_s = _box_overlap(es, fws, hs)
-        if not all_ok:
-            cov_s[~ok] = 0.0
-        cov_s = cov_s.astype(f32)
-        gxc = np.abs(um) * inv2                              # t footprint factors per column
-        gyc = np.abs(inv)
-        a, b = 0, 0
-        if (i1 - i0) * (j1 - j0) > 4096:
-            # rows whose t footprint lies inside [-ht, ht] for every column: coverage = cov_s
-            v = delta * tt
-            lo, hi = float(inv[ok].min()), float(inv[ok].max())
-            zmin = np.minimum(v * lo, v * hi) + (float(p[2]) - ct)
-            zmax = np.maximum(v * lo, v * hi) + (float(p[2]) - ct)
-            fwb = np.abs(tt) * (ad * dpsi * float(gxc[ok].max())) + (ad * dth * float(gyc.max())) / (ctt * ctt)
-            inner = (zmin - fwb >= -ht) & (zmax + fwb <= ht)
-        else:
-            inner = np.zeros(1, bool)
-        if inner.any():
-            a = int(np.argmax(inner))
-            b = a + (int(np.argmin(inner[a:])) if not inner[a:].all() else inner.size - a)
-            if inner[b:].any():  # not one run: no shortcut
-                a = b = 0
-        if b > a:
-            _add_light(out[i0 + a:i0 + b, 3 * j0:3 * j1], drgb, np.broadcast_to(cov_s, (b - a, j1 - j0)))
-        part_s = (cov_s > _EDGE_EPS) & (cov_s < 1 - _EDGE_EPS)  # columns over an s edge
-        any_part_s = bool(part_s.any())
-        part_s = part_s.astype(f32)
-        for r0, r1 in ((0, a), (b, i1 - i0)) if b > a else ((0, i1 - i0),):
-            if r1 <= r0:
-                continue
-            et = np.multiply.outer((delta * tt[r0:r1]).astype(f32), inv.astype(f32))
-            et += f32(p[2] - ct)
-            gx = np.multiply.outer((np.abs(tt[r0:r1]) * (ad * dpsi)).astype(f32), gxc.astype(f32))
-            gy = np.multiply.outer((ad * dth / (ctt[r0:r1] * ctt[r0:r1])).astype(f32), gyc.astype(f32))
-            cov = _interval_cov(et, f32(ht), gx, gy)
-            both = _both_fractional(cov, part_s[None, :], b_is_mask=True) if any_part_s else None
-            if both is not None:
-                ri, cj = both
-                et_b = et[ri, cj].astype(np.float64)
-            cov *= cov_s[None, :]
-            if both is not None:
-                # signed derivatives of (s, t) along the column and the row (module docstring
-                # of _exact_cover); an overall sign per vector does not matter
-                g1s = delta * inv2[cj] * dpsi
-                g1t = g1s * tt[r0 + ri] * um[cj]
-                g2t = delta * inv[cj] * dth / (ctt[r0 + ri] * ctt[r0 + ri])
-                exact.append((i0 + r0 + ri, j0 + cj, cov[ri, cj], drgb, hs, ht,
-                              es[cj], et_b, g1s, g1t, np.zeros_like(g1s), g2t))
-            _add_light(out[i0 + r0:i0 + r1, 3 * j0:3 * j1], drgb, cov)
+        r0, r1 = min(r0, i0), max(r1, i1)
+        n, sgn = FACE_NORMAL[lt.face]
+        drgb = np.asarray(lt.strength, dtype=np.float64) - amb[cv.FACE_NAMES.index(lt.face)]
+        for j0, j1 in slices:
+            spans.append((j0, j1))
+            params.append((n, sgn * float(half[n]) - float(p[n]), lt.center[0], lt.center[1],
+                           lt.extent[0] / 2, lt.extent[1] / 2, *drgb))
+    if not spans:
+        return
+    counts = [j1 - j0 for j0, j1 in spans]
+    cols = np.concatenate([np.arange(j0, j1) for j0, j1 in spans])
+    n_c, delta, cs, ct, hs, ht, dr, dg, db = np.repeat(np.array(params, dtype=np.float64), counts, axis=0).T
+    on_x = n_c == 0
+    uxc, uyc = ux[cols], uy[cols]
+    un = np.where(on_x, uxc, uyc)  # the direction's component along the wall's normal axis
+    um = np.where(on_x, uyc, uxc)  # and along the wall's s axis
+    ok = delta * un > 0
+    inv = np.divide(1.0, un, out=np.zeros_like(un), where=ok)
+    es = np.where(on_x, float(p[1]), float(p[0])) + delta * um * inv - cs   # s offset, per column
+    ad = np.abs(delta)
+    inv2 = inv * inv
+    fws = np.where(ok, inv2 * (ad * dpsi), 1.0)  # the column's width along s (exact box)
+    cov_s = _box_overlap(es, fws, hs)
+    cov_s[~ok] = 0.0
+    cov_s = cov_s.astype(f32)
+    part_s = ((cov_s > _EDGE_EPS) & (cov_s < 1 - _EDGE_EPS)).astype(f32)  # columns over an s edge
+    _, _, cos_t, tan_t, _ = _rows(H)
+    tt, ctt = tan_t[r0:r1], cos_t[r0:r1]
+    row_x = (np.abs(tt) * dpsi).astype(f32)               # t footprint factors: per row ...
+    row_y = (dth / (ctt * ctt)).astype(f32)
+    gxc = (ad * np.abs(um) * inv2).astype(f32)            # ... times per column
+    gyc = (ad * np.abs(inv)).astype(f32)
+    ht32 = ht.astype(f32)
+    et = np.multiply.outer(tt.astype(f32), (delta * inv).astype(f32))
+    et += (float(p[2]) - ct).astype(f32)
+    hf = np.multiply.outer(row_x, gxc * f32(grow))
+    hf += np.multiply.outer(row_y, gyc * f32(grow))
+    aet = np.abs(et)
+    cov = (aet <= ht32 - hf).astype(f32)                 # wholly inside along t: 1
+    near = aet < ht32 + hf
+    near &= cov == 0
+    ri, cj = np.nonzero(near)
+    if ri.size:
+        et_e = et[ri, cj]
+        c_t = _interval_cov(et_e.copy(), ht32[cj], row_x[ri] * gxc[cj], row_y[ri] * gyc[cj])
+        cov[ri, cj] = c_t
+        both = _both_fractional(c_t, part_s[cj], b_is_mask=True)
+        if both is not None:
+            # signed derivatives of (s, t) along the column and the row (module docstring of
+            # _exact_cover); an overall sign per vector does not matter
+            (k,) = both
+            rk, ck = ri[k], cj[k]
+            g1s = delta[ck] * inv2[ck] * dpsi
+            g1t = g1s * tt[rk] * um[ck]
+            g2t = delta[ck] * inv[ck] * dth / (ctt[rk] * ctt[rk])
+            exact.append((r0 + rk, cols[ck], c_t[k] * cov_s[ck], np.stack([dr[ck], dg[ck], db[ck]], 1).astype(f32),
+                          hs[ck], ht[ck], es[ck], et_e[k].astype(np.float64), g1s, g1t, np.zeros_like(g1s), g2t))
+    cov *= cov_s
+    tmp = np.repeat(cov, 3, axis=1)
+    tmp *= np.stack([dr, dg, db], 1).astype(f32).reshape(-1)
+    c0 = 0
+    for (j0, j1), c in zip(spans, counts):
+        out[r0:r1, 3 * j0:3 * j1] += tmp[:, 3 * c0:3 * (c0 + c)]
+        c0 += c
 
 
 def _face_pieces(cmap: CuboidMap) -> tuple[Light, ...]:
@@ -539,9 +636,9 @@ _EDGE_EPS = 1e-6
 
 
 def _both_fractional(cov_a, cov_b, b_is_mask: bool = False):
-    """Indices (rows, cols) of the pixels whose coverages along both axes lie strictly inside
-    (0, 1) (cov_a, cov_b float32 broadcasting to the block; with b_is_mask, cov_b is already a
-    0 / 1 mask of the columns over an edge), or None: where the footprint crosses edges of both
+    """Indices (np.nonzero's tuple) of the pixels whose coverages along both axes lie strictly
+    inside (0, 1) (cov_a, cov_b float32 broadcasting together; with b_is_mask, cov_b is already
+    a 0 / 1 mask of the pixels over an edge of its axis), or None: where the footprint crosses edges of both
     axes, a product of the two 1-D coverages is not the area."""
     x = cov_a * cov_a
     np.subtract(cov_a, x, out=x)       # c (1 - c): 0 exactly at 0 and 1
@@ -554,58 +651,71 @@ def _both_fractional(cov_a, cov_b, b_is_mask: bool = False):
 _NEXT = {n: np.roll(np.arange(n), -1) for n in (4, 8, 16, 32, 64)}
 
 
+#: The parallelogram's vertices in footprint coordinates (X, Y), counter-clockwise.
+_PX = np.array([-0.5, 0.5, 0.5, -0.5])
+_PY = np.array([-0.5, -0.5, 0.5, 0.5])
+
+
+def _clip_below(u, w, lim):
+    """Clip polygons (rows of u, w: (M, n) vertex coordinates) to u <= lim (M, 1): (M, 2n) each.
+    Every edge emits its start (projected onto the side if outside) and its crossing (or its
+    end projected, where it has none): collinear detours add no area."""
+    nxt = _NEXT[u.shape[1]]
+    u2, w2 = u[:, nxt], w[:, nxt]
+    d = u - lim
+    d2 = d[:, nxt]
+    cross = (d > 0) != (d2 > 0)
+    f = np.divide(d, d - d2, out=np.zeros_like(d), where=cross)
+    nu = np.empty((u.shape[0], 2 * u.shape[1]))
+    nw = np.empty_like(nu)
+    np.minimum(u, lim, out=nu[:, 0::2])
+    nw[:, 0::2] = w
+    nu[:, 1::2] = np.where(cross, u + f * (u2 - u), np.minimum(u2, lim))
+    nw[:, 1::2] = w + f * (w2 - w)  # f = 0 without a crossing: the end's w
+    nw[:, 1::2] += np.where(cross, 0.0, w2 - w)
+    return nu, nw
+
+
 def _exact_cover(es, et, g1s, g1t, g2s, g2t, hs, ht) -> np.ndarray:
     """Exact coverage in [0, 1] of the rectangle |s| <= hs, |t| <= ht by pixel footprints
     {(es, et) + X g1 + Y g2 : X, Y in [-1/2, 1/2]} (parallelograms; (M,) arrays, float64;
     hs, ht scalars or (M,)): the area of parallelogram and rectangle over the parallelogram's area.
 
-    The parallelogram is clipped against the rectangle's sides with a fixed number of vertices
-    (each edge emits its start projected onto the side and its crossing, or a duplicate where it
-    has none: collinear detours add no area), then the shoelace formula. Only the two sides
-    nearest the footprint's centre are clipped unless the footprint reaches a far side too
-    (a light narrower than a pixel), where all four are. A degenerate footprint (area ~0)
-    takes the point coverage of its centre."""
+    The rectangle is symmetric, so each footprint is mirrored to have its centre at s, t >= 0;
+    it is clipped against the two sides nearest it, s <= hs and t <= ht (`_clip_below`, a fixed
+    number of vertices), and against the far sides too where it reaches them (a light narrower
+    than a pixel), then the shoelace formula. A degenerate footprint (area ~0) takes the point
+    coverage of its centre."""
     es, et = np.asarray(es, np.float64), np.asarray(et, np.float64)
-    g1s, g1t, g2s, g2t = (np.asarray(g, np.float64) for g in (g1s, g1t, g2s, g2t))
-    hs = np.broadcast_to(np.asarray(hs, np.float64), es.shape)
-    ht = np.broadcast_to(np.asarray(ht, np.float64), es.shape)
-    vs = np.stack([es - 0.5 * (g1s + g2s), es + 0.5 * (g1s - g2s), es + 0.5 * (g1s + g2s), es - 0.5 * (g1s - g2s)], 1)
-    vt = np.stack([et - 0.5 * (g1t + g2t), et + 0.5 * (g1t - g2t), et + 0.5 * (g1t + g2t), et - 0.5 * (g1t - g2t)], 1)
-    sig_s = np.where(es >= 0, 1.0, -1.0)[:, None]
-    sig_t = np.where(et >= 0, 1.0, -1.0)[:, None]
-    far = bool(((-sig_s * vs).max(1) > hs).any() or ((-sig_t * vt).max(1) > ht).any())
-    sides = [(0, hs[:, None], sig_s), (1, ht[:, None], sig_t)]
+    hs = np.broadcast_to(np.asarray(hs, np.float64), es.shape)[:, None]
+    ht = np.broadcast_to(np.asarray(ht, np.float64), es.shape)[:, None]
+    ms, mt = np.abs(es), np.abs(et)
+    sig_s, sig_t = np.copysign(1.0, es), np.copysign(1.0, et)
+    vs = np.multiply.outer(g1s * sig_s, _PX)
+    vs += np.multiply.outer(g2s * sig_s, _PY)
+    vs += ms[:, None]
+    vt = np.multiply.outer(g1t * sig_t, _PX)
+    vt += np.multiply.outer(g2t * sig_t, _PY)
+    vt += mt[:, None]
+    far = bool((vs < -hs).any() or (vt < -ht).any())
+    vs, vt = _clip_below(vs, vt, hs)
+    vt, vs = _clip_below(vt, vs, ht)
     if far:
-        sides += [(0, hs[:, None], -sig_s), (1, ht[:, None], -sig_t)]
-    for axis, lim, sign in sides:
-        u, w = (vs, vt) if axis == 0 else (vt, vs)
-        n = u.shape[1]
-        nxt = _NEXT[n]
-        d = sign * u - lim                       # > 0 outside the side
-        u2, w2, d2 = u[:, nxt], w[:, nxt], d[:, nxt]
-        out_p, out_q = d > 0, d2 > 0
-        cross = out_p != out_q
-        f = d / np.where(cross, d - d2, 1.0)
-        edge = sign * lim
-        nu = np.empty((u.shape[0], 2 * n))
-        nw = np.empty((u.shape[0], 2 * n))
-        nu[:, 0::2] = np.where(out_p, edge, u)   # the start, projected onto the side if outside
-        nw[:, 0::2] = w
-        nu[:, 1::2] = np.where(cross, u + f * (u2 - u), np.where(out_q, edge, u2))
-        nw[:, 1::2] = np.where(cross, w + f * (w2 - w), w2)
-        vs, vt = (nu, nw) if axis == 0 else (nw, nu)
+        vs, vt = _clip_below(-vs, vt, hs)
+        vt, vs = _clip_below(-vt, vs, ht)
     nxt = _NEXT[vs.shape[1]]
     area = 0.5 * np.abs((vs * vt[:, nxt] - vs[:, nxt] * vt).sum(1))
     foot = np.abs(g1s * g2t - g1t * g2s)
     ok = foot > 1e-300
-    point = ((np.abs(es) <= hs) & (np.abs(et) <= ht)).astype(np.float64)
-    return np.clip(np.where(ok, area / np.where(ok, foot, 1.0), point), 0.0, 1.0).astype(np.float32)
+    cov = np.divide(area, foot, out=((ms <= hs[:, 0]) & (mt <= ht[:, 0])).astype(np.float64), where=ok)
+    return np.clip(cov, 0.0, 1.0).astype(np.float32)
 
 
 def _apply_exact(out, exact: list, W: int) -> None:
     """Replace the product coverage of the pixels `_draw_light` deferred by the exact one, for
     every light in one `_exact_cover` call: out += (exact - product) x (strength - ambient).
-    exact: tuples (rows, cols, product coverage, drgb (3,), hs, ht, es, et, g1s, g1t, g2s, g2t)."""
+    exact: tuples (rows, cols, product coverage, drgb (3,) or (M, 3), hs, ht (scalars or (M,)), es, et,
+    g1s, g1t, g2s, g2t)."""
     n = [len(e[0]) for e in exact]
     if len(exact) == 1:
         cat = [np.asarray(x, np.float64) for x in exact[0][6:]]
@@ -615,20 +725,21 @@ def _apply_exact(out, exact: list, W: int) -> None:
         rows = np.concatenate([e[0] for e in exact])
         cols = np.concatenate([e[1] for e in exact])
         prod = np.concatenate([e[2] for e in exact])
-    hs = np.repeat(np.array([e[4] for e in exact]), n)
-    ht = np.repeat(np.array([e[5] for e in exact]), n)
+    hs = np.concatenate([np.broadcast_to(np.asarray(e[4], np.float64), (k,)) for e, k in zip(exact, n)])
+    ht = np.concatenate([np.broadcast_to(np.asarray(e[5], np.float64), (k,)) for e, k in zip(exact, n)])
     cov = _exact_cover(*cat, hs, ht)
-    drgb = np.repeat(np.stack([e[3] for e in exact]), n, axis=0)
+    drgb = np.concatenate([np.broadcast_to(np.asarray(e[3], np.float32), (k, 3)) for e, k in zip(exact, n)])
     flat = out.reshape(-1, 3)
     np.add.at(flat, rows * W + cols, (cov - prod)[:, None] * drgb)
 
 
 def _add_light(view, drgb, cov) -> None:
     """view (rows, 3 cols) += cov * drgb in place; cov (rows, cols) in [0, 1], drgb (3,) the
-    light's strength minus its face's ambient."""
-    tmp = np.repeat(cov, 3, axis=1).reshape(view.shape[0], -1, 3)
-    tmp *= drgb
-    view += tmp.reshape(view.shape)
+    light's strength minus its face's ambient. The colour is tiled along the row (3 cols,) so
+    that every loop runs over contiguous rows: a trailing axis of 3 is 3-5x slower in numpy."""
+    tmp = np.repeat(cov, 3, axis=1)
+    tmp *= np.tile(drgb, cov.shape[1])
+    view += tmp
 
 
 # ---------------------------------------------------------------- reference (slow) rendering

@@ -3,6 +3,7 @@
     cuboidmaps synth --out DIR [--preset tiny|demo|paper] [--homes N] [--seed S]
                      [--resolution W] [--samples N] [--plan-height-error M]
                      [--executor serial|local|ray] [--workers N]
+                     [--threads N] [--verify hashes|sizes]
 
 Prints a JSON summary on stdout. Rerunning the same command resumes: finished homes are kept,
 the rest are rendered. Exit 0 when every home is complete, 1 when some home failed every
@@ -37,6 +38,11 @@ def register(sub) -> None:
                    help="serial: one home at a time with all workers' threads; local: one subprocess per "
                         "home, --workers at a time; ray: Ray tasks in fresh workers (RAY_ADDRESS for a cluster)")
     p.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="parallel homes (default: CPU count)")
+    p.add_argument("--threads", type=int, help="Cycles threads per home job (default: all workers' for serial, "
+                                               "1 for local and ray); the bytes do not depend on it")
+    p.add_argument("--verify", default="hashes", choices=("hashes", "sizes"),
+                   help="how a resume checks finished homes against their manifests: every file's sha256 "
+                        "(default) or only sizes (cheap at paper scale)")
     p.add_argument("--retries", type=int, default=2, help="extra attempts for a home whose render crashes")
     p.add_argument("--timeout", type=float, help="seconds per home attempt (default: no limit)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -48,7 +54,8 @@ def main(args) -> int:
                          samples=args.samples, plan_height_error=args.plan_height_error)
     try:
         summary = generate(args.out, cfg, executor=args.executor, workers=args.workers, retries=args.retries,
-                           timeout=args.timeout, progress=not args.no_progress)
+                           timeout=args.timeout, progress=not args.no_progress, threads=args.threads,
+                           verify=args.verify)
     except CuboidmapsError as e:
         if getattr(e, "summary", None) is not None:
             print(json.dumps(e.summary, indent=1))

@@ -1,20 +1,24 @@
 """The `cuboidmaps synth` driver: presets, the identity of an output folder, resume, the executor.
 
 Never imports bpy: each home is one job (`render_job.render_home`) that the executor runs in a
-fresh child process. A home appears under its final name only by the atomic rename of a
-finished temporary folder, so rerunning after a crash or a kill -9 skips the homes that exist
-and redoes the rest from scratch; temporary folders of dead processes are removed.
+fresh child process. A home appears under its final name only by the durable rename of a
+finished temporary folder, with its manifest of file hashes written last (progress.py). A
+rerun after a crash, a kill -9 or a full disk checks every finished home against its manifest
+(a home that does not match is completed again), keeps the whole panoramas of unfinished homes
+and renders only the panoramas they lack; temporaries are judged stale by their owner file
+(host, pid, start time: cuboidmaps.owner), never by a pid alone.
 
-The output folder's identity is dataset.json's "generator" entry (generator version, seed,
-resolution, samples, plan parameters): a folder holding another dataset is refused before
-anything is written. The number of homes is not part of it: home i depends only on (seed, i),
-so a dataset grows by rerunning with a larger --homes.
+The output folder's identity is dataset.json's "generator" entry (a digest of the generator's
+code, Blender's and OpenEXR's versions, seed, resolution, samples, plan parameters): a folder
+holding another dataset, or one made by other code, is refused before anything is written. The
+number of homes is not part of it: home i depends only on (seed, i), so a dataset grows by
+rerunning with a larger --homes.
 """
 from __future__ import annotations
 
+import functools
 import json
 import os
-import shutil
 import time
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -22,12 +26,13 @@ from typing import Callable
 
 import numpy as np
 
+from cuboidmaps import durable, owner, provenance, schema
 from cuboidmaps import executor as ex
-from cuboidmaps import schema
-from cuboidmaps.errors import CuboidmapsError, UsageError
+from cuboidmaps.errors import CuboidmapsError, UsageError, os_error_line
 
 from .plan import GENERATOR_VERSION, HDR_SCALE, LIGHT_STRENGTH, SMALL, STANDARD, PlanConfig, home_id
-from .render_job import TMP_PREFIX
+from . import progress as progress_mod
+from .progress import TMP_PREFIX
 
 JOB_TARGET = "cuboidmaps.datasets.synthetic.render_job:render_home"
 LOG_NAME = "synth_runs.jsonl"
@@ -55,10 +60,26 @@ class SynthConfig:
     plan: PlanConfig
 
     def identity(self) -> dict:
-        """What makes two runs the same dataset (everything but the number of homes)."""
-        return {"name": "cuboidmaps synth", "version": GENERATOR_VERSION, "seed": self.seed,
+        """What makes two runs the same dataset (everything but the number of homes): the
+        digest of the code that makes a home's bytes (`generator_source`), the Blender and
+        OpenEXR versions that render and write them, and the flags."""
+        return {"name": "cuboidmaps synth", "version": GENERATOR_VERSION, "source": generator_source()["digest"],
+                "blender": provenance.package_version("bpy"), "openexr": provenance.package_version("OpenEXR"),
+                "seed": self.seed,
                 "resolution": [self.resolution, self.resolution // 2], "samples": self.samples,
                 "plan": self.plan.to_json()}
+
+
+#: the modules whose code makes a home's bytes: the render job and all it imports of this
+#: package (plan, scene, settings, colour, the kernel's Blender, EXR and JSON writers)
+SOURCE_MODULES = ("cuboidmaps.datasets.synthetic.render_job",)
+
+
+@functools.lru_cache(maxsize=1)
+def generator_source() -> dict:
+    """{"digest", "files"} of SOURCE_MODULES (provenance.source_digest): part of the identity,
+    so a resume after a change of the generator's code cannot mix homes of two generators."""
+    return provenance.source_digest(list(SOURCE_MODULES))
 
 
 def resolve_config(preset: str = "demo", homes: int | None = None, seed: int = 0, resolution: int | None = None,
@@ -116,7 +137,7 @@ def check_output(out: Path, cfg: SynthConfig) -> bool:
     if not isinstance(v, dict) or v.get("source") != "synthetic" or have_gen != want["generator"]:
         diffs = []
         if isinstance(have_gen, dict):
-            for k in ("version", "seed", "resolution", "samples"):
+            for k in ("version", "source", "blender", "openexr", "seed", "resolution", "samples"):
                 if have_gen.get(k) != want["generator"][k]:
                     diffs.append(f"{k} {json.dumps(have_gen.get(k))} here, {json.dumps(want['generator'][k])} asked")
             have_plan = have_gen.get("plan") if isinstance(have_gen.get("plan"), dict) else {}
@@ -130,37 +151,32 @@ def check_output(out: Path, cfg: SynthConfig) -> bool:
     return True
 
 
-def pid_alive(pid: int) -> bool:
-    """Is process `pid` running? A zombie (dead, not yet reaped: an orphan's fate where the
-    init process does not reap) counts as dead."""
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    try:
-        with open(f"/proc/{pid}/stat", encoding="ascii", errors="replace") as fh:
-            return fh.read().rsplit(")", 1)[1].split()[0] != "Z"
-    except (OSError, IndexError):
-        return True
+pid_alive = owner.pid_alive
 
 
 def remove_stale_temporaries(out: Path) -> list[str]:
-    """Delete homes/.tmp-<home>-<pid> folders whose process is gone; returns their names."""
-    gone = []
-    homes = out / schema.HOMES_DIR
-    if not homes.is_dir():
-        return gone
-    for p in sorted(homes.glob(f"{TMP_PREFIX}*")):
-        try:
-            pid = int(p.name.rsplit("-", 1)[1])
-        except (IndexError, ValueError):
+    """Tidy the homes/.tmp-<home>-<pid> folders whose owner is gone (cuboidmaps.owner: host,
+    pid and start time): the whole panoramas of this dataset's identity are kept for the next
+    job of their home, everything else is removed. Returns the names of the folders removed."""
+    return progress_mod.tidy_stale(out)["removed"]
+
+
+def check_homes(out: Path, n_homes: int, verify: str) -> tuple[list[str], dict[str, list[str]]]:
+    """(homes that are whole, {home: files that do not match its manifest}) among the first
+    n_homes finished homes of `out`. A damaged home is set aside (progress.set_aside) so that
+    its job keeps the panoramas that match and renders the rest."""
+    whole, damaged = [], {}
+    for i in range(n_homes):
+        hid = home_id(i)
+        if not (out / schema.HOMES_DIR / hid).is_dir():
             continue
-        if not pid_alive(pid):
-            shutil.rmtree(p, ignore_errors=True)
-            gone.append(p.name)
-    return gone
+        bad = progress_mod.check_manifest(out / schema.HOMES_DIR / hid, verify)
+        if bad:
+            damaged[hid] = bad
+            progress_mod.set_aside(out, hid, bad)
+        else:
+            whole.append(hid)
+    return whole, damaged
 
 
 def home_job(out: Path, cfg: SynthConfig, index: int) -> ex.Job:
@@ -171,30 +187,35 @@ def home_job(out: Path, cfg: SynthConfig, index: int) -> ex.Job:
 
 
 def generate(out: str | os.PathLike, cfg: SynthConfig, *, executor: str = "local", workers: int = 2,
-             retries: int = 2, timeout: float | None = None, progress: bool = True,
-             on_result: Callable[[ex.JobResult], None] | None = None) -> dict:
+             retries: int = 2, timeout: float | None = None, progress: bool = True, threads: int | None = None,
+             verify: str = "hashes", on_result: Callable[[ex.JobResult], None] | None = None) -> dict:
     """Generate (or complete) the dataset `cfg` in `out`. Returns a summary dict: homes asked,
     rendered now, skipped (already complete), failed (keys and errors), retried, panoramas
-    rendered now, wall seconds and the median render seconds per panorama. Raises
-    CuboidmapsError after the other homes completed if any home failed every attempt.
+    rendered now and reused (finished by an earlier attempt), damaged homes found on resume,
+    wall seconds and the median render seconds per panorama. Raises CuboidmapsError after the
+    other homes completed if any home failed every attempt or the run log could not be written.
+    threads: Cycles threads per job (default: the executor's); verify: how finished homes are
+    checked against their manifests ("hashes": every file's sha256; "sizes": sizes only).
     on_result: called with each home's JobResult as it ends (after it is logged)."""
     out = Path(out)
-    ex.check_options(executor, workers, retries)
+    ex.check_options(executor, workers, retries, threads)
     if timeout is not None and not timeout > 0:
         raise UsageError(None, "--timeout", f"must be > 0 seconds, got {timeout}")
+    if verify not in progress_mod.VERIFY_MODES:
+        raise UsageError(None, "--verify", f"expected one of {', '.join(progress_mod.VERIFY_MODES)}, got {verify!r}")
     check_output(out, cfg)
-    (out / schema.HOMES_DIR).mkdir(parents=True, exist_ok=True)
+    # dataset.json before homes/: a kill between the two leaves a folder the rerun recognises
+    # (homes/ alone would be "not empty and holds no dataset.json": refused; the fault suite)
+    durable.make_dirs(out)
     schema.write_json(out / schema.DATASET_JSON, dataset_meta(cfg).to_json())
+    durable.make_dirs(out / schema.HOMES_DIR)
     remove_stale_temporaries(out)
     t0 = time.perf_counter()
-    todo, skipped = [], []
-    for i in range(cfg.homes):
-        hid = home_id(i)
-        if (out / schema.HOMES_DIR / hid).is_dir():
-            skipped.append(hid)
-            continue
-        todo.append(home_job(out, cfg, i))
+    whole, damaged = check_homes(out, cfg.homes, verify)
+    skipped = list(whole)
+    todo = [home_job(out, cfg, i) for i in range(cfg.homes) if home_id(i) not in whole]
     log = out / LOG_NAME
+    log_errors: list[OSError] = []
 
     def record(r: ex.JobResult) -> None:
         entry = {"time": time.strftime("%Y-%m-%dT%H:%M:%S"), "home": r.key, "ok": r.ok, "attempts": r.attempts,
@@ -202,14 +223,16 @@ def generate(out: str | os.PathLike, cfg: SynthConfig, *, executor: str = "local
                  "error": r.error, **({k: r.result[k] for k in ("status", "panoramas", "render_seconds",
                                                                 "build_seconds", "pixels", "samples")
                                        if k in r.result} if r.result else {})}
-        with open(log, "a", encoding="utf-8") as fh:
-            fh.write(json.dumps(entry, sort_keys=True) + "\n")
+        try:
+            durable.append_line(log, json.dumps(entry, sort_keys=True))
+        except OSError as e:  # a full disk: the homes matter more than their log; reported at the end
+            log_errors.append(e)
         if on_result is not None:
             on_result(r)
 
-    results = ex.run_jobs(todo, executor=executor, workers=workers, retries=retries, timeout=timeout,
-                          progress=progress, desc="synth homes", on_result=record)
-    remove_stale_temporaries(out)  # what killed or timed-out attempts left
+    results = ex.run_jobs(todo, executor=executor, workers=workers, threads=threads, retries=retries,
+                          timeout=timeout, progress=progress, desc="synth homes", on_result=record)
+    kept = progress_mod.tidy_stale(out)["kept"]  # what killed or timed-out attempts left
     failed = [r for r in results if not r.ok]
     per_pano = [s for r in results if r.ok and r.result for s in r.result.get("render_seconds", [])]
     summary = {
@@ -218,20 +241,33 @@ def generate(out: str | os.PathLike, cfg: SynthConfig, *, executor: str = "local
         # complete already, or finished meanwhile by another run into the same folder
         "skipped": len(skipped) + sum(1 for r in results if r.ok and r.result.get("status") == "exists"), "failed": [{"home": r.key, "error": r.error} for r in failed],
         "retried": [{"home": r.key, "attempts": r.attempts} for r in results if r.attempts > 1],
-        "panoramas_rendered": sum(r.result.get("panoramas", 0) for r in results if r.ok and r.result),
+        "panoramas_rendered": sum(r.result.get("panoramas", 0) - r.result.get("reused", 0)
+                                  for r in results if r.ok and r.result and r.result.get("status") == "rendered"),
+        "panoramas_reused": sum(r.result.get("reused", 0) for r in results if r.ok and r.result),
+        "damaged": {h: bad[:5] for h, bad in damaged.items()},
+        "progress_kept": kept,
         "seconds": round(time.perf_counter() - t0, 2),
         "median_panorama_seconds": round(float(np.median(per_pano)), 3) if per_pano else None,
-        "executor": executor, "workers": workers,
+        "executor": executor, "workers": workers, "threads": threads,
         "resolution": [cfg.resolution, cfg.resolution // 2], "samples": cfg.samples, "seed": cfg.seed,
     }
-    if failed:
-        err = CuboidmapsError.from_problems([
-            schema.Problem(str(out / schema.HOMES_DIR / r.key), "render",
-                           f"failed after {r.attempts} attempt(s): {r.error}; the other homes completed, "
-                           f"rerun the same command to retry") for r in failed])
+    problems = [schema.Problem(str(out / schema.HOMES_DIR / r.key), "render",
+                               f"failed after {r.attempts} attempt(s): {r.error}"
+                               + (f"; its {kept[t]} whole panorama(s) are kept" if (t := _kept_name(kept, r.key)) else "")
+                               + ("; the other homes completed" if len(failed) < cfg.homes else "")
+                               + "; rerun the same command to retry") for r in failed]
+    if log_errors:
+        problems.append(schema.Problem(str(log), "", f"cannot be written ({os_error_line(log_errors[0])}); "
+                                                     f"{len(log_errors)} attempt record(s) are missing from the log"))
+    if problems:
+        err = CuboidmapsError.from_problems(problems)
         err.summary = summary
         raise err
     return summary
+
+
+def _kept_name(kept: dict, home: str) -> str | None:
+    return next((name for name in kept if name.startswith(f"{TMP_PREFIX}{home}-")), None)
 
 
 # ---------------------------------------------------------------- what the renders hold
