@@ -207,6 +207,68 @@ def _glossy_filter(tmp: Path, quick: bool, samples: int) -> dict:
     return {"rows": rows, "mean": mean, "panoramas": len(rows), "samples": samples, "reference_samples": high}
 
 
+def label_values_of(d: Path, name: str, faces, lights, min_pixels: int = 20) -> dict:
+    """render_job.label_values of a bench variant's files d/<name>.exr and d/<name>.faces.exr."""
+    from .render_job import label_values
+    rgb = hdrio.read_rgb(d / f"{name}.exr")
+    m = np.rint(hdrio.read_channel(d / f"{name}.{FACES_EXR}", FACES_CHANNEL)).astype(np.int32)
+    return label_values(rgb, m, faces, lights, min_pixels)
+
+
+def _selected(tmp: Path, quick: bool, samples: int) -> dict:
+    """The scene-selected settings against the fixed preset, per panorama of the demo homes.
+
+    Per panorama (first SELECTED_CAMERAS cameras of each demo home, seed 0): a full-effects
+    reference (settings.reference at `high` spp, its own seed), the fixed preset (the home's
+    settings at the preset's `samples`, denoised, as every panorama was rendered before the
+    noise target) and its labels' error against the reference (settings.label_error); then the
+    selection with that error as its noise target (two pilots choose its samples, capped at
+    4 x the preset's); time fraction = its seconds, pilots included, over the fixed render's.
+    The selection's own error against the reference: the selection at `high` spp, undenoised,
+    with the reference's seed (what is left is the selection's bias plus little noise)."""
+    from .render_job import label_items
+    width, high = (64, 128) if quick else (128, 256)
+    homes = 1 if quick else 4
+    per_home = 2
+    demo = resolve_config("demo")
+    rows = []
+    for index in range(homes):
+        plan = generate_home(demo.seed, index, demo.plan)
+        for cam in range(min(per_home, len(plan.cameras))):
+            d = tmp / f"selected_{index}_{cam}"
+            sel_hi = settings_mod.select(plan, high, camera=cam, resolution=width)
+            sel_hi["cycles"].update(use_denoising=False, use_adaptive_sampling=False)
+            fixed = settings_mod.select(plan, samples)
+            v1 = [{"name": "ref", "settings": settings_mod.reference(high), "seed": 12345},
+                  {"name": "selected_hi", "settings": sel_hi, "seed": 12345},
+                  {"name": "fixed", "settings": fixed}]
+            secs = _variants(index, cam, width, v1, d, threads=2)
+            faces, lights = label_items(plan, cam)
+            ref = label_values_of(d, "ref", faces, lights)
+            fixed_err = settings_mod.label_error(label_values_of(d, "fixed", faces, lights), ref)
+            bias = settings_mod.label_error(label_values_of(d, "selected_hi", faces, lights), ref)
+            cap = settings_mod.select(plan, 4 * samples, camera=cam, resolution=width)
+            r = blender.run_job(JOB, {"index": index, "seed": 0, "plan_config": demo.plan.to_json(), "camera": cam,
+                                      "resolution": width, "out_dir": str(d), "variants": [
+                                          {"name": "selected", "settings": cap, "noise_target": fixed_err}]},
+                                threads=2)
+            sel_err = settings_mod.label_error(label_values_of(d, "selected", faces, lights), ref)
+            n = r["noise"]["selected"]
+            rows.append({"section": "selected", "home": plan.id, "camera": plan.cameras[cam].id,
+                         "fixed_error": round(fixed_err, 5), "selected_error": round(sel_err, 5),
+                         "selected_samples": n["samples"], "pilot_error": n["pilot_error"],
+                         "fixed_seconds": round(secs["fixed"], 3), "selected_seconds": round(r["seconds"]["selected"], 3),
+                         "pilot_seconds": n["pilot_seconds"],
+                         "time_fraction": round(r["seconds"]["selected"] / secs["fixed"], 4),
+                         "selected_bias": round(bias, 5), "reference_seconds": round(secs["ref"], 3)})
+    med = lambda k: round(float(np.median([x[k] for x in rows])), 4)  # noqa: E731
+    return {"rows": rows, "selected_time_fraction": med("time_fraction"), "time_fraction_target": 0.6,
+            "selected_error_rel": med("selected_bias"), "error_rel_target": 0.01,
+            "median_fixed_error": med("fixed_error"), "median_selected_error": med("selected_error"),
+            "panoramas": len(rows), "resolution": [width, width // 2], "reference_samples": high,
+            "fixed_samples": samples}
+
+
 def _tree_hash(root: Path) -> dict:
     return {str(p.relative_to(root)): hashlib.sha256(p.read_bytes()).hexdigest()
             for p in sorted((root / schema.HOMES_DIR).rglob("*")) if p.is_file()}
@@ -263,7 +325,11 @@ def run(args) -> dict:
         cost = _cost(tmp, quick)
         effects = _effects(tmp, quick, demo.samples)
         glossy_filter = _glossy_filter(tmp, quick, demo.samples)
+        selected = _selected(tmp, quick, demo.samples)
         scaling = _scaling(tmp, quick)
-    table = cost.pop("rows") + effects.pop("rows") + glossy_filter.pop("rows") + scaling.pop("rows")
-    return {"quick": quick, "cost": cost, "effects": effects, "glossy_filter": glossy_filter, "scaling": scaling,
+    table = (cost.pop("rows") + effects.pop("rows") + glossy_filter.pop("rows") + selected.pop("rows")
+             + scaling.pop("rows"))
+    return {"quick": quick, "selected_time_fraction": selected["selected_time_fraction"],
+            "selected_error_rel": selected["selected_error_rel"], "cost": cost, "effects": effects,
+            "glossy_filter": glossy_filter, "selected": selected, "scaling": scaling,
             "bench_seconds": round(time.perf_counter() - t0, 1), "table": table}

@@ -12,7 +12,6 @@ render.json (the Cycles settings and why). Per home: home.json and truth.json.
 """
 from __future__ import annotations
 
-import errno
 import os
 import shutil
 import time
@@ -23,7 +22,6 @@ import numpy as np
 from cuboidmaps import blender, hdrio, schema
 from cuboidmaps import conventions as cv
 
-from . import progress
 from . import scene as sc_mod
 from . import settings as settings_mod
 from .plan import HDR_SCALE, HomePlan, Material, PlanConfig, generate_home
@@ -32,7 +30,7 @@ from .plan import HDR_SCALE, HomePlan, Material, PlanConfig, generate_home
 FACES_EXR = "faces.exr"
 FACES_CHANNEL = "id"
 RENDER_JSON = "render.json"
-TMP_PREFIX = progress.TMP_PREFIX
+TMP_PREFIX = ".tmp-"
 
 
 def panorama_seed(seed: int, index: int, k: int) -> int:
@@ -222,14 +220,7 @@ def _render(scene, path: Path, light_ids: np.ndarray) -> tuple[np.ndarray, np.nd
     t = time.perf_counter()
     bpy.ops.render.render(write_still=True)
     seconds = time.perf_counter() - t
-    try:
-        rgb, noisy, depth, index = _parts(path)
-    except hdrio.ExrError:
-        # Blender does not report a failed write: a full disk leaves a short file behind
-        free = shutil.disk_usage(path.parent).free
-        if free < max(path.stat().st_size if path.exists() else 0, 1 << 20):
-            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(path)) from None
-        raise
+    rgb, noisy, depth, index = _parts(path)
     path.unlink()
     if noisy is not None:
         fixture = np.isin(index, light_ids)
@@ -238,11 +229,82 @@ def _render(scene, path: Path, light_ids: np.ndarray) -> tuple[np.ndarray, np.nd
     return rgb, depth, index, seconds
 
 
-def render_panorama(scene, plan: HomePlan, k: int, pano_dir: Path, settings: dict, scratch: Path) -> dict:
-    """Render camera k of `plan` into pano_dir; returns {"seconds", "stats"}."""
+def label_items(plan: HomePlan, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """(face ids, light ids) of what panorama k's labels read: the six faces of the camera's
+    space and every fixture (legend ids, int32)."""
+    space = plan.cameras[k].space
+    leg = sc_mod.legend(plan)
+    faces = [e["id"] for e in leg if e["kind"] == "space_face" and e["space"] == space]
+    return np.array(faces, dtype=np.int32), np.array([e["id"] for e in leg if e["kind"] == "light"], dtype=np.int32)
+
+
+def label_values(rgb: np.ndarray, index: np.ndarray, faces: np.ndarray, lights: np.ndarray,
+                 min_pixels: int = 20) -> dict:
+    """{"f<id>": a face's ambient (thesis rule), "l<id>": a fixture's mean} on stored `rgb`
+    (H, W, 3) for the items with >= min_pixels pixels: what the noise target is about."""
+    st = mask_stats(rgb, index, schema.THESIS_THRESHOLDS.ambient_max)
+    out = {}
+    for prefix, ids, key in (("f", faces, "ambient"), ("l", lights, "mean")):
+        for i in ids:
+            e = st.get(str(int(i)))
+            if e is not None and e["pixels"] >= min_pixels and e[key]:
+                out[f"{prefix}{int(i)}"] = float(e[key])
+    return out
+
+
+def noise_target_samples(scene, plan: HomePlan, k: int, settings: dict, seed: int, scratch: Path,
+                         target: float, max_samples: int) -> dict:
+    """Two pilot renders of panorama k (settings.pilot_settings at 1 / PILOT_DOWNSCALE of the
+    width and height, seeds seed + 1 and seed + 2), the relative RMS error of their mean over
+    the faces' ambient and fixtures' strengths (settings.relative_rms), and the samples that
+    bring it to `target` at full size (settings.noise_samples, at most `max_samples`).
+    Returns {"samples", "pilot_samples" (both pilots), "pilot_resolution", "pilot_error",
+    "predicted_error", "pilot_seconds", "target"}."""
+    faces, lights = label_items(plan, k)
+    pilot = settings_mod.pilot_settings(settings)
+    settings_mod.apply(scene, pilot)
+    w, h = scene.render.resolution_x, scene.render.resolution_y
+    d = settings_mod.PILOT_DOWNSCALE
+    scene.render.resolution_x, scene.render.resolution_y = max(w // d, 2), max(h // d, 1)
+    frac = (scene.render.resolution_x * scene.render.resolution_y) / (w * h)
+    vals, secs = [], 0.0
+    try:
+        for j in (1, 2):
+            scene.cycles.seed = (seed + j) & 0x7FFFFFFF
+            rgb, _, index, t = _render(scene, scratch / f"pilot-{k}-{j}.exr", lights)
+            vals.append(label_values(rgb, index, faces, lights, min_pixels=max(20 // (d * d), 5)))
+            secs += t
+    finally:
+        scene.render.resolution_x, scene.render.resolution_y = w, h
+    err = settings_mod.relative_rms(vals[0], vals[1])
+    n_pilot = 2 * pilot["cycles"]["samples"]
+    n = settings_mod.noise_samples(err, n_pilot, target, pixel_fraction=frac, hi=max_samples)
+    pred = settings_mod.predicted_error(err, n_pilot, n, frac)
+    return {"target": target, "pilot_samples": n_pilot, "pilot_resolution": [w // d, h // d],
+            "pilot_error": None if err is None else round(err, 5), "samples": n,
+            "predicted_error": None if pred is None else round(pred, 5), "pilot_seconds": round(secs, 4)}
+
+
+def panorama_settings(plan: HomePlan, k: int, resolution: int, samples: int) -> dict:
+    """The selection for panorama k (settings.select with its camera and width)."""
+    return settings_mod.select(plan, samples, camera=k, resolution=resolution)
+
+
+def render_panorama(scene, plan: HomePlan, k: int, pano_dir: Path, settings: dict, scratch: Path, *,
+                    noise_target: float | None = None) -> dict:
+    """Render camera k of `plan` into pano_dir; returns {"seconds", "stats", "samples"}.
+    `settings` is panorama k's selection; with `noise_target` its samples are the most the
+    panorama may take and two pilots choose how many it does take (`noise_target_samples`)."""
     pose = plan.cameras[k].camera_to_world
     _point_camera(scene, pose)
     seed = panorama_seed(plan.seed, plan.index, k)
+    h, w = scene.render.resolution_y, scene.render.resolution_x
+    noise, max_samples = None, settings["cycles"]["samples"]
+    if noise_target is not None:
+        noise = noise_target_samples(scene, plan, k, settings, seed, scratch, noise_target,
+                                     settings["cycles"]["samples"])
+        settings = settings_mod.select(plan, noise["samples"], camera=k, resolution=w, noise_target=noise_target)
+    settings_mod.apply(scene, settings)
     scene.cycles.seed = seed
     rgb, depth, index, seconds = _render(scene, scratch / f"render-{k}.exr", _light_ids(plan))
     pano_dir.mkdir(parents=True, exist_ok=True)
@@ -250,71 +312,74 @@ def render_panorama(scene, plan: HomePlan, k: int, pano_dir: Path, settings: dic
     hdrio.write_depth(pano_dir / schema.DEPTH_EXR, depth)
     hdrio.write_exr(pano_dir / FACES_EXR, {FACES_CHANNEL: index.astype(np.float32)})
     schema.write_json(pano_dir / schema.POSE_JSON, schema.pose_json(pose))
-    h, w = depth.shape
-    schema.write_json(pano_dir / RENDER_JSON, {
+    record = {
         "engine": "CYCLES", "device": "CPU", "resolution": [w, h], "seed": seed, "hdr_scale": HDR_SCALE,
         "cycles": settings["cycles"], "view_layer": settings["view_layer"], "passes": settings["passes"],
         "reasons": settings["reasons"], "effects_off": settings["effects_off"],
-        "approximations": settings["approximations"],
+        "approximations": settings["approximations"], "facts": settings["facts"],
+        "calibration": settings["calibration"],
         "files": {"rgb.exr": "Combined x hdr_scale", "depth.exr": "Depth", FACES_EXR: "Object Index"},
-    })
-    return {"seconds": seconds, "stats": mask_stats(rgb, index, schema.THESIS_THRESHOLDS.ambient_max)}
-
-
-def panorama_stats(pano_dir: Path) -> dict:
-    """mask_stats of a panorama already on disk (an earlier attempt's), from its rgb.exr and
-    faces.exr: the same numbers its render gave (both are stored exactly as rendered)."""
-    rgb = hdrio.read_rgb(pano_dir / schema.RGB_EXR)
-    index = hdrio.read_channel(pano_dir / FACES_EXR, FACES_CHANNEL)
-    return mask_stats(rgb, np.rint(index).astype(np.int32), schema.THESIS_THRESHOLDS.ambient_max)
+    }
+    cal = settings["calibration"]
+    record["time_saved"] = {
+        "effects_fraction": round(sum(v.get("time_saved_fraction", 0.0) for v in cal.values() if isinstance(v, dict)), 4),
+        "effects_source": cal["source"]}
+    if noise is not None:
+        record["noise_target"] = noise
+        # render time is linear in samples (bench synth's fit t = a + b * pixels * samples, a small):
+        # the cap's render would have taken about seconds * cap / samples
+        cap = max_samples
+        record["time_saved"].update(
+            samples_seconds_estimate=round(seconds * (cap / noise["samples"] - 1.0) - noise["pilot_seconds"], 3),
+            samples_against=f"{cap} samples (the most allowed), estimated as linear in samples")
+    schema.write_json(pano_dir / RENDER_JSON, record)
+    total = seconds + (noise["pilot_seconds"] if noise else 0.0)
+    return {"seconds": total, "stats": mask_stats(rgb, index, schema.THESIS_THRESHOLDS.ambient_max),
+            "samples": settings["cycles"]["samples"]}
 
 
 # ---------------------------------------------------------------- one home (the job)
-def render_home(dataset: str, index: int, seed: int, plan_config: dict, resolution: int, samples: int) -> dict:
+def render_home(dataset: str, index: int, seed: int, plan_config: dict, resolution: int, samples: int,
+                noise_target: float | None = None) -> dict:
     """Job: generate home `index` of the dataset with `seed` and render it into
-    dataset/homes/<home id>/ (atomically, with per-panorama progress: progress.py). Returns
-    {"home", "status" ("rendered" or "exists"), "panoramas", "reused" (panoramas an earlier
-    attempt had finished), "render_seconds" (per panorama rendered now), "build_seconds",
-    "total_seconds"}."""
+    dataset/homes/<home id>/ (atomically); each panorama with its own selection
+    (settings.select for its camera) and, with `noise_target` (relative RMS error of the faces'
+    ambient and fixtures' strengths), the samples its pilots ask for, at most `samples`.
+    Returns {"home", "status" ("rendered" or "exists"), "panoramas", "render_seconds" and
+    "panorama_samples" (per panorama), "build_seconds", "total_seconds"}."""
     t0 = time.perf_counter()
     plan = generate_home(seed, index, PlanConfig.from_json(plan_config))
     homes = Path(dataset) / schema.HOMES_DIR
     final = homes / plan.id
     if final.is_dir():
         return {"home": plan.id, "status": "exists", "panoramas": len(plan.cameras)}
-    # progress is per panorama: a retried or resumed home claims the temporary an earlier
-    # attempt left and renders only the panoramas it lacks (progress.py)
-    tmp, whole = progress.claim(dataset, plan.id)
-    scene, build = None, 0.0
-    times, stats = [], {}
+    tmp = homes / f"{TMP_PREFIX}{plan.id}-{os.getpid()}"
+    if tmp.exists():
+        shutil.rmtree(tmp)
+    tmp.mkdir(parents=True)
+    settings = settings_mod.select(plan, samples)
+    scene = build_scene(plan, resolution, settings)
+    build = time.perf_counter() - t0
+    times, stats, spp = [], {}, []
+    for k, cam in enumerate(plan.cameras):
+        r = render_panorama(scene, plan, k, tmp / schema.PANOS_DIR / cam.id,
+                            panorama_settings(plan, k, resolution, samples), tmp, noise_target=noise_target)
+        times.append(round(r["seconds"], 4))
+        stats[cam.id] = r["stats"]
+        spp.append(r["samples"])
+    schema.write_json(tmp / schema.HOME_JSON, sc_mod.to_home(plan).to_json())
+    schema.write_json(tmp / "truth.json", sc_mod.truth_json(plan, stats))
     try:
-        for k, cam in enumerate(plan.cameras):
-            pdir = tmp / schema.PANOS_DIR / cam.id
-            if cam.id in whole:
-                try:
-                    stats[cam.id] = panorama_stats(pdir)
-                    continue
-                except hdrio.ExrError:  # damaged after all (the decode is full): render it again
-                    shutil.rmtree(pdir)
-            if scene is None:  # built only when some panorama is missing
-                settings = settings_mod.select(plan, samples)
-                scene = build_scene(plan, resolution, settings)
-                build = time.perf_counter() - t0
-            staging = tmp / schema.PANOS_DIR / f"{TMP_PREFIX}{cam.id}"
-            r = render_panorama(scene, plan, k, staging, settings, tmp)
-            progress.finish_panorama(staging, pdir)
-            times.append(round(r["seconds"], 4))
-            stats[cam.id] = r["stats"]
-        schema.write_json(tmp / schema.HOME_JSON, sc_mod.to_home(plan).to_json())
-        schema.write_json(tmp / "truth.json", sc_mod.truth_json(plan, stats))
-        status = progress.finish_home(tmp, final)
-    except BaseException:
-        progress.abandon(tmp)  # keep the whole panoramas, remove the rest
-        raise
-    return {"home": plan.id, "status": status, "panoramas": len(plan.cameras),
-            "reused": len(plan.cameras) - len(times), "render_seconds": times,
+        os.rename(tmp, final)
+        status = "rendered"
+    except OSError:
+        if not final.is_dir():
+            raise
+        shutil.rmtree(tmp)  # another run finished the same home first (same bytes)
+        status = "exists"
+    return {"home": plan.id, "status": status, "panoramas": len(plan.cameras), "render_seconds": times,
             "build_seconds": round(build, 4), "total_seconds": round(time.perf_counter() - t0, 4),
-            "pixels": resolution * (resolution // 2), "samples": samples}
+            "pixels": resolution * (resolution // 2), "samples": samples, "panorama_samples": spp}
 
 
 # ---------------------------------------------------------------- bench jobs (cuboidmaps bench synth)
@@ -322,9 +387,12 @@ def render_variants(index: int, seed: int, plan_config: dict, camera: int, resol
                     out_dir: str) -> dict:
     """Bench job: build home `index` once and render camera `camera` under each variant
     {"name", "settings" (settings.select / reference / with_effect output), "resolution"
-    (optional, default `resolution`), "seed" (optional)}, writing out_dir/<name>.exr (stored
-    units; fixture pixels undenoised as in the dataset) and out_dir/<name>.faces.exr. A warm-up
-    render first loads the kernels. Returns {"seconds": {name: render seconds}}."""
+    (optional, default `resolution`), "seed" (optional), "noise_target" (optional: the
+    variant's settings are the pilots' and its samples the cap; the render takes the
+    selection at the samples the pilots ask for)}, writing out_dir/<name>.exr (stored units;
+    fixture pixels undenoised as in the dataset) and out_dir/<name>.faces.exr. A warm-up
+    render first loads the kernels. Returns {"seconds": {name: render seconds, pilots
+    included}, "noise": {name: noise_target_samples' record}}."""
     plan = generate_home(seed, index, PlanConfig.from_json(plan_config))
     scene = build_scene(plan, resolution, variants[0]["settings"])
     _point_camera(scene, plan.cameras[camera].camera_to_world)
@@ -335,13 +403,23 @@ def render_variants(index: int, seed: int, plan_config: dict, camera: int, resol
     scene.render.resolution_x, scene.render.resolution_y = 32, 16
     scene.cycles.samples = 1
     _render(scene, scratch, ids)  # warm-up: kernels, BVH
-    seconds = {}
+    seconds, noise = {}, {}
     for v in variants:
-        settings_mod.apply(scene, v["settings"])
+        settings = v["settings"]
         w = int(v.get("resolution", resolution))
         scene.render.resolution_x, scene.render.resolution_y = w, w // 2
-        scene.cycles.seed = int(v.get("seed", panorama_seed(seed, index, camera)))
-        rgb, _, idx, seconds[v["name"]] = _render(scene, scratch, ids)
+        pano_seed = int(v.get("seed", panorama_seed(seed, index, camera)))
+        pilot_s = 0.0
+        if v.get("noise_target") is not None:
+            n = noise_target_samples(scene, plan, camera, settings, pano_seed, out, float(v["noise_target"]),
+                                     settings["cycles"]["samples"])
+            noise[v["name"]], pilot_s = n, n["pilot_seconds"]
+            settings = settings_mod.select(plan, n["samples"], camera=camera, resolution=w,
+                                           noise_target=float(v["noise_target"]))
+        settings_mod.apply(scene, settings)
+        scene.cycles.seed = pano_seed
+        rgb, _, idx, t = _render(scene, scratch, ids)
+        seconds[v["name"]] = t + pilot_s
         hdrio.write_rgb(out / f"{v['name']}.exr", rgb)
         hdrio.write_exr(out / f"{v['name']}.{FACES_EXR}", {FACES_CHANNEL: idx.astype(np.float32)})
-    return {"seconds": seconds}
+    return {"seconds": seconds, "noise": noise}

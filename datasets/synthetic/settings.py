@@ -1,171 +1,353 @@
 """Cycles settings that follow from the scene: simulate only the effects a home calls for.
 
-`select(plan, samples)` returns the settings one render gets and, for every choice, the reason
-(recorded per panorama in render.json). `reference(samples)` is the full-effects configuration
-the bench compares against; `with_effect(settings, name)` turns one effect back on and
-`without_effect(reference, name, selected)` takes one out of the reference. Pure
-Python: the Blender job applies the dict with `apply` (the only function here that touches bpy,
-and only the scene object it is handed).
+One table, `EFFECT_TABLE`, holds every effect: the Cycles keys it is made of, a test of whether a
+scene needs it (`needs(facts) -> (bool, reason)`), the values the selection uses when it is
+needed and when it is not, and the full-effects reference values. Everything else is derived
+from it:
+- `select(plan, samples, camera=k, resolution=w)`: the settings one panorama gets, with the
+  reason for every choice and the calibration record (measured error against the reference and
+  time saved, `CALIBRATION`), written to render.json;
+- `reference(samples)`: every effect at its reference value (no denoiser, no adaptive stopping,
+  unclamped, no guiding);
+- `with_effect(settings, name)` / `without_effect(settings, name, like)`: one effect as in the
+  reference / as in `like` (the bench's variants, `effect_variants`);
+- `noise_samples(...)`: the per-panorama sample count from a pilot's measured variance.
+Pure Python: the Blender job applies a settings dict with `apply` (the only function here that
+touches bpy, and only the scene object it is handed).
 
-Rules (each a property of the plan, not of the panorama):
-- glossy bounces only if some material has a glossy lobe (glossy floors, thin-glass panes);
-  a Diffuse BSDF has none, so without them zero glossy bounces is exact;
-- transmission bounces only with refractive materials; the generator has none (panes are thin
-  glass: straight transmission plus a mirror lobe), so they are always 0;
-- transparent bounces only with windows (their panes, glazed or open, are transparent surfaces
-  the camera and shadow rays cross; at most 2 on any path here, 4 allowed);
-- reflective caustics (light reaching a diffuse surface by a glossy reflection: off a glossy
-  floor onto the walls) only with glossy materials: `cuboidmaps bench synth` measured a 4 %
-  bias in the faces' ambient of a glossy home without them, at no measurable cost; refractive
-  caustics never (nothing refracts);
-- volume bounces 0: no volumes;
-- no glossy filtering (blur_glossy 0, as the reference): on 8 panoramas of 4 glossy homes
-  (128x64, 16 spp, against 256-spp references) filtering raised the faces' ambient error from
-  2.5 % to 4.2 % on average, worse on every one, and saved no time (docs/synthetic.md);
-- kept approximations, measured by the bench against the reference: 8 diffuse bounces (the
-  reference has 16) and the indirect clamp;
-- passes: Combined, Depth (Z) and Object Index only (what rgb.exr, depth.exr, faces.exr use);
-- per pass: Combined uses adaptive sampling (with >= 16 samples) and OpenImageDenoise with
-  albedo and normal guides (below 512 samples), except on the pixels that show a fixture,
-  which keep the undenoised value (emission is noise-free there; the denoiser only adds
-  ringing, up to +8 % at a panel's edge); Depth and Object Index are data passes that
-  Cycles writes from each pixel's first sample, so neither adaptive sampling nor denoising
-  applies to them; pass_alpha_threshold 0 makes the panes write their depth and index;
-- indirect sample clamp at 100 renderer units (100000 stored, twice the brightest fixture):
-  Cycles' default of 10 would darken ordinary indirect light at this HDR scale.
+The scene facts (`scene_facts`) are properties of the plan and of the camera's space:
+- glossy lobes (glossy floors, thin-glass panes' mirror lobe) -> glossy bounces and reflective
+  caustics (light off a glossy floor onto the walls: 4.4 % of the faces' ambient of a glossy home,
+  `cuboidmaps bench synth`); a Diffuse BSDF has no glossy lobe, so 0 glossy bounces is exact;
+- refractive materials -> transmission bounces and refractive caustics (the generator has none:
+  panes are thin glass, straight transmission plus a mirror lobe);
+- windows -> transparent bounces (panes and open frames are transparent surfaces; at most 2 on
+  any path here, 4 allowed);
+- volumes -> volume bounces (never);
+- passageways between the camera's space and the nearest lit space (a fixture or a window: the
+  sky) -> diffuse bounce depth: DIFFUSE_BASE + DIFFUSE_PER_HOP per passageway, capped at the
+  reference's 16 (light from a neighbour reaches the camera's space one bounce later per door);
+- a space with no fixture and no window (lit only through a passageway) -> path guiding, where
+  the bench measured that it lowers the error per second (`GUIDING_WHERE_INDIRECT`);
+- samples, resolution and the noise target -> adaptive sampling (>= ADAPTIVE_FROM_SAMPLES), the
+  denoiser (below DENOISE_BELOW_SAMPLES; with a noise target only from
+  DENOISE_MIN_WIDTH_WITH_TARGET, since it did not lower the faces' ambient error at equal time)
+  and the light tree (homes with at least LIGHT_TREE_MIN_LIGHTS emitters).
+Kept for every render: no glossy filter (blur_glossy 0: the filter raised the faces' ambient
+error from 2.5 % to 4.2 % on 8 glossy-floor panoramas and saved no time, docs/synthetic.md);
+the indirect clamp at twice the brightest fixture (bit-identical to unclamped on the bench's
+homes); passes Combined, Depth and Object Index; the fixture pixels undenoised.
 """
 from __future__ import annotations
 
 import copy
+import math
+from collections import deque
+from dataclasses import dataclass
+from typing import Callable
 
 from .plan import HDR_SCALE, LIGHT_STRENGTH, HomePlan
 
-#: Diffuse bounces: light reaching a space through a passageway from a lit neighbour takes at
-#: least 2. With 4 the faces' ambient came out 4.6 % dark against 8 (bench synth, plain home)
-#: for 8 % less render time (256x128, 16 spp); 8 it is, and the bench measures 8 against 16.
-DIFFUSE_BOUNCES = 8
 GLOSSY_BOUNCES = 2
+TRANSMISSION_BOUNCES = 2
 TRANSPARENT_BOUNCES = 4
+VOLUME_BOUNCES = 2
+#: Diffuse depth of a space with a fixture or a window: 4 left the faces' ambient 4.6 % dark
+#: against 8 (bench synth, plain home, 256 x 128); 8 against 16 is 0.5 % (docs/synthetic.md).
+DIFFUSE_BASE = 8
+#: One more passageway between the camera and the light: its light arrives one bounce later
+#: and its multiple-bounce tail with it; 2 per passageway keeps the tail's depth.
+DIFFUSE_PER_HOP = 2
+REFERENCE_DIFFUSE = 16
 DENOISE_BELOW_SAMPLES = 512
+#: A render with a noise target is judged by the labels' faces' ambient, which the denoiser does
+#: not lower: at equal time the undenoised render was closer (128 x 64: 1.2 % at 16 spp in 0.59 s
+#: against 1.4 % denoised in 0.92 s; 256 x 128: 0.78 % in 6.3 s against 0.92 % in 6.8 s; plain
+#: home, 256-spp reference, bench accuracy-time knob "denoiser"). Such renders are denoised only
+#: from this width on (not measured above 256); renders without a target keep the denoiser for
+#: the pictures (it cuts their image error about three times).
+DENOISE_MIN_WIDTH_WITH_TARGET = 512
 ADAPTIVE_FROM_SAMPLES = 16
 ADAPTIVE_THRESHOLD = 0.01
+#: The light tree pays off with several emitters (every standard home has 5..30 fixtures plus
+#: the sun and the portals); with one light it only adds its build.
+LIGHT_TREE_MIN_LIGHTS = 2
+#: Path guiding in spaces lit only through a passageway; set from the bench's measurement of
+#: error per second (knob "path_guiding", docs/accuracy_time.md).
+GUIDING_WHERE_INDIRECT = False
+GUIDING_TRAINING_SAMPLES = 16
 CLAMP_INDIRECT = 2.0 * LIGHT_STRENGTH[1] / HDR_SCALE
-#: The Cycles properties each effect is made of. The first six are turned off when a scene does
-#: not call for them; the last two are approximations every render keeps.
-EFFECT_KEYS = {
-    "glossy": ("glossy_bounces",),
-    "transmission": ("transmission_bounces",),
-    "transparent": ("transparent_max_bounces",),
-    "reflective_caustics": ("caustics_reflective",),
-    "refractive_caustics": ("caustics_refractive",),
-    "volume": ("volume_bounces",),
-    "deep_diffuse": ("diffuse_bounces",),
-    "unclamped": ("sample_clamp_indirect",),
-}
-#: What `with_effect` accepts: an effect, or "denoising_off".
+#: The noise target: relative RMS error over the faces' ambient and the lights' strengths.
+NOISE_TARGET = 0.01
+PILOT_SAMPLES = 2
+#: The pilots render at 1 / PILOT_DOWNSCALE of the width and height: a face's noise scales
+#: with 1 / sqrt(pixels x samples), so a quarter of the pixels measures it at a quarter of the cost.
+PILOT_DOWNSCALE = 2
+MIN_SAMPLES = 4
+
+
+# ---------------------------------------------------------------- scene facts
+def passage_hops(plan: HomePlan) -> dict[str, int]:
+    """{space id: passageways between it and the nearest space with a fixture or a window}
+    (breadth-first over the passageways; a space with its own light is 0). A space no light
+    reaches (none in the generator) is absent."""
+    lit = {li.space for li in plan.lights} | {w.spaces[0] for w in plan.windows}
+    nbrs: dict[str, set] = {s.id: set() for s in plan.spaces}
+    for p in plan.passageways:
+        a, b = p.spaces
+        nbrs[a].add(b)
+        nbrs[b].add(a)
+    hops = {s: 0 for s in lit if s in nbrs}
+    todo = deque(hops)
+    while todo:
+        s = todo.popleft()
+        for n in sorted(nbrs[s]):
+            if n not in hops:
+                hops[n] = hops[s] + 1
+                todo.append(n)
+    return hops
+
+
+def scene_facts(plan: HomePlan, camera: int | None = None, resolution: int | None = None,
+                samples: int = 16, noise_target: float | None = None) -> dict:
+    """What the effect tests read: material kinds, windows, emitters, and for the camera's space
+    (camera index `camera`; None = the worst camera of the home) the passageways to the nearest
+    light and whether it is lit only indirectly. JSON-able."""
+    kinds = sorted({m.kind for m in plan.materials.values()})
+    hops = passage_hops(plan)
+    spaces = [plan.cameras[camera].space] if camera is not None else sorted({c.space for c in plan.cameras})
+    far = max((hops.get(s, REFERENCE_DIFFUSE) for s in spaces), default=0)
+    direct = {li.space for li in plan.lights} | {w.spaces[0] for w in plan.windows}
+    return {"material_kinds": kinds, "glossy_lobe": [k for k in kinds if k in ("glossy", "thin_glass")],
+            "refractive": plan.has_refractive, "windows": len(plan.windows), "volumes": 0,
+            "emitters": len(plan.lights) + len(plan.windows) + (1 if plan.sky.sun_irradiance > 0 else 0),
+            "camera_space": spaces[0] if camera is not None else None, "passageways_to_light": int(far),
+            "lit_only_indirectly": any(s not in direct for s in spaces),
+            "resolution": resolution, "samples": int(samples), "noise_target": noise_target}
+
+
+# ---------------------------------------------------------------- the table
+@dataclass(frozen=True)
+class Effect:
+    """One row of the selection: `keys` are its Cycles properties; `needs(facts)` says whether
+    a scene calls for it and why; `on(facts)` / `off` are the values the selection uses when it
+    does / does not; `reference` the full-effects values. `kind`: "effect" (dropped where
+    absent), "approximation" (kept by every render, measured against the reference) or
+    "sampler" (how the samples are spent: no bias, only noise and time)."""
+
+    name: str
+    keys: tuple[str, ...]
+    needs: Callable[[dict], tuple[bool, str]]
+    on: Callable[[dict], dict]
+    off: dict
+    reference: dict
+    kind: str = "effect"
+
+
+def _diffuse_depth(f: dict) -> dict:
+    return {"diffuse_bounces": min(REFERENCE_DIFFUSE, DIFFUSE_BASE + DIFFUSE_PER_HOP * f["passageways_to_light"])}
+
+
+def _adaptive(f: dict) -> dict:
+    return {"use_adaptive_sampling": True, "adaptive_threshold": ADAPTIVE_THRESHOLD,
+            "adaptive_min_samples": 0}
+
+
+def _denoise_needed(f: dict) -> tuple[bool, str]:
+    if f["samples"] >= DENOISE_BELOW_SAMPLES:
+        return False, f"samples {f['samples']} >= {DENOISE_BELOW_SAMPLES}: noise-free enough"
+    if f["noise_target"] is None:
+        return True, f"samples {f['samples']} < {DENOISE_BELOW_SAMPLES}: denoised for the pictures"
+    w = f["resolution"] or 0
+    if w >= DENOISE_MIN_WIDTH_WITH_TARGET:
+        return True, f"noise target, width {w} >= {DENOISE_MIN_WIDTH_WITH_TARGET}: denoised"
+    return False, (f"noise target {f['noise_target']}, width {w} < {DENOISE_MIN_WIDTH_WITH_TARGET}: the denoiser "
+                   f"raised the faces' ambient error at equal time (bench accuracy-time)")
+
+
+def _const(d: dict) -> Callable[[dict], dict]:
+    return lambda f: dict(d)
+
+
+EFFECT_TABLE: tuple[Effect, ...] = (
+    Effect("glossy", ("glossy_bounces",),
+           lambda f: (bool(f["glossy_lobe"]), f"glossy lobes: {', '.join(f['glossy_lobe'])}") if f["glossy_lobe"]
+           else (False, "no material has a glossy lobe"),
+           _const({"glossy_bounces": GLOSSY_BOUNCES}), {"glossy_bounces": 0}, {"glossy_bounces": 8}),
+    Effect("reflective_caustics", ("caustics_reflective",),
+           lambda f: (True, "glossy lobes reflect light onto diffuse faces (4.4 % of a glossy home's ambient)")
+           if f["glossy_lobe"] else (False, "no glossy lobe: no reflective caustic path exists"),
+           _const({"caustics_reflective": True}), {"caustics_reflective": False}, {"caustics_reflective": True}),
+    Effect("transmission", ("transmission_bounces",),
+           lambda f: (True, "refractive material") if f["refractive"]
+           else (False, "no refractive material (panes are thin glass)"),
+           _const({"transmission_bounces": TRANSMISSION_BOUNCES}), {"transmission_bounces": 0},
+           {"transmission_bounces": 8}),
+    Effect("refractive_caustics", ("caustics_refractive",),
+           lambda f: (True, "refractive material") if f["refractive"] else (False, "no refractive material"),
+           _const({"caustics_refractive": True}), {"caustics_refractive": False}, {"caustics_refractive": True}),
+    Effect("transparent", ("transparent_max_bounces",),
+           lambda f: (True, f"{f['windows']} window pane(s)") if f["windows"] else (False, "no windows"),
+           _const({"transparent_max_bounces": TRANSPARENT_BOUNCES}), {"transparent_max_bounces": 0},
+           {"transparent_max_bounces": 16}),
+    Effect("volume", ("volume_bounces",),
+           lambda f: (True, "volumes present") if f["volumes"] else (False, "no volumes"),
+           _const({"volume_bounces": VOLUME_BOUNCES}), {"volume_bounces": 0}, {"volume_bounces": 2}),
+    Effect("deep_diffuse", ("diffuse_bounces",),
+           lambda f: (True, f"{f['passageways_to_light']} passageway(s) to the nearest light: "
+                            f"{_diffuse_depth(f)['diffuse_bounces']} = {DIFFUSE_BASE} + {DIFFUSE_PER_HOP} per "
+                            f"passageway (reference {REFERENCE_DIFFUSE})"),
+           _diffuse_depth, {"diffuse_bounces": DIFFUSE_BASE}, {"diffuse_bounces": REFERENCE_DIFFUSE},
+           kind="approximation"),
+    Effect("unclamped", ("sample_clamp_indirect",),
+           lambda f: (True, "indirect clamp at twice the brightest fixture: clamps fireflies only"),
+           _const({"sample_clamp_indirect": CLAMP_INDIRECT}), {"sample_clamp_indirect": CLAMP_INDIRECT},
+           {"sample_clamp_indirect": 0.0}, kind="approximation"),
+    Effect("denoiser", ("use_denoising",), _denoise_needed,
+           _const({"use_denoising": True}), {"use_denoising": False}, {"use_denoising": False}, kind="sampler"),
+    Effect("adaptive", ("use_adaptive_sampling", "adaptive_threshold", "adaptive_min_samples"),
+           lambda f: (f["samples"] >= ADAPTIVE_FROM_SAMPLES,
+                      f"samples {f['samples']} ({'>=' if f['samples'] >= ADAPTIVE_FROM_SAMPLES else '<'} "
+                      f"{ADAPTIVE_FROM_SAMPLES}: adaptive stopping from {ADAPTIVE_FROM_SAMPLES})"),
+           _adaptive, {"use_adaptive_sampling": False, "adaptive_threshold": ADAPTIVE_THRESHOLD,
+                       "adaptive_min_samples": 0},
+           {"use_adaptive_sampling": False, "adaptive_threshold": ADAPTIVE_THRESHOLD, "adaptive_min_samples": 0},
+           kind="sampler"),
+    Effect("light_tree", ("use_light_tree",),
+           lambda f: (f["emitters"] >= LIGHT_TREE_MIN_LIGHTS, f"{f['emitters']} emitters (tree from "
+                                                              f"{LIGHT_TREE_MIN_LIGHTS})"),
+           _const({"use_light_tree": True}), {"use_light_tree": False}, {"use_light_tree": True}, kind="sampler"),
+    Effect("path_guiding", ("use_guiding", "use_surface_guiding", "use_deterministic_guiding",
+                            "guiding_training_samples"),
+           lambda f: (GUIDING_WHERE_INDIRECT and f["lit_only_indirectly"],
+                      ("lit only through a passageway" if f["lit_only_indirectly"] else "a fixture or window in the space")
+                      + ("" if GUIDING_WHERE_INDIRECT else "; guiding off: it did not lower the error per second "
+                                                           "(bench accuracy-time)")),
+           _const({"use_guiding": True, "use_surface_guiding": True, "use_deterministic_guiding": True,
+                   "guiding_training_samples": GUIDING_TRAINING_SAMPLES}),
+           {"use_guiding": False, "use_surface_guiding": True, "use_deterministic_guiding": True,
+            "guiding_training_samples": GUIDING_TRAINING_SAMPLES},
+           {"use_guiding": False, "use_surface_guiding": True, "use_deterministic_guiding": True,
+            "guiding_training_samples": GUIDING_TRAINING_SAMPLES}, kind="sampler"),
+)
+EFFECTS_BY_NAME = {e.name: e for e in EFFECT_TABLE}
+#: The Cycles properties each effect is made of (derived from the table).
+EFFECT_KEYS = {e.name: e.keys for e in EFFECT_TABLE}
+#: What `with_effect` accepts: an effect of the table, or "denoising_off".
 EFFECTS = (*EFFECT_KEYS, "denoising_off")
+#: Settings no row varies: the same in the selection and the reference.
+FIXED_CYCLES = {"denoiser": "OPENIMAGEDENOISE", "denoising_input_passes": "RGB_ALBEDO_NORMAL",
+                "denoising_prefilter": "ACCURATE", "denoising_quality": "HIGH", "blur_glossy": 0.0,
+                "sample_clamp_direct": 0.0}
+VIEW_LAYER = {"use_pass_combined": True, "use_pass_z": True, "use_pass_object_index": True,
+              "pass_alpha_threshold": 0.0}
+
+#: What `cuboidmaps bench synth` / `bench accuracy-time` measured for each row, copied into every
+#: render.json beside the choice (the run, its settings and the machine's load are in
+#: docs/accuracy_time.md and docs/synthetic.md): bias of the selection's value against the
+#: reference's (faces' ambient, relative) and the render time it saves (fraction of the render).
+CALIBRATION = {
+    "source": "cuboidmaps bench synth (effects: 128 x 64, 256-spp references, docs/synthetic.md) and "
+              "cuboidmaps bench accuracy-time (docs/accuracy_time.md)",
+    "effects": {
+        "glossy": {"face_ambient_bias_when_off": 0.0, "time_saved_fraction": 0.0,
+                   "note": "bit-identical without glossy lobes; 5.7 % bias if dropped in a glossy home"},
+        "reflective_caustics": {"face_ambient_bias_when_off": 0.0, "time_saved_fraction": 0.0,
+                                "note": "bit-identical without glossy lobes; 4.4 % if dropped in a glossy home"},
+        "transmission": {"face_ambient_bias_when_off": 0.0, "time_saved_fraction": 0.0, "note": "bit-identical"},
+        "refractive_caustics": {"face_ambient_bias_when_off": 0.0, "time_saved_fraction": 0.0,
+                                "note": "bit-identical"},
+        "transparent": {"face_ambient_bias_when_off": 0.0, "time_saved_fraction": 0.0,
+                        "note": "bit-identical without windows"},
+        "volume": {"face_ambient_bias_when_off": 0.0, "time_saved_fraction": 0.0, "note": "bit-identical"},
+        "deep_diffuse": {"face_ambient_bias": 0.005, "time_saved_fraction": 0.0,
+                         "note": "8 against 16 diffuse bounces in a lit room"},
+        "unclamped": {"face_ambient_bias": 0.0, "time_saved_fraction": 0.0, "note": "bit-identical"},
+    },
+}
 
 
-def select(plan: HomePlan, samples: int) -> dict:
-    """Settings for every panorama of `plan` at `samples` samples per pixel.
+def _row_values(effect: Effect, facts: dict) -> tuple[dict, bool, str]:
+    needed, why = effect.needs(facts)
+    return (effect.on(facts) if needed else dict(effect.off)), bool(needed), why
+
+
+def _max_bounces(c: dict) -> None:
+    c["max_bounces"] = c["diffuse_bounces"] + c["glossy_bounces"] + c["transmission_bounces"]
+
+
+def select(plan: HomePlan, samples: int, *, camera: int | None = None, resolution: int | None = None,
+           noise_target: float | None = None) -> dict:
+    """Settings for panorama `camera` of `plan` (None: every panorama of the home, at its
+    deepest space) at `samples` samples per pixel and width `resolution` (None: not known);
+    `noise_target`: the samples were chosen by the pilots for that target (the denoiser row
+    reads it).
 
     Returns {"cycles": {property: value} for scene.cycles, "view_layer": {property: value},
-    "passes": {pass: how it is sampled}, "reasons": {setting: why}, "effects_off": [names]}.
+    "passes": {pass: how it is sampled}, "reasons": {effect: why}, "effects_off": [names],
+    "approximations": [names], "facts": scene_facts, "calibration": {effect: measured bias and
+    time saved}}.
     """
     if int(samples) < 1:
         raise ValueError(f"samples must be >= 1, got {samples}")
-    samples = int(samples)
-    glossy = plan.has_glossy
-    refractive = plan.has_refractive
-    windows = len(plan.windows) > 0
-    adaptive = samples >= ADAPTIVE_FROM_SAMPLES
-    denoise = samples < DENOISE_BELOW_SAMPLES
-    gb = GLOSSY_BOUNCES if glossy else 0
-    tb = 2 if refractive else 0
-    cyc = {
-        "samples": samples,
-        "use_adaptive_sampling": adaptive,
-        "adaptive_threshold": ADAPTIVE_THRESHOLD,
-        "adaptive_min_samples": 0,
-        "use_denoising": denoise,
-        "denoiser": "OPENIMAGEDENOISE",
-        "denoising_input_passes": "RGB_ALBEDO_NORMAL",
-        "denoising_prefilter": "ACCURATE",
-        "denoising_quality": "HIGH",
-        "diffuse_bounces": DIFFUSE_BOUNCES,
-        "glossy_bounces": gb,
-        "transmission_bounces": tb,
-        "transparent_max_bounces": TRANSPARENT_BOUNCES if windows else 0,
-        "volume_bounces": 0,
-        "max_bounces": DIFFUSE_BOUNCES + gb + tb,
-        "caustics_reflective": glossy,
-        "caustics_refractive": refractive,
-        "blur_glossy": 0.0,
-        "sample_clamp_direct": 0.0,
-        "sample_clamp_indirect": CLAMP_INDIRECT,
-        "use_light_tree": True,
-    }
-    reasons = {
-        "glossy_bounces": ("glossy materials present (" + ", ".join(sorted(
-            {m.kind for m in plan.materials.values() if m.kind in ("glossy", "thin_glass")})) + ")")
-        if glossy else "no material has a glossy lobe",
-        "transmission_bounces": "no refractive material (panes are thin glass)" if not refractive else "refractive material",
-        "transparent_max_bounces": f"{len(plan.windows)} window pane(s)" if windows else "no windows",
-        "caustics_reflective": "glossy materials reflect light onto diffuse faces" if glossy
-        else "no glossy lobe: no reflective caustic path exists",
-        "caustics_refractive": "no refractive material" if not refractive else "refractive material",
-        "blur_glossy": "no filtering: it raised the faces' ambient error at 16 spp (docs/synthetic.md)",
-        "diffuse_bounces": f"{DIFFUSE_BOUNCES}: the reference has 16 (bench synth measures the difference)",
-        "volume_bounces": "no volumes",
-        "use_adaptive_sampling": f"samples {'>=' if adaptive else '<'} {ADAPTIVE_FROM_SAMPLES}",
-        "use_denoising": f"samples {'<' if denoise else '>='} {DENOISE_BELOW_SAMPLES}",
-        "sample_clamp_indirect": "twice the brightest fixture: clamps fireflies only",
-    }
-    off = [e for e, on in (("glossy", glossy), ("transmission", refractive), ("transparent", windows),
-                           ("reflective_caustics", glossy), ("refractive_caustics", refractive),
-                           ("volume", False)) if not on]
+    facts = scene_facts(plan, camera, resolution, int(samples), noise_target)
+    cyc = {"samples": int(samples), **FIXED_CYCLES}
+    reasons, off, approx, on = {}, [], [], {}
+    for e in EFFECT_TABLE:
+        vals, needed, why = _row_values(e, facts)
+        cyc.update(vals)
+        reasons[e.name] = why
+        on[e.name] = needed
+        if e.kind == "effect" and not needed:
+            off.append(e.name)
+        elif e.kind == "approximation" and vals != e.reference:
+            approx.append(e.name)
+    _max_bounces(cyc)
+    reasons["blur_glossy"] = "no filtering: it raised the faces' ambient error at 16 spp (docs/synthetic.md)"
+    cal = CALIBRATION["effects"]
+    calibration = {"source": CALIBRATION["source"],
+                   **{n: cal[n] for n in off + approx if n in cal}}
+    denoise = cyc["use_denoising"]
     return {
         "cycles": cyc,
-        "view_layer": {"use_pass_combined": True, "use_pass_z": True, "use_pass_object_index": True,
-                       "pass_alpha_threshold": 0.0},
+        "view_layer": dict(VIEW_LAYER),
         "passes": {
-            "Combined": {"adaptive_sampling": adaptive, "denoised": denoise,
+            "Combined": {"adaptive_sampling": cyc["use_adaptive_sampling"], "denoised": denoise,
                          **({"fixture_pixels": "undenoised (emission has no sampling noise)"} if denoise else {})},
             "Depth": {"source": "first sample of each pixel", "adaptive_sampling": False, "denoised": False},
             "IndexOB": {"source": "first sample of each pixel", "adaptive_sampling": False, "denoised": False},
         },
         "reasons": reasons,
         "effects_off": off,
-        "approximations": ["deep_diffuse", "unclamped"],
+        "approximations": approx,
+        "facts": facts,
+        "calibration": calibration,
     }
 
 
 def reference(samples: int) -> dict:
-    """Full effects, unclamped, no denoising, no adaptive stopping: the bench's reference."""
-    cyc = {
-        "samples": int(samples), "use_adaptive_sampling": False, "adaptive_threshold": ADAPTIVE_THRESHOLD,
-        "adaptive_min_samples": 0, "use_denoising": False, "denoiser": "OPENIMAGEDENOISE",
-        "denoising_input_passes": "RGB_ALBEDO_NORMAL", "denoising_prefilter": "ACCURATE", "denoising_quality": "HIGH",
-        "diffuse_bounces": 16, "glossy_bounces": 8, "transmission_bounces": 8, "transparent_max_bounces": 16,
-        "volume_bounces": 2, "max_bounces": 32, "caustics_reflective": True, "caustics_refractive": True,
-        "blur_glossy": 0.0, "sample_clamp_direct": 0.0, "sample_clamp_indirect": 0.0, "use_light_tree": True,
-    }
-    return {"cycles": cyc, "view_layer": {"use_pass_combined": True, "use_pass_z": True,
-                                          "use_pass_object_index": True, "pass_alpha_threshold": 0.0},
-            "passes": {}, "reasons": {"all": "reference: every effect on"}, "effects_off": [], "approximations": []}
+    """Every row at its reference value: full effects, unclamped, no denoising, no adaptive
+    stopping, no guiding, the light tree on: the bench's reference."""
+    cyc = {"samples": int(samples), **FIXED_CYCLES}
+    for e in EFFECT_TABLE:
+        cyc.update(e.reference)
+    cyc["max_bounces"] = 32
+    return {"cycles": cyc, "view_layer": dict(VIEW_LAYER), "passes": {},
+            "reasons": {"all": "reference: every effect on"}, "effects_off": [], "approximations": []}
 
 
 def _copy_effect(settings: dict, effect: str, source: dict) -> dict:
     s = copy.deepcopy(settings)
     c = s["cycles"]
     for k in EFFECT_KEYS[effect]:
-        c[k] = source["cycles"][k]
-    c["max_bounces"] = c["diffuse_bounces"] + c["glossy_bounces"] + c["transmission_bounces"]
+        if k in source["cycles"]:
+            c[k] = source["cycles"][k]
+    _max_bounces(c)
     return s
 
 
 def with_effect(settings: dict, effect: str) -> dict:
-    """A copy of `settings` with one effect of EFFECT_KEYS set as in the reference;
+    """A copy of `settings` with one row of EFFECT_TABLE set as in the reference;
     "denoising_off" turns the denoiser off instead (to measure what denoising buys)."""
     if effect not in EFFECTS:
         raise ValueError(f"unknown effect {effect!r}; expected one of {EFFECTS}")
@@ -182,6 +364,79 @@ def without_effect(settings: dict, effect: str, like: dict) -> dict:
     if effect not in EFFECT_KEYS:
         raise ValueError(f"unknown effect {effect!r}; expected one of {tuple(EFFECT_KEYS)}")
     return _copy_effect(settings, effect, like)
+
+
+def effect_variants(selected: dict, samples_high: int) -> list[dict]:
+    """The bench's variants, from the table: for every effect the selection turned off and every
+    approximation it keeps, the reference with only that row as selected ("off_<name>"); for
+    every effect it keeps on, the reference with that row at its off value ("dropped_<name>").
+    Each {"name", "effect", "settings"}; all at `samples_high`, unclamped rows as the reference."""
+    ref = reference(samples_high)
+    out = []
+    for e in EFFECT_TABLE:
+        if e.kind == "sampler":
+            continue
+        if e.name in selected["effects_off"] or e.name in selected["approximations"]:
+            out.append({"name": f"off_{e.name}", "effect": e.name,
+                        "settings": without_effect(ref, e.name, selected)})
+        elif e.kind == "effect":
+            out.append({"name": f"dropped_{e.name}", "effect": e.name,
+                        "settings": without_effect(ref, e.name, {"cycles": dict(e.off)})})
+    return out
+
+
+# ---------------------------------------------------------------- the noise target
+def relative_rms(values_a: dict, values_b: dict, min_value: float = 1e-6) -> float | None:
+    """Relative RMS error of the mean of two independent renders' per-item values ({key:
+    float}; keys "f<id>" faces' ambient, "l<id>" fixtures' strengths): with a = m + n_a,
+    b = m + n_b and equal noise the mean's error is (a - b) / 2, relative to m = (a + b) / 2.
+    The RMS is taken per group (the key's first letter) and the larger is returned, so that
+    the nearly noise-free fixtures do not dilute the faces. None when no key is shared."""
+    groups: dict[str, list] = {}
+    for k in values_a:
+        if k in values_b and values_a[k] + values_b[k] > 2 * min_value:
+            groups.setdefault(k[0], []).append(((values_a[k] - values_b[k]) / (values_a[k] + values_b[k])) ** 2)
+    return max(math.sqrt(sum(v) / len(v)) for v in groups.values()) if groups else None
+
+
+def label_error(values: dict, ref: dict, min_value: float = 1e-6) -> float | None:
+    """Relative RMS error of `values` against `ref` (same keys as `relative_rms`), per group,
+    the larger group's: what the noise target bounds, measured against a reference."""
+    groups: dict[str, list] = {}
+    for k in ref:
+        if k in values and ref[k] > min_value:
+            groups.setdefault(k[0], []).append(((values[k] - ref[k]) / ref[k]) ** 2)
+    return max(math.sqrt(sum(v) / len(v)) for v in groups.values()) if groups else None
+
+
+def noise_samples(pilot_error: float | None, pilot_samples: int, target: float = NOISE_TARGET, *,
+                  pixel_fraction: float = 1.0, lo: int = MIN_SAMPLES, hi: int = 1024) -> int:
+    """Samples per pixel that bring a relative error measured by pilots of `pilot_samples`
+    (both together) at `pixel_fraction` of the final's pixels to `target`. A face's mean
+    averages independent pixels, so its noise falls as 1 / sqrt(pixels x samples):
+    n = pilot_samples * pixel_fraction * (pilot_error / target)^2, rounded up to a multiple
+    of 4 and kept in [lo, hi]. No measurement (None): `hi`."""
+    if not target > 0:
+        raise ValueError(f"noise target must be > 0, got {target}")
+    if pilot_error is None:
+        return int(hi)
+    n = math.ceil(pilot_samples * pixel_fraction * (pilot_error / target) ** 2 / 4.0) * 4
+    return int(min(max(n, lo), hi))
+
+
+def predicted_error(pilot_error: float | None, pilot_samples: int, samples: int, pixel_fraction: float = 1.0):
+    """The relative error `noise_samples`' model expects at `samples` (None without a pilot)."""
+    if pilot_error is None:
+        return None
+    return pilot_error * math.sqrt(pilot_samples * pixel_fraction / samples)
+
+
+def pilot_settings(settings: dict, samples: int = PILOT_SAMPLES) -> dict:
+    """The pilot render: `settings` at `samples`, undenoised and non-adaptive (the variance the
+    target is about is the sampler's; the denoiser only hides it per pixel)."""
+    s = copy.deepcopy(settings)
+    s["cycles"].update(samples=int(samples), use_denoising=False, use_adaptive_sampling=False)
+    return s
 
 
 def apply(scene, settings: dict) -> None:

@@ -1,0 +1,152 @@
+"""The effect table of the synthetic renders (settings.py): each effect a scene needs is kept,
+the rest dropped with a reason; the noise target's arithmetic; the accuracy-time bench's
+Pareto front. Fast tests on plans; one slow tiny Cycles render checks render.json's record."""
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+
+import pytest
+
+from cuboidmaps.datasets.synthetic import settings as ST
+from cuboidmaps.datasets.synthetic.plan import SMALL, STANDARD, generate_home
+
+STD = [generate_home(0, i, STANDARD) for i in range(30)]
+
+
+def _cam_where(pred):
+    for p in STD:
+        for k, c in enumerate(p.cameras):
+            if pred(p, k, c):
+                return p, k
+    raise AssertionError("no such camera in the first 30 standard homes")
+
+
+def test_glossy_floor_keeps_glossy_bounces_and_reflective_caustics():
+    p, k = _cam_where(lambda p, k, c: p.materials[f"{c.space}/floor"].kind == "glossy")
+    s = ST.select(p, 16, camera=k, resolution=128)
+    assert s["cycles"]["glossy_bounces"] == ST.GLOSSY_BOUNCES and s["cycles"]["caustics_reflective"]
+    assert "glossy" not in s["effects_off"] and "reflective_caustics" not in s["effects_off"]
+    assert "glossy" in s["reasons"]["glossy"]
+    plain = next(q for q in STD if not q.has_glossy)
+    t = ST.select(plain, 16, camera=0)
+    assert t["cycles"]["glossy_bounces"] == 0 and not t["cycles"]["caustics_reflective"]
+    assert {"glossy", "reflective_caustics"} <= set(t["effects_off"])
+    assert t["reasons"]["glossy"] == "no material has a glossy lobe"
+
+
+def test_glass_keeps_transparent_bounces_and_its_mirror_lobe():
+    p = next(q for q in STD if q.has_glass and not any(m.kind == "glossy" for m in q.materials.values()))
+    s = ST.select(p, 16, camera=0)
+    assert s["cycles"]["transparent_max_bounces"] == ST.TRANSPARENT_BOUNCES
+    assert s["cycles"]["glossy_bounces"] > 0, "thin glass has a mirror lobe"
+    assert "transparent" not in s["effects_off"] and "glossy" not in s["effects_off"]
+    no_windows = dataclasses.replace(p, windows=())
+    t = ST.select(no_windows, 16, camera=0)
+    assert t["cycles"]["transparent_max_bounces"] == 0 and "transparent" in t["effects_off"]
+    assert t["reasons"]["transparent"] == "no windows"
+
+
+def test_room_lit_only_through_a_passageway_gets_deeper_diffuse_and_guiding(monkeypatch):
+    lit = lambda p: {li.space for li in p.lights} | {w.spaces[0] for w in p.windows}  # noqa: E731
+    p, k = _cam_where(lambda p, k, c: c.space not in lit(p))
+    f = ST.scene_facts(p, k)
+    assert f["lit_only_indirectly"] and f["passageways_to_light"] >= 1
+    s = ST.select(p, 16, camera=k)
+    assert s["cycles"]["diffuse_bounces"] == ST.DIFFUSE_BASE + ST.DIFFUSE_PER_HOP * f["passageways_to_light"]
+    assert "passageway" in s["reasons"]["deep_diffuse"]
+    k_lit = next(j for j, c in enumerate(p.cameras) if c.space in lit(p))
+    assert ST.select(p, 16, camera=k_lit)["cycles"]["diffuse_bounces"] == ST.DIFFUSE_BASE
+    monkeypatch.setattr(ST, "GUIDING_WHERE_INDIRECT", True)
+    assert ST.select(p, 16, camera=k)["cycles"]["use_guiding"]
+    assert not ST.select(p, 16, camera=k_lit)["cycles"]["use_guiding"]
+
+
+def test_passage_hops_is_the_breadth_first_distance():
+    for p in STD[:10]:
+        hops = ST.passage_hops(p)
+        lit = {li.space for li in p.lights} | {w.spaces[0] for w in p.windows}
+        nbrs = {s.id: set() for s in p.spaces}
+        for q in p.passageways:
+            nbrs[q.spaces[0]].add(q.spaces[1])
+            nbrs[q.spaces[1]].add(q.spaces[0])
+        for s, h in hops.items():
+            assert (h == 0) == (s in lit)
+            if h:
+                assert min(hops[n] for n in nbrs[s]) == h - 1
+    # one window in one space, nothing else: the rest are counted along the doors
+    p = next(q for q in STD if len(q.spaces) >= 4)
+    first = p.windows[0]
+    one = dataclasses.replace(p, lights=(), windows=(first,))
+    hops = ST.passage_hops(one)
+    assert hops[first.spaces[0]] == 0 and sorted(hops.values())[1] == 1 and max(hops.values()) >= 1
+
+
+def test_reference_and_variants_come_from_the_table():
+    ref = ST.reference(256)
+    for e in ST.EFFECT_TABLE:
+        for k, v in e.reference.items():
+            assert ref["cycles"][k] == v
+    plain = next(q for q in STD if not q.has_glossy)
+    sel = ST.select(plain, 256, camera=0)
+    names = {v["name"] for v in ST.effect_variants(sel, 256)}
+    assert {f"off_{e}" for e in sel["effects_off"] + sel["approximations"]} <= names
+    assert "dropped_transparent" in names  # kept on (windows): what dropping it would cost
+    off = next(v for v in ST.effect_variants(sel, 256) if v["name"] == "off_glossy")["settings"]
+    assert off["cycles"]["glossy_bounces"] == 0 and off["cycles"]["diffuse_bounces"] == ST.REFERENCE_DIFFUSE
+    assert set(sel["calibration"]) >= {"source", *sel["effects_off"]}
+
+
+def test_noise_samples_known_answers():
+    # 2 % at 4 spp -> 1 % needs 4x the samples
+    assert ST.noise_samples(0.02, 4, 0.01) == 16
+    # the pilots saw a quarter of the pixels: the same error is worth a quarter of the samples
+    assert ST.noise_samples(0.02, 4, 0.01, pixel_fraction=0.25) == 4
+    assert ST.noise_samples(0.001, 4, 0.01) == ST.MIN_SAMPLES
+    assert ST.noise_samples(0.5, 4, 0.01, hi=64) == 64
+    assert ST.noise_samples(None, 4, 0.01, hi=32) == 32
+    assert ST.noise_samples(0.03, 4, 0.01) == 36  # 4 * 9 = 36, a multiple of 4
+    assert math.isclose(ST.predicted_error(0.02, 4, 16), 0.01)
+    with pytest.raises(ValueError):
+        ST.noise_samples(0.02, 4, 0.0)
+
+
+def test_relative_rms_and_label_error_known_answers():
+    # mean of 110 and 90 is 100, off by 10 from the truth's estimate: 10 %
+    assert math.isclose(ST.relative_rms({"f1": 110.0}, {"f1": 90.0}), 0.1)
+    # per group, the larger: faces 10 %, fixtures 0 %
+    assert math.isclose(ST.relative_rms({"f1": 110.0, "l9": 5.0}, {"f1": 90.0, "l9": 5.0}), 0.1)
+    assert math.isclose(ST.relative_rms({"f1": 103.0, "f2": 96.0}, {"f1": 97.0, "f2": 104.0}),
+                        math.sqrt((0.03 ** 2 + 0.04 ** 2) / 2))
+    assert ST.relative_rms({"f1": 1.0}, {"f2": 1.0}) is None
+    assert math.isclose(ST.label_error({"f1": 102.0, "l2": 10.0}, {"f1": 100.0, "l2": 10.0}), 0.02)
+
+
+def test_pareto_front():
+    from cuboidmaps.metrics.accuracy_time import pareto_front
+
+    pts = [(1.0, 0.1), (2.0, 0.05), (3.0, 0.08), (4.0, 0.01), (1.5, 0.2)]
+    assert pareto_front(pts) == [True, True, False, True, False]
+
+
+@pytest.mark.slow
+def test_render_json_records_the_selection_and_noise_target(tmp_path):
+    """One small home at 64 x 32: every render.json names its effects off and why, the
+    calibration, and the noise target's pilots; the samples follow the pilots."""
+    from cuboidmaps import blender, schema
+    from cuboidmaps.datasets.synthetic.render_job import RENDER_JSON
+
+    r = blender.run_job("cuboidmaps.datasets.synthetic.render_job:render_home",
+                        {"dataset": str(tmp_path), "index": 0, "seed": 0, "plan_config": SMALL.to_json(),
+                         "resolution": 64, "samples": 64, "noise_target": 0.05}, threads=2)
+    assert r["status"] == "rendered" and len(r["panorama_samples"]) == r["panoramas"]
+    recs = [json.loads(p.read_text()) for p in sorted((tmp_path / schema.HOMES_DIR).rglob(RENDER_JSON))]
+    assert len(recs) == r["panoramas"]
+    for rec in recs:
+        assert set(rec["effects_off"]) >= {"transmission", "volume"}
+        assert all(e in rec["reasons"] for e in rec["effects_off"])
+        assert "source" in rec["calibration"] and "effects_fraction" in rec["time_saved"]
+        n = rec["noise_target"]
+        assert n["target"] == 0.05 and n["pilot_resolution"] == [32, 16]
+        assert rec["cycles"]["samples"] == n["samples"] <= 64 and n["samples"] >= ST.MIN_SAMPLES
