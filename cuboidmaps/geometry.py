@@ -20,13 +20,18 @@ from . import conventions as cv
 # ---------------------------------------------------------------- rays and lifting
 
 
-def equirect_rays(height: int, width: int, camera_to_world=None, dtype=np.float32):
-    """Rays of every pixel centre.
+def equirect_rays(height: int, width: int, camera_to_world=None, dtype=np.float32, stride: int = 1):
+    """Rays of every pixel centre (every `stride`-th row and column from 0 with stride > 1: the
+    rays of depth[::stride, ::stride], without the full-size array an 8K panorama's would need).
 
     Returns (origins (3,), directions (H, W, 3)) in the world frame when `camera_to_world`
     (4, 4) is given, else in the panorama frame with origin 0. Directions are unit length.
     """
-    d = cv.equirect_directions(height, width, dtype=np.float64)
+    if stride > 1:
+        gx, gy = np.meshgrid(np.arange(0, width, stride) + 0.5, np.arange(0, height, stride) + 0.5)
+        d = cv.pixel_to_direction(gx, gy, height, width)
+    else:
+        d = cv.equirect_directions(height, width, dtype=np.float64)
     if camera_to_world is None:
         return np.zeros(3), d.astype(dtype)
     m = np.asarray(camera_to_world, dtype=np.float64)

@@ -15,7 +15,6 @@ left / right as the viewer sees them.
 """
 from __future__ import annotations
 
-import math
 
 import numpy as np
 from matplotlib.path import Path as MplPath
@@ -32,36 +31,21 @@ RoomCuboid = geometry.RoomCuboid
 
 
 def dominant_yaw(room: Room) -> float:
-    """The room's wall direction modulo 90 degrees (length-weighted circular mean of 4x the edge
-    angles), in [-pi/4, pi/4)."""
-    v = room.vertices
-    e = np.roll(v, -1, axis=0) - v
-    ang = np.arctan2(e[:, 1], e[:, 0])
-    w = np.linalg.norm(e, axis=1)
-    m = np.angle((w * np.exp(4j * ang)).sum()) / 4.0
-    return float((m + math.pi / 4) % (math.pi / 2) - math.pi / 4)
+    """The room's wall direction modulo 90 degrees, in [-pi/4, pi/4) (geometry.dominant_yaw)."""
+    return geometry.dominant_yaw(room.vertices)
 
 
 def plan_cuboid(room: Room) -> RoomCuboid:
-    """The cuboid from the floor plan alone (height from the plan's floor_z / ceiling_z)."""
-    yaw = dominant_yaw(room)
-    c, s = math.cos(yaw), math.sin(yaw)
-    v = room.vertices
-    loc = np.stack([c * v[:, 0] + s * v[:, 1], -s * v[:, 0] + c * v[:, 1]], axis=1)
-    lo, hi = loc.min(0), loc.max(0)
-    mid = (lo + hi) / 2
-    centre = (float(c * mid[0] - s * mid[1]), float(s * mid[0] + c * mid[1]))
-    return RoomCuboid(room=room.id, centre=centre, yaw=yaw, width=float(hi[0] - lo[0]), depth=float(hi[1] - lo[1]),
+    """The cuboid from the floor plan alone: the kernel's plan_box (the frame the generator's
+    truth names faces in) with the plan's floor_z / ceiling_z."""
+    centre, yaw, width, depth = geometry.plan_box(room.vertices)
+    return RoomCuboid(room=room.id, centre=centre, yaw=yaw, width=width, depth=depth,
                       floor_z=room.floor_z, height=room.ceiling_z - room.floor_z, height_source="floor plan")
 
 
 def edge_faces(room: Room, cuboid: RoomCuboid) -> list[str]:
     """For each polygon edge, the cuboid wall face its outward normal points at."""
-    normals = geometry.polygon_outward_normals(room.vertices)
-    out = []
-    for n in normals:
-        out.append(max(WALL_FACES, key=lambda f: float(cuboid.outward_normal(f) @ n)))
-    return out
+    return [geometry.face_of_normal(cuboid.yaw, n) for n in geometry.polygon_outward_normals(room.vertices)]
 
 
 def viewer_faces(cuboid: RoomCuboid, forward_xy) -> dict[str, str]:
@@ -72,18 +56,19 @@ def viewer_faces(cuboid: RoomCuboid, forward_xy) -> dict[str, str]:
     return viewer_face_map(cuboid.yaw, forward_xy)
 
 
-def fit_height(room: Room, panoramas, *, stride: int = 2, min_points: int = 200, seed: int = 0):
+def fit_height(room: Room, panoramas, *, stride: int | None = None, min_points: int = 200, seed: int = 0):
     """Floor and ceiling heights of `room` from depth: (floor_z, ceiling_z, n_floor, n_ceiling)
     or None for a surface no panorama saw. panoramas: iterable of (depth (H, W), pose (4, 4))
-    of cameras in the room. Points used: inside the polygon shrunk by 0.15 m, more than 0.3 m
+    of cameras in the room; every `stride`-th pixel (None: 2, or width / 1024 for wider panoramas,
+    so an 8K panorama gives as many points as a 2K one). Points used: inside the polygon shrunk by 0.15 m, more than 0.3 m
     above (ceiling) or below (floor) the camera, seen at least 30 degrees off horizontal."""
     path = MplPath(room.vertices)
     ceil_pts, floor_pts = [], []
     for depth, pose in panoramas:
         depth = np.asarray(depth)
-        o, d = geometry.equirect_rays(depth.shape[0], depth.shape[1], pose, dtype=np.float64)
-        dd = depth[::stride, ::stride]
-        d = d[::stride, ::stride]
+        step = stride if stride is not None else max(2, depth.shape[1] // 1024)
+        o, d = geometry.equirect_rays(depth.shape[0], depth.shape[1], pose, dtype=np.float64, stride=step)
+        dd = depth[::step, ::step]
         ok = np.isfinite(dd) & (dd > 0) & (np.abs(d[..., 2]) > 0.5)
         p = o + d[ok] * dd[ok][:, None]
         inside = path.contains_points(p[:, :2], radius=-0.15) | path.contains_points(p[:, :2], radius=0.15)

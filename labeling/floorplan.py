@@ -83,8 +83,8 @@ def fuse_floor(panoramas, floor: Floor, *, voxel_m: float = 0.03, stride: int = 
     chunks, wall_mask, floor_mask = [], [], []
     for depth, pose in panoramas:
         d = np.asarray(depth)[::stride, ::stride]
-        o, dirs = geometry.equirect_rays(np.asarray(depth).shape[0], np.asarray(depth).shape[1], pose, dtype=np.float64)
-        dirs = dirs[::stride, ::stride]
+        o, dirs = geometry.equirect_rays(np.asarray(depth).shape[0], np.asarray(depth).shape[1], pose,
+                                         dtype=np.float64, stride=stride)
         ok = np.isfinite(d) & (d > 0)
         pts = o + dirs[ok] * d[ok][:, None]
         chunks.append(pts)

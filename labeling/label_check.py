@@ -27,6 +27,11 @@ itself never does (a test labels a copy with every truth file removed and gets i
   luminance mean, over the true mask's pixels of the face in the room's panoramas, of the values
   at most ambient_max, pixel-weighted over the panoramas as labelling does.
 - dimension_error_median_m: median over rooms and the three dimensions of |label - true| metres.
+- viewer_face_accuracy: per labels row looking into a room through a passageway, its front /
+  back / left / right walls against the truth's (truth.json "sees" viewer_faces of that
+  passageway and room, named in the true cuboid's frame): a face is right when its outward
+  normal is within 45 degrees of the true one's; the share of rows with all four right
+  (`viewer_faces_wrong` lists the others).
 """
 from __future__ import annotations
 
@@ -251,6 +256,35 @@ def _emitter_face(rl: dict, face: str, fv: dict, seen: dict, truth: dict, legend
             "trues": trues, "owed": owed, "names": names, "where": where}
 
 
+def viewer_face_scores(dataset: Path, results: dict) -> dict:
+    """viewer_face_accuracy (module doc) over every labelled room's passageway viewpoints."""
+    right, wrong = 0, []
+    for home_id, hl in sorted(results.items()):
+        if not hl["rooms"]:
+            continue
+        hdir = dataset / schema.HOMES_DIR / home_id
+        truth, _ = schema.read_json(hdir / TRUTH_JSON)
+        true_vf = {(e["passageway"], e["space"]): e["viewer_faces"] for e in truth["sees"] if "viewer_faces" in e}
+        true_yaw = {s["id"]: float((s.get("cuboid") or {}).get("yaw", 0.0)) for s in truth["spaces"]}
+        home, _ = lb.labelled_plan(hdir, hl)
+        for room_id, rl in sorted(hl["rooms"].items()):
+            cuboid = cb.RoomCuboid.from_json(rl["cuboid"], room_id)
+            tc = cb.RoomCuboid(room_id, (0.0, 0.0), true_yaw.get(room_id, 0.0), 1.0, 1.0, 0.0, 1.0, "truth")
+            for pid, _, fwd in lb.viewpoints(home, room_id, cuboid):
+                tv = true_vf.get((pid, room_id))
+                if pid is None or tv is None:
+                    continue
+                vf = cb.viewer_faces(cuboid, fwd)
+                ok = all(float(cuboid.outward_normal(vf[k]) @ tc.outward_normal(tv[k])) > np.sqrt(0.5)
+                         for k in ("front", "back", "left", "right"))
+                right += ok
+                if not ok:
+                    wrong.append(f"{home_id}/{room_id}/{pid}")
+    n = right + len(wrong)
+    return {"viewer_face_accuracy": right / n if n else None, "viewer_faces_scored": n,
+            "viewer_faces_wrong": wrong[:20]}
+
+
 def check_dataset(dataset: Path, out: Path, results: dict) -> dict:
     meta = schema.load_dataset_meta(dataset)
     th = meta.thresholds
@@ -408,7 +442,8 @@ def check_dataset(dataset: Path, out: Path, results: dict) -> dict:
         "strength_rel_error_median": med(strength_err),
         "ambient_rel_error_median": med(ambient_err),
         "dimension_error_median_m": med(dims),
+        **viewer_face_scores(dataset, results),
         "targets": {"segmentation_miou": ">= 0.95", "light_precision": ">= 0.95", "light_recall": ">= 0.9",
-                    "dimension_error_median_m": "<= 0.05"},
+                    "dimension_error_median_m": "<= 0.05", "viewer_face_accuracy": ">= 0.98"},
         "per_home": per_home,
     }

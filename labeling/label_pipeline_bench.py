@@ -1,12 +1,15 @@
-"""The whole-label figures of `cuboidmaps bench label`: one 8192x4096 panorama labelled end to
-end, and throughput against the number of homes.
+"""The whole-label figures of `cuboidmaps bench label`: an 8192x4096 home labelled end to end by
+the label stage's own per-home job, and throughput against the number of homes.
 
-- label_8k_s (target <= 3) and label_peak_rss_gb (target <= 3): a child process reads an 8K
-  rgb.exr and depth.exr, segments the panorama with its room's plan, builds the six face masks,
-  detects lights and ambient on each face and measures each light on its face plane — what
-  `label_home` does per panorama. The panorama is the light-detection bench's (lights, windows,
-  highlights) over the exact depth of a 6 x 4.5 x 2.8 m room seen from (2.2, 1.9, 1.5). Time is
-  from the files being read to the face summaries; peak RSS is the child's whole life.
+- label_8k_s (target <= 3, per panorama) and label_peak_rss_gb (target <= 3, the whole
+  labelling): a child process runs `label.label_home` (the job `cuboidmaps label` maps over
+  homes: EXR reads, floor fusion and the plan's alignment, the height fit, segmentation with the
+  measured heights, face masks, lights per face fused over the room's panoramas, emitters,
+  ambient, light geometry, the mask, legend and overlay files, labels.json) on a one-room home
+  with BENCH_PANOS panoramas at 8192x4096. The room is 6 x 4.5 x 2.8 m with a window; each
+  panorama is the light-detection bench's (lights, windows, highlights) over the exact depth of
+  the room seen from its camera. label_8k_s = the job's wall time / panoramas (best of 3 runs);
+  label_home_8k_s the whole; peak RSS is the child's whole life.
 - label_throughput: `label_dataset` on 1, 2 and 4 analytic homes (two rooms each, 1024x512),
   seconds per home, and `label_linearity` = (time for 4 homes / 4) / (time for 1 home): 1.0 is
   linear (no work grows with the dataset but the split and bins, which are small).
@@ -26,70 +29,67 @@ import numpy as np
 from cuboidmaps import conventions as cv
 from cuboidmaps import hdrio, schema
 
-ROOM = {"format_version": 1, "home_id": "bench", "panoramas": [{"id": "k0", "floor": "f0", "room": "r0"}],
+#: The bench home's cameras: (position, yaw) in the room.
+BENCH_CAMERAS = {"k0": ((2.2, 1.9, 1.5), 0.4), "k1": ((4.1, 2.9, 1.4), 2.2)}
+BENCH_PANOS = len(BENCH_CAMERAS)
+ROOM = {"format_version": cv.FORMAT_VERSION, "home_id": "bench",
+        "panoramas": [{"id": k, "floor": "f0", "room": "r0"} for k in BENCH_CAMERAS],
         "floors": [{"id": "f0", "rooms": [{"id": "r0", "kind": "room", "polygon": [[0, 0], [6, 0], [6, 4.5], [0, 4.5], [0, 0]],
                                            "floor_z": 0.0, "ceiling_z": 2.8}],
                     "passageways": [], "windows": [{"id": "w0", "room": "r0", "segment": [[1.5, 0], [3.5, 0]],
                                                     "sill_z": 0.9, "head_z": 2.1}]}]}
-POSE = cv.pose_from_position_yaw((2.2, 1.9, 1.5), 0.4)
 
 _CHILD = r"""
 import json, resource, sys, time
-import numpy as np
-from cuboidmaps import hdrio, schema
-from cuboidmaps.labeling import cuboids as cb, label as lb, lights as lt, segmentation as sg
-home, _ = schema.parse_home(json.loads(sys.argv[3]), "home.json")
-pose = np.asarray(json.loads(sys.argv[4]))
+from cuboidmaps.labeling import label as lb
 t0 = time.perf_counter()
-rgb = hdrio.read_rgb(sys.argv[1], allow_nonfinite=True)
-depth = hdrio.read_depth(sys.argv[2], allow_nonfinite=True)
-t_read = time.perf_counter() - t0
-t = time.perf_counter()
-room = home.rooms()["r0"]
-cuboid = cb.plan_cuboid(room)
-seg = sg.segment_panorama(home, "r0", depth, pose)
-t_seg = time.perf_counter() - t
-masks = lb.face_masks(seg, room, cuboid)
-prep = lt.prepare(rgb)
-dets = lt.detect_faces(prep, masks, schema.THESIS_THRESHOLDS)
-summ = {f: lt.face_summary(d) for f, d in dets.items()}
-geo = {f: lb.light_geometry(d, cuboid, f, pose) for f, d in dets.items() if f in lb.LIT_FACES}
-dt = time.perf_counter() - t
-print(json.dumps({"seconds": dt, "segment_s": t_seg, "read_s": t_read,
-                  "peak_kb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss,
-                  "lights": {f: s["count"] for f, s in summ.items()}}))
+res = lb.label_home(sys.argv[1], "bench", sys.argv[2])
+dt = time.perf_counter() - t0
+print(json.dumps({"seconds": dt, "peak_kb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss,
+                  "lights": {f: (v["light"] or {}).get("count") for f, v in res["rooms"]["r0"]["faces"].items()},
+                  "problems": len(res["problems"])}))
 """
 
 
-def _bench_panorama(h: int, w: int):
+def write_bench_home(root: Path, h: int, w: int) -> Path:
+    """The bench dataset under `root` (dataset.json, homes/bench/...): ROOM with BENCH_CAMERAS'
+    panoramas at h x w: the light bench's panorama (seeded per camera) over the room's exact
+    depth (segmentation's model distance). Returns root."""
+    from cuboidmaps.testing import dataset_meta_json
+
     from . import label_bench
     from .segmentation import segment_panorama
 
+    schema.write_json(root / schema.DATASET_JSON, dataset_meta_json("bench"))
+    hd = root / schema.HOMES_DIR / "bench"
+    schema.write_json(hd / schema.HOME_JSON, ROOM)
     home, _ = schema.parse_home(ROOM, "home.json")
-    rgb = label_bench.synthetic_panorama(h, w, seed=0)
-    seg = segment_panorama(home, "r0", np.full((h, w), np.inf, np.float32), POSE)
-    return rgb, seg.model_distance  # exact depth of the room's own surfaces
+    for k, (pos, yaw) in sorted(BENCH_CAMERAS.items()):
+        pose = cv.pose_from_position_yaw(pos, yaw)
+        pd = hd / schema.PANOS_DIR / k
+        depth = segment_panorama(home, "r0", np.full((h, w), np.inf, np.float32), pose).model_distance
+        hdrio.write_depth(pd / schema.DEPTH_EXR, depth)
+        del depth
+        hdrio.write_rgb(pd / schema.RGB_EXR, label_bench.synthetic_panorama(h, w, seed=int(k[1:])))
+        schema.write_json(pd / schema.POSE_JSON, schema.pose_json(pose))
+    return root
 
 
 def whole_label(quick: bool = False) -> dict:
     h, w = (1024, 2048) if quick else (4096, 8192)
-    rgb, depth = _bench_panorama(h, w)
     with tempfile.TemporaryDirectory() as tmp:
-        rp, dp = Path(tmp) / "rgb.exr", Path(tmp) / "depth.exr"
-        hdrio.write_rgb(rp, rgb)
-        hdrio.write_depth(dp, depth)
-        del rgb, depth
+        root = write_bench_home(Path(tmp) / "ds", h, w)
         runs = []
-        for _ in range(1 if quick else 3):
-            r = subprocess.run([sys.executable, "-c", _CHILD, str(rp), str(dp), json.dumps(ROOM), json.dumps(POSE.tolist())],
+        for i in range(1 if quick else 3):
+            r = subprocess.run([sys.executable, "-c", _CHILD, str(root), str(Path(tmp) / f"out{i}")],
                                capture_output=True, text=True, timeout=900, env=dict(os.environ))
             if r.returncode != 0:
                 raise RuntimeError(f"label bench child failed: {r.stderr[-2000:]}")
             runs.append(json.loads(r.stdout.strip().splitlines()[-1]))
     best = min(runs, key=lambda x: x["seconds"])
     key = "label_8k_s" if not quick else "label_s"
-    return {key: best["seconds"], "label_target_s": 3.0, "label_segment_s": best["segment_s"],
-            "label_read_s": best["read_s"], "label_peak_rss_gb": max(x["peak_kb"] for x in runs) / 2**20,
+    return {key: best["seconds"] / BENCH_PANOS, "label_target_s": 3.0, "label_home_s": best["seconds"],
+            "label_panoramas": BENCH_PANOS, "label_peak_rss_gb": max(x["peak_kb"] for x in runs) / 2**20,
             "label_peak_rss_target_gb": 3.0, "label_lights_per_face": best["lights"], "label_size": f"{w}x{h}"}
 
 

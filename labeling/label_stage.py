@@ -186,6 +186,6 @@ def demo_stage(ctx) -> dict:
     the generator's truth."""
     rep = label_dataset(ctx.dataset, ctx.out / "labels", seed=ctx.seed, progress=True, check=True)
     keep = ("floorplan_iou", "segmentation_miou", "light_precision", "light_recall", "strength_rel_error_median",
-            "ambient_rel_error_median", "dimension_error_median_m")
+            "ambient_rel_error_median", "dimension_error_median_m", "viewer_face_accuracy")
     return {"rooms": rep["rooms"], "rows": rep["rows"], "problems": len(rep["problems"]),
             "check": {k: rep["check"][k] for k in keep}}

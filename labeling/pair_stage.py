@@ -47,26 +47,73 @@ DEFAULT_OUT = Path("derived") / "pairs"
 PAIRS_PARQUET = "pairs.parquet"
 
 
-def light_points(room_labels: dict, per_light: int = 9) -> tuple[np.ndarray, np.ndarray]:
-    """(points (N, 3), normals (N, 3)): world points on the room's labelled lights (a 3x3 grid on
-    each light's box, a hair in front of its face) and the unit normal each light faces along
-    (into the room: a light shines from its face's inner side only)."""
+#: A light box within this distance (metres, on its face) of one of the room's windows is daylight
+#: (the sky through the pane, the sun on its sill and reveal), not a fixture: Easy leaves it out.
+WINDOW_MARGIN_M = 0.3
+
+
+#: A wall box reaching this close to the floor (metres) is the sun or a reflection spilling up
+#: from the floor, not a fixture (no fixture stands on the floor in the wall's plane).
+WALL_FOOT_M = 0.05
+
+
+def window_rects(home: schema.Home, room_id: str, cuboid: cb.RoomCuboid) -> dict[str, list]:
+    """{wall face: [(u0, v0, u1, v1)]} of the room's windows in face coordinates (metres, as the
+    labels' boxes_m), from the plan: each window's wall edge gives its cuboid face."""
+    room = home.rooms()[room_id]
+    names = cb.edge_faces(room, cuboid)
+    out: dict[str, list] = {}
+    for floor in home.floors:
+        for w in floor.windows:
+            found = schema.wall_edge(w.segment, room, w.thickness) if w.room == room_id else None
+            if found is None:
+                continue
+            face = names[found[0]]
+            origin, u, v, _, _ = cuboid.face_frame(face)
+            us = [float((np.array([x, y, 0.0]) - origin) @ u) for x, y in w.segment]
+            out.setdefault(face, []).append((min(us), w.sill_z - cuboid.floor_z, max(us), w.head_z - cuboid.floor_z))
+    return out
+
+
+def _near_window(box, rects) -> bool:
+    m = WINDOW_MARGIN_M
+    return any(box[0] < r[2] + m and box[2] > r[0] - m and box[1] < r[3] + m and box[3] > r[1] - m for r in rects)
+
+
+def light_points(room_labels: dict, per_light: int = 9, emitters: bool = True, windows: dict | None = None
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(points (N, 3), normals (N, 3), areas (N,)): world points on the room's labelled lights (a
+    3x3 grid on each light's box, a hair in front of its face), the unit normal each light faces
+    along (into the room: a light shines from its face's inner side only) and the face area in
+    m^2 each point stands for. The lights: each lit face's fused lights (label.fuse_face_lights)
+    and, with `emitters`, the emitters detected on its walls and ceiling (lights.detect_emitters:
+    the small spots and lamps the thesis's 1.5 % rule leaves out of the label, which a crop
+    still shows as lights). `windows` ({face: rects}, window_rects): boxes near a window are
+    daylight and left out."""
     cuboid = cb.RoomCuboid.from_json(room_labels["cuboid"])
-    pts, nrm = [], []
-    for face, fv in room_labels["faces"].items():
-        li = fv.get("light")
-        if not li or not li.get("present") or "boxes_m" not in li:
+    pts, nrm, areas = [], [], []
+    for face, fv in sorted(room_labels["faces"].items()):
+        li = fv.get("light") or {}
+        boxes = list(li.get("boxes_m", [])) if li.get("present") else []
+        if emitters and face != "floor":  # a bright floor is sun or a reflection, not a fixture
+            boxes += [e["box_m"] for e in fv.get("emitters", [])]
+        boxes = [bx for bx in boxes if not _near_window(bx, (windows or {}).get(face, ()))
+                 and not (face.startswith("wall") and bx[1] <= WALL_FOOT_M)]
+        if not boxes:
             continue
         origin, u, v, _, _ = cuboid.face_frame(face)
         # a wall's u x v points into the room; the ceiling faces down and the floor up
         inward = {"ceiling": np.array([0.0, 0.0, -1.0]), "floor": np.array([0.0, 0.0, 1.0])}.get(face, np.cross(u, v))
-        for u0, v0, u1, v1 in li["boxes_m"]:
-            g = np.linspace(0.2, 0.8, int(round(math.sqrt(per_light))))
+        n_side = int(round(math.sqrt(per_light)))
+        g = np.linspace(0.2, 0.8, n_side)
+        for u0, v0, u1, v1 in boxes:
             for a in g:
                 for b in g:
                     pts.append(origin + u * (u0 + a * (u1 - u0)) + v * (v0 + b * (v1 - v0)) + 0.01 * inward)
                     nrm.append(inward)
-    return np.asarray(pts, dtype=np.float64).reshape(-1, 3), np.asarray(nrm, dtype=np.float64).reshape(-1, 3)
+                    areas.append((u1 - u0) * (v1 - v0) / n_side ** 2)
+    return (np.asarray(pts, dtype=np.float64).reshape(-1, 3), np.asarray(nrm, dtype=np.float64).reshape(-1, 3),
+            np.asarray(areas, dtype=np.float64))
 
 
 #: Easy/Hard's depth tolerance: a light point counts as reached when the source depth there is at
@@ -77,17 +124,21 @@ EASY_TOL_REL = 0.005
 
 
 def is_easy(points: np.ndarray, src: PanoView, yaw: float, pitch: float, fov: float,
-            normals: np.ndarray | None = None) -> bool:
-    """Is any of the world points (N, 3) of a light visible in the crop: in its field of view,
-    facing the source camera (its light's normal (N, 3) towards the camera: a lamp on the far
-    side of the door wall shines away from the viewer), and not hidden (the source depth of its
-    2x2 pixels reaches it within EASY_TOL_ABS_M + EASY_TOL_REL x distance; invalid depth never
-    does)?"""
+            normals: np.ndarray | None = None, areas: np.ndarray | None = None) -> bool:
+    """Is a light visible in the crop? Its points (N, 3) count where they are in the crop's field
+    of view, face the source camera (their light's normal (N, 3) towards it: a lamp on the far
+    side of the door wall shines away from the viewer) and are not hidden (the source depth of
+    their 2x2 pixels reaches them within EASY_TOL_ABS_M + EASY_TOL_REL x distance; invalid depth
+    never does). Without `areas` one such point is enough; with them (m^2 per point), the
+    visible points' solid angle (area x cos / distance^2) must reach one source pixel's: a
+    ceiling spot a tenth of a pixel across, seen through a door, is a glow in the crop, not a
+    light."""
     if len(points) == 0:
         return False
     pose = src.pose
     cam = pose[:3, 3]
-    facing = np.ones(len(points), bool) if normals is None else np.sum((cam - points) * normals, axis=1) > 0
+    to_cam = cam - points
+    facing = np.ones(len(points), bool) if normals is None else np.sum(to_cam * normals, axis=1) > 0
     rel = cv.rotate(points - cam, pose[:3, :3].T)
     dist = np.linalg.norm(rel, axis=1)
     d = rel / dist[:, None]
@@ -104,7 +155,13 @@ def is_easy(points: np.ndarray, src: PanoView, yaw: float, pitch: float, fov: fl
     _, hi, valid = _depth_range(src.depth, x, y)
     di = dist[inside]
     seen = valid & (np.where(valid, hi, 0.0) >= di - EASY_TOL_ABS_M - EASY_TOL_REL * di)
-    return bool(seen.any())
+    if areas is None or normals is None:
+        return bool(seen.any())
+    cos = np.abs(np.sum(to_cam[inside] * normals[inside], axis=1)) / di
+    solid = float(np.sum((areas[inside] * cos / di ** 2)[seen]))
+    lat = np.arcsin(np.clip(d[inside][:, 2], -1.0, 1.0))
+    pixel = float(np.min((2 * math.pi / w) * (math.pi / h) * np.cos(lat))) if seen.any() else math.inf
+    return solid >= pixel
 
 
 def crop_white(home_labels: list[dict], fallback: float) -> float:
@@ -197,7 +254,7 @@ def pair_dataset(dataset: str | Path, labels: str | Path | None = None, out: str
 
 PAIRS_JSON = "pairs.json"
 #: Bump when pairing changes what it writes, so finished homes are redone.
-PAIRS_CODE_VERSION = "pairs-2"
+PAIRS_CODE_VERSION = "pairs-6"
 
 
 def _home_digest(root: Path, home_id: str, labels_json: Path, fov_deg: float, size: int, white: float) -> str:
@@ -253,8 +310,9 @@ def _pair_home(hdir: Path, hl_path: Path, out: Path, fov_deg: float, size: int, 
                                               allow_nonfinite=True)
         m = mi.make_model_input(rgbs[pr_.source], src.depth, src.pose, passes[pr_.passageway], pr_.centre_dir,
                                 fov=math.radians(fov_deg), size=size, white=white)
-        pts, nrm = light_points(dest_labels)
-        easy = is_easy(pts, src, m.yaw, m.pitch, m.fov, nrm)
+        pts, nrm, areas = light_points(dest_labels, windows=window_rects(
+            home, pr_.dest_room, cb.RoomCuboid.from_json(dest_labels["cuboid"], pr_.dest_room)))
+        easy = is_easy(pts, src, m.yaw, m.pitch, m.fov, nrm, areas)
         name = f"{pr_.source}__{pr_.passageway}__{pr_.dest_room}"
         cdir = out / "crops" / home.id
         cdir.mkdir(parents=True, exist_ok=True)
@@ -321,7 +379,7 @@ def main(args) -> int:
             print(f"{p['path']}: {p['field']}: {p['message']}")
         print(f"{rep['pairs']} pairs ({rep['easy']} easy, {rep['hard']} hard; {rep['train']} train, "
               f"{rep['test']} test) -> {rep['out']}")
-        for k in ("pair_precision", "pair_recall"):
+        for k in ("pair_precision", "pair_recall", "easy_hard_accuracy", "dest_pano_accuracy"):
             if k in rep:
                 print(f"{k}: {rep[k]}")
     return 0
@@ -330,5 +388,6 @@ def main(args) -> int:
 def demo_stage(ctx) -> dict:
     """Demo stage: pairs of the embedded dataset into ctx.out/pairs, scored against the truth."""
     rep = pair_dataset(ctx.dataset, ctx.out / "labels", ctx.out / "pairs", progress=True, check=True)
-    keep = ("pairs", "easy", "hard", "train", "test", "homes_in_two_splits", "pair_precision", "pair_recall")
+    keep = ("pairs", "easy", "hard", "train", "test", "homes_in_two_splits", "pair_precision", "pair_recall",
+            "easy_hard_accuracy", "dest_pano_accuracy")
     return {k: rep[k] for k in keep}

@@ -218,3 +218,38 @@ def test_nan_and_zero_depth_are_invalid_never_seen_through(tmp_path):
                                  PanoView("k1", "r1", hdrio.read_depth(root / "homes/h0000/panos/k1/depth.exr"),
                                           schema.load_pose(root / "homes/h0000/panos/k1"))])
     assert "k0" not in {p.source for p in pairs}
+
+
+def test_daylight_and_floor_spill_are_not_fixtures():
+    home = _home(_tiny_home())
+    cub = cb.plan_cuboid(home.rooms()["r0"])
+    win = ps.window_rects(home, "r0", cub)
+    assert list(win) == ["wall_ymin"] and np.allclose(win["wall_ymin"][0], (1.5, 0.9, 3.0, 2.0))  # w0 from r0
+    labels = {"cuboid": cub.to_json(), "faces": {
+        "wall_ymin": {"light": {"present": True, "boxes_m": [[1.6, 1.0, 2.9, 1.9]]},  # the window's sky
+                      "emitters": [{"box_m": [0.2, 0.0, 0.6, 0.4]}]},  # sun spilling up from the floor
+        "ceiling": {"light": {"present": True, "boxes_m": [[1.5, 1.1, 2.5, 1.9]]}, "emitters": []}}}
+    pts, nrm, areas = ps.light_points(labels, windows=win)
+    assert len(pts) == 9 and np.allclose(pts[:, 2], 2.59)  # only the ceiling panel
+    assert np.isclose(areas.sum(), 0.8)
+
+
+# ---------------------------------------------------------------- viewer faces against the truth
+def test_viewer_face_accuracy_known_answer(tmp_path):
+    from cuboidmaps.labeling import label_check
+
+    root = make_tiny_dataset(tmp_path / "ds", height=32, width=64)
+    res = {"h0000": lb.label_home(str(root), "h0000", str(tmp_path / "out"), write_masks=False)}
+    # looking from r0 into r1 through d0 (x = 4) goes +x: back = r1's wall_xmax, left = wall_ymax
+    into_r1 = {"front": "wall_xmin", "back": "wall_xmax", "left": "wall_ymax", "right": "wall_ymin"}
+    into_r0 = {"front": "wall_xmax", "back": "wall_xmin", "left": "wall_ymin", "right": "wall_ymax"}
+    truth = {"spaces": [{"id": "r0"}, {"id": "r1"}],
+             "sees": [{"panorama": "k0", "passageway": "d0", "space": "r1", "viewer_faces": into_r1},
+                      {"panorama": "k1", "passageway": "d0", "space": "r0", "viewer_faces": into_r0}]}
+    schema.write_json(root / "homes/h0000/truth.json", truth)
+    got = label_check.viewer_face_scores(root, res)
+    assert got["viewer_face_accuracy"] == 1.0 and got["viewer_faces_scored"] == 2
+    truth["sees"][1]["viewer_faces"] = into_r1  # the truth says r0 is seen the other way round
+    schema.write_json(root / "homes/h0000/truth.json", truth)
+    got = label_check.viewer_face_scores(root, res)
+    assert got["viewer_face_accuracy"] == 0.5 and got["viewer_faces_wrong"] == ["h0000/r0/d0"]

@@ -36,7 +36,7 @@ def test_pairs_table(paired):
 def test_easy_needs_a_visible_light(paired):
     root, _, _ = paired
     hl = json.loads((root / "derived/labels/homes/h0000/labels.json").read_text())
-    pts, nrm = light_points(hl["rooms"]["r1"])
+    pts, nrm, areas = light_points(hl["rooms"]["r1"], emitters=False)
     assert len(pts) == 9 and np.allclose(pts[:, 0], 7 - 0.01) and np.allclose(nrm, [-1, 0, 0])
     depth = np.full((64, 128), 100.0, np.float32)
     pose = np.eye(4)
