@@ -175,17 +175,19 @@ def _draw_ambient(out, amb, p, half, psi, ux, uy, H, W, corners) -> None:
     ceil3 = np.tile(amb[1].astype(np.float32), W)
     floor3 = np.tile(amb[0].astype(np.float32), W)
     yrow = _rows(H)[4]
-    bands = []
-    for dz in (c - pz, -c - pz):  # ceiling boundary, floor boundary
-        yb = H * (0.5 - np.arctan2(dz, r) / np.pi)  # row coordinate of the boundary per column
-        slope = np.abs((2.0 * H / W) * dz * dr / (r * r + dz * dz))  # |d row / d column|
-        A = np.maximum(slope, 1.0)
-        half_w = 0.5 * (A + np.minimum(slope, 1.0))  # the footprint's half extent across the curve
-        lo = _clip_row(math.floor(float((yb - half_w).min())) - 1, H)
-        hi = _clip_row(math.ceil(float((yb + half_w).max())) + 1, H)
-        k = np.maximum(np.minimum(slope, 1.0) / A, _KMIN).astype(np.float32)
-        bands.append((yb.astype(np.float32), (1.0 / A).astype(np.float32), k, 0.5 + 0.5 * k,
-                      (0.5 / k).astype(np.float32), lo, hi))
+    # both boundaries at once, (2, W): ceiling (row 0) and floor (row 1)
+    dz = np.array([[c - pz], [-c - pz]])
+    yb = H * (0.5 - np.arctan2(dz, r) / np.pi)  # row coordinate of the boundary per column
+    slope = np.abs((2.0 * H / W) * dz * dr / (r * r + dz * dz))  # |d row / d column|
+    A = np.maximum(slope, 1.0)
+    mn = np.minimum(slope, 1.0)
+    half_w = 0.5 * (A + mn)  # the footprint's half extent across the curve
+    lo = np.floor((yb - half_w).min(axis=1)) - 1
+    hi = np.ceil((yb + half_w).max(axis=1)) + 1
+    k = np.maximum(mn / A, _KMIN).astype(np.float32)
+    yb32, ia32, c1, ik = yb.astype(np.float32), (1.0 / A).astype(np.float32), 0.5 + 0.5 * k, 0.5 / k
+    bands = [(yb32[i], ia32[i], k[i], c1[i], ik[i], _clip_row(int(lo[i]), H), _clip_row(int(hi[i]), H))
+             for i in (0, 1)]
     c_lo, c_hi = bands[0][5:]
     f_lo, f_hi = bands[1][5:]
 
