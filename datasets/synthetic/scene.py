@@ -29,7 +29,6 @@ from .plan import (FIXTURE_OFFSET, GENERATOR_VERSION, HDR_SCALE, SEAL, WALL_FACE
 #: Skirting stops this far (metres) short of an opening's jamb, so that its end does not lie in
 #: the jamb's plane (the jamb's seal reaches SEAL into the room).
 SKIRTING_GAP = 0.005
-_OUTWARD_HOME = {"wall_xmin": (-1.0, 0.0), "wall_xmax": (1.0, 0.0), "wall_ymin": (0.0, -1.0), "wall_ymax": (0.0, 1.0)}
 
 
 # ---------------------------------------------------------------- surfaces
@@ -395,8 +394,10 @@ def cuboid_face(plan: HomePlan, frames: dict, space: str, face: str) -> str:
     frame) of `space`: the cuboid wall whose outward normal is nearest the wall's own."""
     if face in ("floor", "ceiling"):
         return face
-    n = _world_xy(plan, _OUTWARD_HOME[face])
-    return geometry.face_of_normal(frames[space][1], n)
+    axis, _, inward = plan.space(space).wall_plane(face)
+    outward = np.zeros(2)
+    outward[axis] = -inward
+    return geometry.face_of_normal(frames[space][1], _world_xy(plan, outward))
 
 
 # ---------------------------------------------------------------- visibility truth
