@@ -96,13 +96,22 @@ class PlanConfig:
     window_prob: per exterior wall, a window, for (room, corridor, closet);
     window_width, window_sill, window_head: ordinary windows; french_prob / clerestory_prob:
       a window that reaches almost to the floor / a high narrow one;
+    two_windows_prob: a wall longer than 4 m has two windows;
     glazed_prob: chance that a home's windows are glazed (thin glass; else open frames).
 
     Surfaces, light, cameras:
+    unlit_prob / downlight_prob: per (room, corridor, closet), no ceiling fixture / downlights
+      (else panels: one, or two w.p. two_panels_prob, covering panel_coverage of the ceiling,
+      log-uniform); wall_lamp_prob: a room has one or two wall lamps;
+    small_downlight_prob, strip_prob, shaded_lamp_prob: the harder fixtures (extra_fixtures), per
+      room or corridor / room / room;
     glossy_home_prob: chance that a home has glossy floors (then each floor is glossy w.p. 1/2);
     furniture_prob: chance that a home is a harder variant with furniture boxes;
     overcast_prob: chance of an overcast sky (no sun);
-    max_panos_per_space: most panoramas in one space;
+    max_panos_per_space: most panoramas in one space; camera_wall_distance, camera_off_axis:
+      the panorama in front of a passageway, its distance from the wall and off the opening's
+      axis; camera_spacing: the least distance between two panoramas of a space;
+    furniture_per_room: how many boxes a furnished home's room tries to place;
     extra_fixtures: also place the harder fixtures (`_extra_fixtures`: small downlights, ceiling
       strips, shaded wall lamps) from their own random stream;
     camera_height: the panoramas' centre height (capped 0.3 m below the ceiling);
@@ -158,11 +167,24 @@ class PlanConfig:
     window_head: tuple[float, float] = (2.0, 2.3)
     french_prob: float = 0.15
     clerestory_prob: float = 0.1
+    two_windows_prob: float = 0.4
     glazed_prob: float = 0.4
+    unlit_prob: tuple[float, float, float] = (0.1, 0.3, 0.5)
+    downlight_prob: tuple[float, float, float] = (0.35, 0.6, 0.4)
+    panel_coverage: tuple[float, float] = (0.03, 0.45)
+    two_panels_prob: float = 0.3
+    wall_lamp_prob: float = 0.3
+    small_downlight_prob: float = 0.5
+    strip_prob: float = 0.35
+    shaded_lamp_prob: float = 0.3
     glossy_home_prob: float = 0.4
     furniture_prob: float = 0.35
     overcast_prob: float = 0.3
     max_panos_per_space: int = 3
+    camera_wall_distance: tuple[float, float] = (0.8, 2.5)
+    camera_off_axis: float = 0.3
+    camera_spacing: float = 0.8
+    furniture_per_room: tuple[int, int] = (1, 3)
     extra_fixtures: bool = False
     camera_height: tuple[float, float] = (1.2, 1.7)
     tilt_max_deg: float = 0.0
@@ -827,7 +849,7 @@ def _windows_on(rng, s: Space, face: str, te: float, glazed: bool, start: int, c
                 force: bool = False) -> list[Opening]:
     lo, hi = s.wall_extent(face)
     L = hi - lo
-    n = 2 if L > 4.0 and rng.random() < 0.4 else 1
+    n = 2 if L > 4.0 and rng.random() < cfg.two_windows_prob else 1
     axis, plane, inward = s.wall_plane(face)
     coord = _r(plane - inward * te / 2)  # the exterior wall's centre line, outside the room
     out = []
@@ -922,7 +944,7 @@ def _rect_free(u0, u1, v0, v1, holes, gap=0.1) -> bool:
     return all(u1 + gap <= a or u0 >= b + gap or v1 + gap <= c or v0 >= d + gap for a, b, c, d in holes)
 
 
-def _lights(rng, spaces: list[Space], openings: list[Opening]) -> list[Light]:
+def _lights(rng, spaces: list[Space], openings: list[Opening], cfg: PlanConfig) -> list[Light]:
     out: list[Light] = []
 
     def add(kind, s, face, u0, u1, v0, v1, strength, temp):
@@ -936,11 +958,12 @@ def _lights(rng, spaces: list[Space], openings: list[Opening]) -> list[Light]:
     for s in spaces:
         mb = s.main_box()
         w, d, h = mb[2] - mb[0], mb[3] - mb[1], s.height
-        none_p = {"room": 0.1, "corridor": 0.3, "closet": 0.5}[s.kind]
+        kinds = ("room", "corridor", "closet")
+        none_p = dict(zip(kinds, cfg.unlit_prob))[s.kind]
         r = rng.random()
         temp = _temperature(rng)
         strength = _uni(rng, *LIGHT_STRENGTH)
-        spots_p = {"room": 0.35, "corridor": 0.6, "closet": 0.4}[s.kind]
+        spots_p = dict(zip(kinds, cfg.downlight_prob))[s.kind]
         if r < none_p:
             pass
         elif r < none_p + (1 - none_p) * spots_p:
@@ -959,8 +982,8 @@ def _lights(rng, spaces: list[Space], openings: list[Opening]) -> list[Light]:
         else:
             # panels covering 3 % .. 45 % of the ceiling in all (log-uniform; the thesis's ceiling
             # light sizes are 2.5 / 17.5 / 50 %), aspect 1 .. 1.8 along the long side
-            n_panels = 1 if rng.random() < 0.7 else 2
-            frac = math.exp(_uni(rng, math.log(0.03), math.log(0.45)))
+            n_panels = 1 if rng.random() < 1.0 - cfg.two_panels_prob else 2
+            frac = math.exp(_uni(rng, math.log(cfg.panel_coverage[0]), math.log(cfg.panel_coverage[1])))
             along_u = w >= d
             long_, short = (w, d) if along_u else (d, w)
             area = frac * w * d / n_panels
@@ -975,7 +998,7 @@ def _lights(rng, spaces: list[Space], openings: list[Opening]) -> list[Light]:
                 cu, cv_, pw, pd = (cl, cs, pl, ps) if along_u else (cs, cl, ps, pl)
                 add("panel", s, "ceiling", cu - pw / 2, cu + pw / 2, cv_ - pd / 2, cv_ + pd / 2, strength, temp)
         # wall lamps
-        if s.kind == "room" and rng.random() < 0.3:
+        if s.kind == "room" and rng.random() < cfg.wall_lamp_prob:
             for _ in range(int(rng.integers(1, 3))):
                 face = WALL_FACES[int(rng.integers(4))]
                 lo, hi = s.wall_extent(face)
@@ -994,7 +1017,7 @@ def _lights(rng, spaces: list[Space], openings: list[Opening]) -> list[Light]:
     return out
 
 
-def _extra_fixtures(rng, spaces: list[Space], openings: list[Opening], out: list[Light]) -> None:
+def _extra_fixtures(rng, spaces: list[Space], openings: list[Opening], out: list[Light], cfg: PlanConfig) -> None:
     """Append the harder fixtures to `out` (ids continue after the plain ones, which keep theirs):
     per room or corridor, w.p. 0.5 one to three small downlights on the ceiling; per room w.p.
     0.35 a strip along a ceiling edge; per room w.p. 0.3 a shaded lamp on a wall. Nothing is
@@ -1021,7 +1044,7 @@ def _extra_fixtures(rng, spaces: list[Space], openings: list[Opening], out: list
     for s in spaces:
         mb = s.main_box()
         w, d, h = mb[2] - mb[0], mb[3] - mb[1], s.height
-        if s.kind in ("room", "corridor") and rng.random() < 0.5:
+        if s.kind in ("room", "corridor") and rng.random() < cfg.small_downlight_prob:
             temp = _temperature(rng)
             for _ in range(int(rng.integers(1, 4))):
                 side = _uni(rng, *SMALL_DOWNLIGHT_SIDE)
@@ -1031,7 +1054,7 @@ def _extra_fixtures(rng, spaces: list[Space], openings: list[Opening], out: list
                     if _rect_free(*r, holes(s, "ceiling")):
                         add("small_spot", s, "ceiling", *r, _uni(rng, 30000.0, LIGHT_STRENGTH[1]), temp)
                         break
-        if s.kind == "room" and rng.random() < 0.35:
+        if s.kind == "room" and rng.random() < cfg.strip_prob:
             (l_lo, l_hi), (w_lo, w_hi) = STRIP_SIZE
             along_u = rng.random() < 0.5
             long_ = w if along_u else d
@@ -1043,7 +1066,7 @@ def _extra_fixtures(rng, spaces: list[Space], openings: list[Opening], out: list
                                                                                    c + length / 2)
             if length > 0.3 and _rect_free(*r, holes(s, "ceiling")):
                 add("strip", s, "ceiling", *r, _uni(rng, 25000.0, LIGHT_STRENGTH[1]), _temperature(rng))
-        if s.kind == "room" and rng.random() < 0.3:
+        if s.kind == "room" and rng.random() < cfg.shaded_lamp_prob:
             face = WALL_FACES[int(rng.integers(4))]
             lo, hi = s.wall_extent(face)
             base = s.wall_origin(face)
@@ -1097,7 +1120,7 @@ def _cameras(rng, spaces: list[Space], passages: list[Opening], cfg: PlanConfig)
         return _snap(_uni(rng, cfg.camera_height[0], min(cfg.camera_height[1], s.height - 0.3)), 0.01)
 
     def free(s: Space, x: float, y: float) -> bool:
-        return all(math.dist((x, y), c.position[:2]) >= 0.8 for c in per_space[s.id])
+        return all(math.dist((x, y), c.position[:2]) >= cfg.camera_spacing for c in per_space[s.id])
 
     def add(s, x, y, facing):
         k = len(per_space[s.id])
@@ -1114,8 +1137,8 @@ def _cameras(rng, spaces: list[Space], passages: list[Opening], cfg: PlanConfig)
             axis, plane, inward = s.wall_plane(face)
             m = margin(s)
             reach = max(((s.x1 - s.x0) if axis == 0 else (s.y1 - s.y0)) - m, m)
-            dist = _uni(rng, min(0.8, reach), min(2.5, reach))
-            lat = (p.lo + p.hi) / 2 + _uni(rng, -0.3, 0.3)
+            dist = _uni(rng, min(cfg.camera_wall_distance[0], reach), min(cfg.camera_wall_distance[1], reach))
+            lat = (p.lo + p.hi) / 2 + _uni(rng, -cfg.camera_off_axis, cfg.camera_off_axis)
             lo, hi = s.wall_extent(face)
             lat = min(max(lat, lo + m), hi - m)
             n_coord = plane + inward * dist
@@ -1144,7 +1167,7 @@ def _cameras(rng, spaces: list[Space], passages: list[Opening], cfg: PlanConfig)
 
 
 def _furniture(rng, spaces: list[Space], passages: list[Opening], windows: list[Opening],
-               lights: list[Light], cameras: list[Camera]) -> list[Furniture]:
+               lights: list[Light], cameras: list[Camera], cfg: PlanConfig) -> list[Furniture]:
     out: list[Furniture] = []
     for s in spaces:
         if s.kind != "room":
@@ -1172,7 +1195,7 @@ def _furniture(rng, spaces: list[Space], passages: list[Opening], windows: list[
                 keep_out.append((x - 0.6, y - 0.6, x + 0.6, y + 0.6, 0.0))
         for n in s.notches:  # outdoors: nothing stands there
             keep_out.append((n[0] - 0.1, n[1] - 0.1, n[2] + 0.1, n[3] + 0.1, 0.0))
-        for _ in range(int(rng.integers(1, 4))):
+        for _ in range(int(rng.integers(cfg.furniture_per_room[0], cfg.furniture_per_room[1] + 1))):
             for _try in range(30):
                 if rng.random() < 0.5:  # against a wall: wardrobe, shelf, sideboard
                     fw, fd, fh = _uni(rng, 0.8, 2.0), _uni(rng, 0.35, 0.6), _uni(rng, 0.8, 2.2)
@@ -1305,15 +1328,15 @@ def generate_home(seed: int, index: int, cfg: PlanConfig = STANDARD) -> HomePlan
     glazed = bool(g["windows"].random() < cfg.glazed_prob)
     windows = _windows(g["windows"], spaces, W, D, te, glazed, cfg)
     materials = _materials(g["materials"], spaces, passages, windows, cfg)
-    lights = _lights(g["lights"], spaces, passages + windows)
+    lights = _lights(g["lights"], spaces, passages + windows, cfg)
     if cfg.extra_fixtures:
-        _extra_fixtures(g["fixtures"], spaces, passages + windows, lights)
+        _extra_fixtures(g["fixtures"], spaces, passages + windows, lights, cfg)
     for li in lights:
         materials[li.id] = Material("emission", colour=li.colour, strength=li.strength)
     sky = _sky(g["sky"], cfg)
     cameras = _cameras(g["cameras"], spaces, passages, cfg)
     furnished = bool(g["furniture"].random() < cfg.furniture_prob)
-    furniture = _furniture(g["furniture"], spaces, passages, windows, lights, cameras) if furnished else []
+    furniture = _furniture(g["furniture"], spaces, passages, windows, lights, cameras, cfg) if furnished else []
     for f in furniture:
         materials[f.id] = Material("diffuse", albedo=_albedo(g["furniture"], "furniture"))
     leaves = _door_leaves(g["doors"], spaces, passages, cameras, furniture, cfg)
