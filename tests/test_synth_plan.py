@@ -504,3 +504,16 @@ def test_kernel_plan_box_and_face_of_normal_known_answers():
     _, y2, w2, d2 = geometry.plan_box(L @ R2.T)
     assert y2 == pytest.approx(math.radians(10)) and (w2, d2) == pytest.approx((3.0, 4.0))
     assert geometry.face_of_normal(y2, R2 @ (1.0, 0.0)) == "wall_ymax"
+
+
+def test_the_synth_stage_table_lists_each_homes_features():
+    from cuboidmaps.datasets.synthetic import demo_stage
+
+    cfg = gen.resolve_config("demo")
+    lines = demo_stage.homes_table(cfg.seed, 3, cfg.plan).splitlines()
+    assert len(lines) == 2 + 3 and all(line.count("|") == 10 for line in lines)
+    p = P.generate_home(cfg.seed, 0, cfg.plan)
+    cells = [c.strip() for c in lines[2].split("|")[1:-1]]
+    assert cells[0] == p.id and int(cells[2]) == sum(bool(s.notches) for s in p.spaces)
+    assert float(cells[3]) == pytest.approx(math.degrees(p.world_yaw), abs=0.05)
+    assert 0 < float(cells[8]) <= 0.2
