@@ -28,6 +28,7 @@ STAGES: list[tuple[str, str]] = [
     ("envmap", "cuboidmaps.metrics.envmap_stage:demo_stage"),
     ("train", "cuboidmaps.baselines.cuboid.demo_stage:train_stage"),
     ("predict", "cuboidmaps.baselines.cuboid.demo_stage:predict_stage"),
+    ("consistency", "cuboidmaps.metrics.consistency_stage:demo_stage"),
     ("evaluate", "cuboidmaps.metrics.evaluate:demo_stage"),
     ("leaderboard", "cuboidmaps.metrics.leaderboard:demo_stage"),
     ("study", "cuboidmaps.userstudy.demo_stage:run"),

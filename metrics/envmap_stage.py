@@ -234,8 +234,14 @@ def render_path(cmap: CuboidMap, spec: dict, out: Path, *, width: int | None = N
         truth_name = "truth"
     report = temporal.compare(seqs, positions=pts, truth=truth_name)
     plot = temporal.plot(report, out / "consistency.png", title=f"cuboid map along {len(pts)} points")
+    seq_paths = {"cuboid": paths}
+    if "blended" in seqs:
+        seq_paths["blended"] = [str(out / "blended" / f"frame_{k:04d}.exr") for k in range(len(pts))]
+    if truth is not None:
+        seq_paths["truth"] = [str(t) for t in spec["truth"]]
     rep = {"out": str(out), "frames": len(pts), "width": width, "height": height, "yaw": yaw,
-           "points": np.asarray(pts).tolist(), "frame_paths": paths, "plot": str(plot), "consistency": report}
+           "points": np.asarray(pts).tolist(), "frame_paths": paths, "sequence_paths": seq_paths,
+           "plot": str(plot), "consistency": report}
     schema.write_json(out / "consistency.json", rep)
     return rep
 

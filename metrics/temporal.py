@@ -220,7 +220,9 @@ def plot(report: dict, path: str | Path, title: str = "temporal consistency") ->
 
     seqs = report["sequences"]
     has_td = any("vs_truth" in r for r in seqs.values())
-    fig, axes = plt.subplots(1, 3 if has_td else 2, figsize=(15 if has_td else 10, 3.6), constrained_layout=True)
+    # every method of the demo is a line: the legends need room beyond five or so
+    tall = 3.6 + 0.22 * max(0, len(seqs) - 5)
+    fig, axes = plt.subplots(1, 3 if has_td else 2, figsize=(15 if has_td else 10, tall), constrained_layout=True)
     for name, r in seqs.items():
         steps = np.arange(1, len(r["map_change"]) + 1)
         if "step_m" in r:
@@ -243,7 +245,7 @@ def plot(report: dict, path: str | Path, title: str = "temporal consistency") ->
         ax.set_ylabel(what)
         ax.set_ylim(bottom=0)
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=8)
+        ax.legend(fontsize=8 if len(seqs) <= 5 else 7)
     fig.suptitle(title)
     p = Path(path)
     p.parent.mkdir(parents=True, exist_ok=True)
