@@ -240,6 +240,21 @@ def test_the_manifest_finds_a_changed_missing_or_extra_file(tmp_path):
     assert progress.check_manifest(home) == [progress.MANIFEST_JSON]
 
 
+def test_finishing_a_home_keeps_its_owner_file_until_the_rename_and_a_resume_drops_a_stray_one(tmp_path):
+    ds = tmp_path
+    schema.write_json(ds / schema.DATASET_JSON, {"name": "x"})
+    tmp, whole = progress.claim(ds, "home0000")
+    assert whole == [] and (tmp / owner.OWNER_JSON).exists()
+    _fake_panorama(tmp, "pano00")
+    final = ds / schema.HOMES_DIR / "home0000"
+    assert progress.finish_home(tmp, final) == "rendered"
+    assert not tmp.exists() and sorted(p.name for p in final.iterdir()) == [progress.MANIFEST_JSON, "panos"]
+    # killed right after the rename, before the owner file went: the resume removes it
+    owner.write_owner(final)
+    whole_homes, damaged = gen.check_homes(ds, 1, "hashes")
+    assert whole_homes == ["home0000"] and damaged == {} and not (final / owner.OWNER_JSON).exists()
+
+
 # ---------------------------------------------------------------- identity
 def test_the_source_digest_follows_code_not_comments(tmp_path):
     a = tmp_path / "a.py"

@@ -170,6 +170,7 @@ def check_homes(out: Path, n_homes: int, verify: str) -> tuple[list[str], dict[s
         hid = home_id(i)
         if not (out / schema.HOMES_DIR / hid).is_dir():
             continue
+        progress_mod.drop_owner_file(out / schema.HOMES_DIR / hid)  # a kill right after the rename
         bad = progress_mod.check_manifest(out / schema.HOMES_DIR / hid, verify)
         if bad:
             damaged[hid] = bad

@@ -169,19 +169,29 @@ def finish_panorama(staging: Path, final: Path) -> None:
 
 
 def finish_home(tmp: Path, final: Path) -> str:
-    """Write the manifest, drop the owner file and rename the temporary to the home's real
-    name. Returns "rendered", or "exists" when another run finished the same home first (same
+    """Write the manifest, rename the temporary to the home's real name, then drop the owner
+    file (kept until the rename, so a kill just before it leaves a claimable temporary; a kill
+    just after leaves an owner file in the home, which `drop_owner_file` removes on resume).
+    Returns "rendered", or "exists" when another run finished the same home first (same
     bytes; this temporary is removed)."""
     write_manifest(tmp)
-    (tmp / owner.OWNER_JSON).unlink(missing_ok=True)
     try:
         durable.rename_dir(tmp, final)
-        return "rendered"
     except OSError:
         if not final.is_dir():
             raise
         shutil.rmtree(tmp)
         return "exists"
+    drop_owner_file(final)
+    return "rendered"
+
+
+def drop_owner_file(home: Path) -> None:
+    """Remove a finished home's owner file (not part of the dataset, nor of its manifest)."""
+    f = home / owner.OWNER_JSON
+    if f.exists():
+        f.unlink()
+        durable.fsync_dir(home)
 
 
 def abandon(tmp: Path) -> None:
