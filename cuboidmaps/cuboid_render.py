@@ -469,8 +469,13 @@ def _draw_light(out, lt: Light, p, half, rot, ux, uy, H, W, amb_face, exact: lis
                 a_, b_ = ra[e0 + ri].astype(f32), rb[e0 + ri].astype(f32)
                 ax, ay = np.abs(cx[cj]), np.abs(cy[cj])
                 es_e, et_e = es[ri, cj], et[ri, cj]
-                c_s = _interval_cov(es_e.copy(), f32(hs), a_ * ay, b_ * ax)
-                c_t = _interval_cov(et_e.copy(), f32(ht), a_ * ax, b_ * ay)
+                # both axes in one call (a call's fixed cost is most of its time here)
+                m = ri.size
+                hw = np.empty(2 * m, f32)
+                hw[:m], hw[m:] = hs, ht
+                c_st = _interval_cov(np.concatenate([es_e, et_e]), hw, np.concatenate([a_ * ay, a_ * ax]),
+                                     np.concatenate([b_ * ax, b_ * ay]))
+                c_s, c_t = c_st[:m], c_st[m:]
                 both = _both_fractional(c_s, c_t)
                 c_s *= c_t
                 cov[ri, cj] = c_s
