@@ -16,6 +16,7 @@ from .errors import UsageError
 BENCHES = {
     "io": "cuboidmaps.io_bench:run",
     "synth": "cuboidmaps.datasets.synthetic.bench:run",
+    "retry": "cuboidmaps.datasets.synthetic.retry_bench:run",
     "envmap": "cuboidmaps.envmap_bench:run",
     "label": "cuboidmaps.labeling.label_bench:run",
     "render": "cuboidmaps.metrics.render.bench:run",
@@ -24,6 +25,7 @@ BENCHES = {
     "study": "cuboidmaps.userstudy.bench:run",
     "train": "cuboidmaps.baselines.cuboid.bench:run_train",
     "train-sweep": "cuboidmaps.baselines.cuboid.bench:run_sweep",
+    "faults": "cuboidmaps.metrics.faults_bench:run",
     "accuracy-time": "cuboidmaps.metrics.accuracy_time:run",
 }
 
