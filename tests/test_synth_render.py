@@ -168,6 +168,8 @@ HARD_INDEX = 8
 
 
 def test_a_turned_tilted_non_convex_home_renders_as_the_caster_says(tmp_path):
+    """Masks, depth and poses of the render against the caster; validate; plan heights off only in
+    home.json; the true environment map rendered in the same turned scene."""
     from dataclasses import replace
 
     from cuboidmaps import executor as ex
@@ -203,3 +205,24 @@ def test_a_turned_tilted_non_convex_home_renders_as_the_caster_says(tmp_path):
     for s in truth["spaces"]:  # home.json's heights are off, truth.json's are the real ones
         assert s["floor_z"] == 0.0 and rooms[s["id"]].floor_z == s["plan_heights"][0]
         assert abs(rooms[s["id"]].floor_z) <= 0.2 and abs(rooms[s["id"]].ceiling_z - s["ceiling_z"]) <= 0.2
+    # the true environment map at a panorama's centre (truth_renders) is rendered in the same turned
+    # scene: it is that panorama seen world-aligned (its pose undone), not the home's own frame
+    from cuboidmaps import conventions as cv
+    from cuboidmaps import geometry
+    from cuboidmaps.datasets.synthetic import truth_renders as TR
+
+    cam = plan.cameras[0]
+    m = cam.camera_to_world
+    got = TR.true_envmaps(out, [{"id": "c0", "home": plan.id, "point": [float(v) for v in m[:3, 3]]}],
+                          tmp_path / "env", width=128, samples=4, executor="serial", progress=False)
+    env = hdrio.read_rgb(got["c0"]).mean(-1)
+    pano = hdrio.read_rgb(home / "panos" / cam.id / "rgb.exr")
+    d = cv.equirect_directions(64, 128, dtype=np.float64)
+
+    def rel_error(rot):  # median relative difference of the map and the panorama turned by rot
+        seen = geometry.sample_directions(pano, d @ rot).mean(-1)
+        ok = (env < 15000) & (seen < 15000)
+        return float(np.median(np.abs(env[ok] - seen[ok]) / np.maximum(env[ok], 1.0)))
+
+    right, unturned = rel_error(m[:3, :3]), rel_error(cam.home_pose[:3, :3])
+    assert right < 0.15 and right < 0.5 * unturned, (right, unturned)
