@@ -93,7 +93,7 @@ def fit_height(room: Room, panoramas, *, stride: int | None = None, min_points: 
 
 
 def ransac_plane(pts: np.ndarray, rng: np.random.Generator, *, threshold: float = 0.02, iterations: int = 300,
-                 max_points: int = 20000):
+                 max_points: int = 8000):
     """A plane through 3D points (N, 3) robust to outliers: RANSAC with a seeded numpy
     generator (the same points and seed give the same plane on any machine, which open3d's
     multi-threaded segment_plane does not promise), then a least-squares refit on the inliers.

@@ -243,11 +243,19 @@ def panorama_warnings(prep) -> list[str]:
     return out
 
 
+#: overlay.png is at most this wide (an 8K panorama's overlay is reduced by an integer factor).
+OVERLAY_MAX_WIDTH = 2048
+
+
 def _overlay(rgb: np.ndarray, mask: np.ndarray, white: float) -> np.ndarray:
     """A picture to eyeball a segmentation: tone-mapped panorama blended with a colour per
-    index (BGR uint8, as cv2 writes)."""
+    index (BGR uint8, as cv2 writes), at most OVERLAY_MAX_WIDTH wide."""
     from .model_inputs import tone_map
 
+    step = max(1, mask.shape[1] // OVERLAY_MAX_WIDTH)  # a picture to look at, not data
+    if step > 1:
+        mask = mask[step // 2::step, step // 2::step]
+        rgb = cv2.resize(rgb, (mask.shape[1], mask.shape[0]), interpolation=cv2.INTER_AREA)
     base = tone_map(rgb, white)[..., ::-1].astype(np.float32)
     rng = np.random.default_rng(7)
     ids = np.unique(mask)
@@ -255,9 +263,11 @@ def _overlay(rgb: np.ndarray, mask: np.ndarray, white: float) -> np.ndarray:
     pal[sg.FLOOR] = np.array([60, 160, 60])
     pal[sg.CEILING] = np.array([200, 120, 40])
     pal[sg.UNKNOWN] = np.array([0, 0, 0])
-    col = np.zeros(mask.shape + (3,), np.float32)
+    lut = np.zeros((int(ids.max()) + 1 if ids.size else 1, 3), np.float32)  # one look-up, not a pass per index
     for i, c in pal.items():
-        col[mask == i] = c
+        if i < len(lut):
+            lut[i] = c
+    col = lut[mask]
     out = 0.55 * base + 0.45 * col
     edges = np.zeros(mask.shape, bool)
     edges[:, 1:] |= mask[:, 1:] != mask[:, :-1]
@@ -296,6 +306,9 @@ def label_home(dataset: str, home_id: str, out: str, write_masks: bool = True) -
                   "panoramas": {}, "problems": [p.to_json() for p in e.problems]}
         schema.write_json(odir / HOME_LABELS, result)
         return result
+    # Pixels are read when they are used and dropped after: a home of many 8K panoramas must
+    # not hold them all (0.5 GB each). Depth is read twice, once for the floor's fusion (kept
+    # strided only inside fuse_floor) and once for its room.
     views = {}
     for ref in home.panoramas:
         pd = hdir / schema.PANOS_DIR / ref.id
@@ -303,34 +316,28 @@ def label_home(dataset: str, home_id: str, out: str, write_masks: bool = True) -
             if not (pd / schema.DEPTH_EXR).exists():
                 raise CuboidmapsError(pd / schema.DEPTH_EXR, "", "panorama has no depth: it cannot be segmented "
                                                                  "or lifted; left out")
-            rgb = hdrio.read_rgb(pd / schema.RGB_EXR, allow_nonfinite=True)
-            depth = hdrio.read_depth(pd / schema.DEPTH_EXR, allow_nonfinite=True)
-            pose = schema.load_pose(pd)
-            if rgb.shape[:2] != depth.shape:
-                raise CuboidmapsError(pd / schema.DEPTH_EXR, "size", f"depth {depth.shape} differs from rgb {rgb.shape[:2]}")
-            bad = depth_invalid(depth)
-            if bad:
-                problems.append(Problem(str(pd / schema.DEPTH_EXR), "depth",
-                                        f"{bad} pixels ({100 * bad / depth.size:.2f} %) are NaN, 0 or negative: "
-                                        f"invalid (no face, never seen through)"))
-            views[ref.id] = (ref, rgb, depth, pose)
+            views[ref.id] = (ref, pd, schema.load_pose(pd))
         except CuboidmapsError as e:
             problems.extend(e.problems)
     rooms_out = {}
     alignments = {}
     pano_info: dict[str, dict] = {}
     for floor in home.floors:
-        fviews = [(v[2], v[3]) for v in views.values() if v[0].floor == floor.id]
+        fviews = [v for v in views.values() if v[0].floor == floor.id]
         try:
             if not fviews:
                 raise CuboidmapsError(hdir / schema.HOME_JSON, f"floors[{floor.id}]", "no panorama with depth on this floor")
-            stride = max(1, fviews[0][0].shape[1] // 1024)
-            rec = fp.fuse_floor(fviews, floor, stride=stride)
+            first = hdrio.read_depth(fviews[0][1] / schema.DEPTH_EXR, allow_nonfinite=True)
+            stride = max(1, first.shape[1] // 1024)
+            del first
+            rec = fp.fuse_floor(((hdrio.read_depth(v[1] / schema.DEPTH_EXR, allow_nonfinite=True), v[2]) for v in fviews),
+                                floor, stride=stride)
             al = fp.align_floorplan(rec, floor, path=str(hdir / schema.HOME_JSON)).to_json()
             # the plan moved onto the scan (when the correction is worth applying): what the
             # rooms are segmented with, and what the pairs stage reads back from labels.json
             floor = fp.corrected_home(replace(home, floors=(floor,)), {floor.id: al}).floors[0]
             alignments[floor.id] = {**al, "floorplan_iou": round(fp.floorplan_iou(rec, floor), 6)}
+            del rec
         except CuboidmapsError as e:
             problems.extend(e.problems)
             continue
@@ -345,14 +352,46 @@ def label_home(dataset: str, home_id: str, out: str, write_masks: bool = True) -
     return result
 
 
+def _room_depths(rviews, problems) -> list[tuple]:
+    """[(ref, pano dir, pose, depth)] of a room's panoramas whose depth reads; an invalid-depth
+    count is reported once per panorama."""
+    out = []
+    for ref, pd, pose in rviews:
+        try:
+            depth = hdrio.read_depth(pd / schema.DEPTH_EXR, allow_nonfinite=True)
+        except CuboidmapsError as e:
+            problems.extend(e.problems)
+            continue
+        bad = depth_invalid(depth)
+        if bad:
+            problems.append(Problem(str(pd / schema.DEPTH_EXR), "depth",
+                                    f"{bad} pixels ({100 * bad / depth.size:.2f} %) are NaN, 0 or negative: "
+                                    f"invalid (no face, never seen through)"))
+        out.append((ref, pd, pose, depth))
+    return out
+
+
 def _label_room(home, room, rviews, th, meta, odir, write_masks, problems, pano_info) -> dict:
-    cuboid = cb.room_cuboid(room, [(v[2], v[3]) for v in rviews]) if rviews else cb.plan_cuboid(room)
+    depths = _room_depths(rviews, problems)
+    cuboid = cb.room_cuboid(room, [(v[3], v[2]) for v in depths]) if depths else cb.plan_cuboid(room)
     heights = (cuboid.floor_z, cuboid.floor_z + cuboid.height)  # measured where depth saw them
-    per_face = {f: [] for f in FACES}  # [(pano id, pixels, Detection, pose, emitters, mask)]
-    for ref, rgb, depth, pose in rviews:
-        seg = sg.segment_panorama(home, room.id, depth, pose, heights=heights)
-        masks = face_masks(seg, room, cuboid)
+    per_face = {f: [] for f in FACES}  # [(pano id, pixels, Detection, pose, emitters on the face)]
+    used_panos = []
+    while depths:
+        ref, pd, pose, depth = depths.pop(0)  # each panorama's pixels are dropped after it
         where = f"homes/{home.id}/panos/{ref.id}/rgb.exr"
+        try:
+            rgb = hdrio.read_rgb(pd / schema.RGB_EXR, allow_nonfinite=True)
+            if rgb.shape[:2] != depth.shape:
+                raise CuboidmapsError(pd / schema.DEPTH_EXR, "size", f"depth {depth.shape} differs from rgb {rgb.shape[:2]}")
+        except CuboidmapsError as e:
+            problems.extend(e.problems)
+            continue
+        used_panos.append(ref.id)
+        seg = sg.segment_panorama(home, room.id, depth, pose, heights=heights)
+        n_invalid = depth_invalid(depth)
+        del depth
+        masks = face_masks(seg, room, cuboid)
         prep = lt.prepare(rgb, path=where)
         pth = th
         if _looks_like_float_ldr(prep, th):
@@ -362,24 +401,29 @@ def _label_room(home, room, rviews, th, meta, odir, write_masks, problems, pano_
                                                   f"labelled with the relative profile (set dataset.json "
                                                   f"thresholds to it to silence this)"))
         dets = lt.detect_faces(prep, masks, pth)
-        emitters = lt.detect_emitters(prep)
+        emitters = lt.detect_emitters(prep, no_emitter_mask=masks["floor"])  # no emitter on the floor
         for msg in panorama_warnings(prep):
             problems.append(Problem(where, "RGB", msg))
+        del prep
         used = next((d.thresholds for d in dets.values() if d.thresholds is not None), None)
         pano_info[ref.id] = {"room": room.id, "profile": pth.name,
                              "light_min": None if used is None else round(float(used.light_min), 6),
-                             "invalid_depth_pixels": depth_invalid(depth)}
+                             "invalid_depth_pixels": n_invalid}
         for f in FACES:
-            per_face[f].append((ref.id, int(masks[f].sum()), dets[f], pose, emitters, masks[f]))
+            n = int(np.count_nonzero(masks[f]))
+            on_face = face_emitters(emitters, masks[f], cuboid, f, pose, th) if n else []
+            per_face[f].append((ref.id, n, dets[f], pose, on_face))
+        del masks
         if write_masks:
             pdir = odir / "panos" / ref.id
             pdir.mkdir(parents=True, exist_ok=True)
-            _write_png(pdir / "mask.png", seg.mask.astype(np.uint16))
+            _write_png(pdir / "mask.png", seg.mask.astype(np.uint16), level=1)
             names = cb.edge_faces(room, cuboid)
             schema.write_json(pdir / "legend.json", {"legend": seg.legend, "faces": {
                 name: [e["index"] for e in seg.legend if e["kind"] == "wall" and names[e["edge"]] == name]
                 for name in cb.WALL_FACES}})
             _write_png(pdir / "overlay.png", _overlay(rgb, seg.mask, used.light_min if used else th.light_min))
+        del rgb, seg
     faces = {}
     for f in FACES:
         entries = [e for e in per_face[f] if e[1] > 0]
@@ -400,12 +444,11 @@ def _label_room(home, room, rviews, th, meta, odir, write_masks, problems, pano_
         if f in LIT_FACES:
             light = _fused_light(f, entries, cuboid)
         faces[f] = {"pixels": int(sum(e[1] for e in entries)), "ambient": ambient, "light": light,
-                    "source_pano": best[0],
-                    "emitters": face_emitters(best[4], best[5], cuboid, f, best[3], th)}
+                    "source_pano": best[0], "emitters": best[4]}
     if not rviews:
         problems.append(Problem(f"homes/{home.id}", f"rooms[{room.id}]", "room has no panoramas: only its plan "
                                                                         "cuboid is known, no face is labelled"))
-    return {"cuboid": cuboid.to_json(), "kind": room.kind, "panoramas": [v[0].id for v in rviews], "faces": faces}
+    return {"cuboid": cuboid.to_json(), "kind": room.kind, "panoramas": used_panos, "faces": faces}
 
 
 def _fused_light(face: str, entries, cuboid: cb.RoomCuboid) -> dict:
@@ -427,9 +470,11 @@ def _fused_light(face: str, entries, cuboid: cb.RoomCuboid) -> dict:
             **boxes_geometry(chosen, eu, ev), "panoramas": sorted({c["pano"] for c in chosen})}
 
 
-def _write_png(path: Path, img: np.ndarray) -> None:
+def _write_png(path: Path, img: np.ndarray, level: int = 3) -> None:
+    """PNG at zlib `level` (1 for the full-size masks: an 8K mask at the default 3 takes seconds
+    longer and saves little on a few flat regions)."""
     with durable.atomic_path(path, suffix=".png") as tmp:  # fsynced, renamed; removed on failure
-        if not cv2.imwrite(str(tmp), img):
+        if not cv2.imwrite(str(tmp), img, [cv2.IMWRITE_PNG_COMPRESSION, int(level)]):
             raise CuboidmapsError(path, "", "could not be written")
 
 
@@ -460,7 +505,7 @@ def inputs_digest(dataset: Path, home_id: str) -> str:
 
 
 #: Bump when labelling changes what it writes, so finished homes are redone.
-LABELS_CODE_VERSION = "labels-2"
+LABELS_CODE_VERSION = "labels-3"
 
 
 def viewpoints(home: schema.Home, room_id: str, cuboid: cb.RoomCuboid):

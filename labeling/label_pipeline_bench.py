@@ -9,7 +9,8 @@ the label stage's own per-home job, and throughput against the number of homes.
   with BENCH_PANOS panoramas at 8192x4096. The room is 6 x 4.5 x 2.8 m with a window; each
   panorama is the light-detection bench's (lights, windows, highlights) over the exact depth of
   the room seen from its camera. label_8k_s = the job's wall time / panoramas (best of 3 runs);
-  label_home_8k_s the whole; peak RSS is the child's whole life.
+  label_home_s the whole; label_cpu_per_panorama_s the child's CPU seconds per panorama (imports
+  included; what a shared machine inflates least); peak RSS is the child's whole life.
 - label_throughput: `label_dataset` on 1, 2 and 4 analytic homes (two rooms each, 1024x512),
   seconds per home, and `label_linearity` = (time for 4 homes / 4) / (time for 1 home): 1.0 is
   linear (no work grows with the dataset but the split and bins, which are small).
@@ -45,7 +46,8 @@ from cuboidmaps.labeling import label as lb
 t0 = time.perf_counter()
 res = lb.label_home(sys.argv[1], "bench", sys.argv[2])
 dt = time.perf_counter() - t0
-print(json.dumps({"seconds": dt, "peak_kb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss,
+use = resource.getrusage(resource.RUSAGE_SELF)
+print(json.dumps({"seconds": dt, "peak_kb": use.ru_maxrss, "cpu_s": use.ru_utime + use.ru_stime,
                   "lights": {f: (v["light"] or {}).get("count") for f, v in res["rooms"]["r0"]["faces"].items()},
                   "problems": len(res["problems"])}))
 """
@@ -89,6 +91,9 @@ def whole_label(quick: bool = False) -> dict:
     best = min(runs, key=lambda x: x["seconds"])
     key = "label_8k_s" if not quick else "label_s"
     return {key: best["seconds"] / BENCH_PANOS, "label_target_s": 3.0, "label_home_s": best["seconds"],
+            # CPU seconds of the child (imports included) per panorama: what a shared machine
+            # inflates least (wall time there waits for the other jobs' cores)
+            "label_cpu_per_panorama_s": best["cpu_s"] / BENCH_PANOS,
             "label_panoramas": BENCH_PANOS, "label_peak_rss_gb": max(x["peak_kb"] for x in runs) / 2**20,
             "label_peak_rss_target_gb": 3.0, "label_lights_per_face": best["lights"], "label_size": f"{w}x{h}"}
 

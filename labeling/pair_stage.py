@@ -41,7 +41,7 @@ from . import label as lb
 from . import label_stage
 from . import model_inputs as mi
 from . import splits
-from .pairs import PanoView, _depth_range, find_pairs
+from .pairs import PanoView, depth_range, find_pairs
 
 DEFAULT_OUT = Path("derived") / "pairs"
 PAIRS_PARQUET = "pairs.parquet"
@@ -152,7 +152,7 @@ def is_easy(points: np.ndarray, src: PanoView, yaw: float, pitch: float, fov: fl
         return False
     h, w = src.depth.shape
     x, y = cv.direction_to_pixel(rel[inside], h, w)
-    _, hi, valid = _depth_range(src.depth, x, y)
+    _, hi, valid = depth_range(src.depth, x, y)
     di = dist[inside]
     seen = valid & (np.where(valid, hi, 0.0) >= di - EASY_TOL_ABS_M - EASY_TOL_REL * di)
     if areas is None or normals is None:

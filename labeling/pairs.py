@@ -74,7 +74,7 @@ def _project(points: np.ndarray, pose: np.ndarray, h: int, w: int):
     return x, y, dist, rel / dist[:, None]
 
 
-def _depth_range(depth: np.ndarray, x: np.ndarray, y: np.ndarray):
+def depth_range(depth: np.ndarray, x: np.ndarray, y: np.ndarray):
     """(min, max, valid) of the depth of the 2x2 pixels around continuous pixel coordinates
     (wrapping in x); valid is False where one of them is NaN, 0 or negative (min and max are
     then NaN)."""
@@ -92,7 +92,7 @@ def panorama_visible(src: PanoView, dest_point: np.ndarray, tol_m: float = 0.05)
     point's pixel land within tol_m of it?"""
     h, w = src.depth.shape
     x, y, dist, _ = _project(dest_point[None], src.pose, h, w)
-    lo, hi, valid = _depth_range(src.depth, x, y)
+    lo, hi, valid = depth_range(src.depth, x, y)
     return bool(valid[0] and lo[0] - tol_m <= dist[0] <= hi[0] + tol_m)
 
 
@@ -129,7 +129,7 @@ def opening_view(src: PanoView, p: Passageway, tol_m: float = 0.05):
     h, w = src.depth.shape
     grid = opening_grid(p, 0.0)
     x, y, dist, _ = _project(grid, src.pose, h, w)
-    lo, _, valid = _depth_range(src.depth, x, y)
+    lo, _, valid = depth_range(src.depth, x, y)
     through = valid & (np.where(valid, lo, 0.0) > dist + tol_m)  # inf: no hit, seen through
     frac = float(through.mean())
     corners = opening_grid(p, 0.0, n_u=17, n_z=17, inset=0.0)
