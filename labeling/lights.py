@@ -165,7 +165,7 @@ class Prepared:
     stray: StrayReport
     scalar_mode: str = "luminance"
     path: str = ""
-    rgb_sum: np.ndarray | None = None
+    rgb_sum: np.ndarray | None = None  # (3,) float64 channel sums, filled by channel_sums()
     row_sums: np.ndarray | None = None  # (H,) float64 sums of `scalar` per row (emitter energies)
     scalar_max: float | None = None  # the largest scalar value, when preparation found it
     _reference_level: float | None = field(default=None, repr=False)
@@ -185,6 +185,15 @@ class Prepared:
             self._bright[key] = _bright_set(self.scalar, None, np.float32(floor))
         return self._bright[key]
 
+    def channel_sums(self) -> np.ndarray:
+        """(3,) float64 sums of the R, G, B channels over the whole panorama (cached)."""
+        if self.rgb_sum is None:
+            tot = np.zeros(3)
+            for i in range(0, self.rgb.shape[0], _CHUNK_ROWS):  # by chunks, as the preparation pass
+                tot += cv2.sumElems(self.rgb[i:i + _CHUNK_ROWS])[:3]
+            self.rgb_sum = tot
+        return self.rgb_sum
+
     def reference_level(self) -> float | None:
         """Median of the positive finite scalar values over a regular subsample of at most
         RELATIVE_SAMPLE pixels (whole panorama); None if no pixel is positive."""
@@ -203,30 +212,34 @@ _FROM_DIFF = np.array([[LUMINANCE_WEIGHTS[0], 1.0, LUMINANCE_WEIGHTS[2]]], np.fl
 _CHUNK_ROWS = 32
 
 
-def _scalar(rgb: np.ndarray, mode: str) -> tuple[np.ndarray, float, np.ndarray, np.ndarray]:
+def _scalar(rgb: np.ndarray, mode: str) -> tuple[np.ndarray, float, float, np.ndarray]:
     """One pass over (H, W, 3) float32 RGB, by row chunks that stay in cache: (scalar (H, W)
-    float32, the smallest channel value (NaN if any value is NaN), the per-channel sums (3,)
-    float64 (non-finite if any value is), the scalar's row sums (H,) float64).
+    float32, the smallest channel value (NaN if any value is NaN), the largest scalar value
+    (NaN or +inf if any channel is non-finite: +inf in one channel makes the scalar +inf or,
+    with another infinite channel, NaN), the scalar's row sums (H,) float64).
 
     Luminance is evaluated as g + wr (r - g) + wb (b - g) (the same linear map, since the
     weights sum to 1), so that a grey pixel r = g = b = v gives exactly v in float32 and the
-    thesis's grey thresholds apply unchanged (two cv2.transform passes per chunk)."""
+    thesis's grey thresholds apply unchanged (two cv2.transform passes per chunk). The channel
+    sums are not taken here (`Prepared.channel_sums`, when the whole panorama's ambient needs
+    them), so that emitter detection does not pay for them."""
     h = rgb.shape[0]
     out = np.empty(rgb.shape[:2], np.float32)
     lo = np.float32(np.inf)
-    tot = np.zeros(3)
+    hi = -math.inf
     rows = np.empty(h)
     for i in range(0, h, _CHUNK_ROWS):
         chunk = rgb[i:i + _CHUNK_ROWS]
+        o = out[i:i + _CHUNK_ROWS]
         if mode == "max":
-            np.maximum(np.maximum(chunk[..., 0], chunk[..., 1]), chunk[..., 2], out=out[i:i + _CHUNK_ROWS])
+            np.maximum(np.maximum(chunk[..., 0], chunk[..., 1]), chunk[..., 2], out=o)
         else:
-            d = cv2.transform(chunk, _TO_DIFF)
-            out[i:i + _CHUNK_ROWS] = cv2.transform(d, _FROM_DIFF).reshape(out[i:i + _CHUNK_ROWS].shape)
+            cv2.transform(cv2.transform(chunk, _TO_DIFF), _FROM_DIFF, dst=o)
         lo = np.minimum(lo, chunk.min())
-        tot += cv2.sumElems(chunk)[:3]
-        rows[i:i + _CHUNK_ROWS] = cv2.reduce(out[i:i + _CHUNK_ROWS], 1, cv2.REDUCE_SUM, dtype=cv2.CV_64F).ravel()
-    return out, float(lo), tot, rows
+        m = float(o.max())  # numpy's max keeps a NaN, so a non-finite chunk is never missed
+        hi = max(hi, m) if math.isfinite(m) and not math.isnan(hi) else math.nan
+        rows[i:i + _CHUNK_ROWS] = cv2.reduce(o, 1, cv2.REDUCE_SUM, dtype=cv2.CV_64F).ravel()
+    return out, float(lo), hi, rows
 
 
 def prepare(rgb, *, scalar: str = "luminance", path: str | None = None) -> Prepared:
@@ -245,11 +258,10 @@ def prepare(rgb, *, scalar: str = "luminance", path: str | None = None) -> Prepa
     if not np.issubdtype(a.dtype, np.floating):
         raise CuboidmapsError(where, "rgb", f"expected floating-point HDR values, got dtype {a.dtype}")
     a = np.ascontiguousarray(a, dtype=np.float32)
-    s, lo, tot, rows = _scalar(a, scalar)
-    hi = float(np.max(s))  # +inf if any channel is +inf (weights are positive)
-    if lo >= 0 and math.isfinite(hi) and np.isfinite(tot).all():
+    s, lo, hi, rows = _scalar(a, scalar)
+    if lo >= 0 and math.isfinite(hi):
         return Prepared(rgb=a, scalar=s, valid=None, stray=StrayReport(), scalar_mode=scalar, path=where,
-                        rgb_sum=tot, row_sums=rows, scalar_max=hi)
+                        row_sums=rows, scalar_max=hi)
     # the slow path, only for panoramas that hold stray values
     kinds: dict[str, StrayKind] = {}
     finite = np.isfinite(a)
@@ -266,9 +278,9 @@ def prepare(rgb, *, scalar: str = "luminance", path: str | None = None) -> Prepa
     np.maximum(a, np.float32(0), where=finite, out=clean)
     del finite
     clean[~valid] = 0  # a left-out pixel is 0 in every channel, so its scalar is 0 too
-    s, _, tot, rows = _scalar(clean, scalar)
+    s, _, hi, rows = _scalar(clean, scalar)
     return Prepared(rgb=clean, scalar=s, valid=valid if n_bad else None, stray=StrayReport(kinds, excluded),
-                    scalar_mode=scalar, path=where, rgb_sum=tot, row_sums=rows)
+                    scalar_mode=scalar, path=where, row_sums=rows, scalar_max=hi)
 
 
 # ---------------------------------------------------------------- thresholds resolution
@@ -704,8 +716,7 @@ def _ambient(prep: Prepared, allowed: np.ndarray | None, n_region: int, amax: fl
     s = prep.scalar
     w = s.shape[1]
     if allowed is None:
-        tot = prep.rgb_sum.copy() if prep.rgb_sum is not None else \
-            np.array(cv2.sumElems(prep.rgb)[:3], dtype=np.float64)
+        tot = prep.channel_sums().copy()
         tot_s = float(cv2.sumElems(s)[0])
     else:
         m8 = allowed.view(np.uint8)
@@ -880,7 +891,11 @@ class EmitterProfile:
     contrast: a pixel is bright when its luminance is >= contrast x the panorama's reference
       level (median of the positive luminances), capped at cap_of_peak x the peak (so that an
       LDR or clipped capture whose plateau sits below contrast x median still has its lights);
-      never below min_contrast x the reference level.
+      never below min_contrast x the reference level. This is the threshold tau.
+    extent_fraction: hysteresis: a light is seeded by pixels >= tau and extends over the
+      pixels >= extent_fraction x tau (never below min_contrast x the reference level) that
+      touch it, so a window whose sky sits just below tau is one region with its sunlit
+      reveal, and a shaded lamp one region with its shade; 1 turns the extent off.
     merge_deg: bright pixels closer than this (degrees of arc, along rows and columns) are one
       light: a window's panes, a panel's ringing, a lamp and its halo are one region.
     min_share: a region is a light when it holds at least this fraction of the radiant energy
@@ -891,6 +906,7 @@ class EmitterProfile:
     contrast: float = 10.0
     min_contrast: float = 3.0
     cap_of_peak: float = 0.5
+    extent_fraction: float = 0.5
     merge_deg: float = 2.0
     min_share: float = 0.001
 
@@ -949,6 +965,7 @@ class EmitterDetection:
     stray: StrayReport
     warnings: list[str]
     relative_units: bool = False
+    off_surface: list[Emitter] = field(default_factory=list)
 
     def label_image(self) -> np.ndarray:
         """(H, W) int32: 0 where no emitter, k + 1 on the pixels of emitters[k]."""
@@ -962,6 +979,7 @@ class EmitterDetection:
                 "emitters": [e.to_json() for e in self.emitters], "profile": asdict(self.profile),
                 "threshold": self.threshold, "reference_level": self.reference_level,
                 "total_energy": self.total_energy, "relative_units": self.relative_units,
+                "off_surface": [e.to_json() for e in self.off_surface],
                 "stray_pixels": self.stray.to_json(), "warnings": list(self.warnings)}
 
 
@@ -984,18 +1002,133 @@ def _wrap_union(labels: np.ndarray, n: int) -> np.ndarray:
     return np.array([root(i) for i in range(n)])
 
 
-def detect_emitters(image, profile: EmitterProfile = ENERGY_PROFILE, *, path: str | None = None,
-                    relative_units: bool = False) -> EmitterDetection:
+def _cell_max(lum: np.ndarray, c: int) -> np.ndarray:
+    """(gh, gw) float32: the largest value of each c x c cell of an (H, W) float32 map (the last
+    row and column of cells may be narrower). Rows first, as one reduction over a (gh, c, W)
+    view (contiguous along W), then columns on the small result."""
+    h, w = lum.shape
+    full = h // c
+    parts = [lum[:full * c].reshape(full, c, w).max(axis=1)] if full else []
+    if h > full * c:
+        parts.append(lum[full * c:].max(axis=0, keepdims=True))
+    rows = parts[0] if len(parts) == 1 else np.vstack(parts)
+    return np.maximum.reduceat(rows, np.arange(0, w, c), axis=1)
+
+
+def _cell_components(seed_cells: np.ndarray, extent_cells: np.ndarray):
+    """Regions on the cell grid: seed cells (holding a pixel >= tau) are dilated by one cell
+    (3x3), so gaps up to about two cells close (merge_deg at any width); extent cells join
+    without dilation (they extend a light, they do not bridge a gap); 8-connected; regions wrap
+    across the seam. seed_cells, extent_cells: (gh, gw) bool. Returns ((gh, gw) int labels,
+    0 = none, number of labels including 0)."""
+    gh, gw = seed_cells.shape
+    grid = np.zeros((gh, gw + 2), np.uint8)
+    grid[:, 1:gw + 1] = seed_cells
+    grid[:, 0], grid[:, -1] = grid[:, gw], grid[:, 1]         # the seam: wrap the margin columns
+    grown = cv2.dilate(grid, np.ones((3, 3), np.uint8))[:, 1:gw + 1]
+    grown = np.ascontiguousarray(grown | extent_cells)
+    n, labels = cv2.connectedComponents(grown, connectivity=8, ltype=cv2.CV_32S)
+    return _wrap_union(labels, n)[labels], n
+
+
+def _measure_region(prep: Prepared, cells: np.ndarray, cell_thr: np.ndarray, cell_max: np.ndarray, c: int,
+                    omega_rows: np.ndarray, total: float, need: float, off_mask: np.ndarray | None):
+    """One region of detect_emitters at full resolution: its pixels are those of its cells
+    ((gh, gw) bool) at or above their cell's threshold (cell_thr (gh, gw) float32; cell_max: the
+    cells' largest values). Works on the
+    region's box only (a view, or a copy when it wraps across the seam), with OpenCV masked
+    reductions and one weighted sum per row. Returns (Emitter, mostly in off_mask) or None when
+    its energy (luminance x solid angle, HDR units x sr) is below `need`."""
+    h, w = prep.shape
+    gh, gw = cells.shape
+    crow, ccol = np.nonzero(cells)
+    cx0, cy0, cx1, cy1 = _bbox(crow, ccol, gw)
+    y0, y1 = cy0 * c, min(cy1 * c, h)
+    thr_cells = np.where(cells, cell_thr, np.float32(np.inf))
+    if cx1 <= gw:
+        pcols = np.arange(cx0 * c, min(cx1 * c, w))
+        thr_cells, box_max = thr_cells[cy0:cy1, cx0:cx1], cell_max[cy0:cy1, cx0:cx1]
+        sub, rgb_sub = prep.scalar[y0:y1, pcols[0]:pcols[-1] + 1], prep.rgb[y0:y1, pcols[0]:pcols[-1] + 1]
+    else:  # across the seam: the columns from the box's start to the edge, then from 0
+        pcols = np.concatenate([np.arange(cx0 * c, w), np.arange(0, min((cx1 - gw) * c, w))])
+        ccols = np.concatenate([np.arange(cx0, gw), np.arange(0, cx1 - gw)])
+        thr_cells, box_max = thr_cells[cy0:cy1][:, ccols], cell_max[cy0:cy1][:, ccols]
+        sub, rgb_sub = prep.scalar[y0:y1][:, pcols], prep.rgb[y0:y1][:, pcols]
+    ny, nx = sub.shape
+    lit = np.isfinite(thr_cells)
+    t_k = np.float32(thr_cells[lit].min())
+    if thr_cells[lit].max() == t_k and not np.any(~lit & (box_max >= t_k)):
+        # one threshold for the whole box and no other cell in it reaches it (the usual case):
+        # one OpenCV pass; "> the float32 just below t_k" is ">= t_k"
+        masked = cv2.threshold(sub, float(np.nextafter(t_k, np.float32(0))), 0, cv2.THRESH_TOZERO)[1]
+        mask = masked > 0
+    else:
+        # the cells' thresholds at full resolution (a pixel column's cell is pcols // c)
+        first = np.concatenate([[0], np.flatnonzero(np.diff(pcols // c)) + 1])
+        thr = np.repeat(np.repeat(thr_cells, c, axis=0)[:ny], np.diff(np.append(first, nx)), axis=1)
+        mask = sub >= thr
+        masked = np.where(mask, sub, np.float32(0))
+    m8 = mask.view(np.uint8)
+    omega = omega_rows[y0:y1]
+    row_e = cv2.reduce(masked, 1, cv2.REDUCE_SUM, dtype=cv2.CV_64F).ravel() * omega   # (ny,) energy per row
+    energy = float(row_e.sum())
+    if not energy >= need or energy <= 0:
+        return None
+    col_e = omega @ masked.astype(np.float64)                                       # (nx,) energy per column
+    ri, ci = np.nonzero(mask)
+    rows = (ri + y0).astype(np.int32)
+    cols = pcols[ci].astype(np.int32)
+    if cx1 > gw:  # wrapped: back to row-major order
+        order = np.argsort(rows.astype(np.int64) * w + cols, kind="stable")
+        rows, cols = rows[order], cols[order]
+    occ = np.zeros(w, dtype=bool)
+    occ[pcols[mask.any(axis=0)]] = True
+    x0, x1 = _circular_span(occ)
+    ucols = pcols - x0
+    ucols[ucols < 0] += w
+    cx = (x0 + float(ucols @ col_e) / energy + 0.5) % w
+    cy = y0 + float(np.arange(ny) @ row_e) / energy + 0.5
+    d = cv.pixel_to_direction(np.array([cx]), np.array([cy]), h, w)[0]
+    n_row = cv2.reduce(m8, 1, cv2.REDUCE_SUM, dtype=cv2.CV_64F).ravel()
+    sa = float(n_row @ omega)
+    rgb_m = rgb_sub * mask[..., None]
+    rgb = (omega @ cv2.reduce(rgb_m, 1, cv2.REDUCE_SUM, dtype=cv2.CV_64F).reshape(ny, 3)) / sa
+    peak = float(cv2.minMaxLoc(masked)[1])
+    e = Emitter(rows=rows, cols=cols, bbox=(x0, int(rows[0]), x1, int(rows[-1]) + 1), centroid=(cx, cy),
+                direction=tuple(float(v) for v in d), solid_angle_sr=sa, energy=energy, energy_share=energy / total,
+                rgb=tuple(float(v) for v in rgb), luminance=float(np.asarray(rgb) @ LUMINANCE_WEIGHTS), peak=peak)
+    on_off = False
+    if off_mask is not None:
+        off_sub = off_mask[y0:y1, pcols[0]:pcols[-1] + 1] if cx1 <= gw else off_mask[y0:y1][:, pcols]
+        on_e = float((cv2.reduce(np.where(off_sub, masked, np.float32(0)), 1, cv2.REDUCE_SUM,
+                                 dtype=cv2.CV_64F).ravel() * omega).sum())
+        on_off = 2 * on_e > energy
+    return e, on_off
+
+
+def detect_emitters(image, profile: EmitterProfile = ENERGY_PROFILE, *, no_emitter_mask: np.ndarray | None = None,
+                    path: str | None = None, relative_units: bool = False) -> EmitterDetection:
     """Every emitter of an equirect panorama, one region each (module section "emitter detection").
 
     image: (H, W, 3) float RGB, scene-linear, any scale, or a Prepared one (negatives clamped to
-    0, non-finite pixels left out, as `prepare`). Works on a bright set only: the panorama is
-    thresholded once, bright pixels are joined across gaps of about merge_deg (connected cells of
-    half that size, after a one-cell dilation), components wrap across the seam, and
-    each component's energy is the sum of luminance x solid angle of its bright pixels.
+    0, non-finite pixels left out, as `prepare`). no_emitter_mask: optional (H, W) bool of the
+    pixels where no emitter can be (labelling passes the floor: every emitter of the cuboid
+    model is on a wall or the ceiling, while the sun through a window and glossy reflections of
+    lamps land on the floor); a region with more than half of its energy there is not an
+    emitter and is listed in `EmitterDetection.off_surface` instead.
+
+    Coarse to fine, so that the cost follows the lights, not the resolution: the luminance's
+    maximum per cell of half merge_deg (`_cell_max`, one pass) gives the seed cells (a pixel
+    >= tau) and extent cells (a pixel >= the extent threshold); regions are formed on that grid
+    (`_cell_components`), then again after each region's extent is cut at extent_fraction x its
+    own peak; each region that holds a seed cell and may hold min_share of the energy (its cells'
+    maxima bound it) is measured at full resolution in its box: its pixels are those of its cells
+    at or above their cell's threshold, its energy the sum of luminance x solid angle over them.
     """
     prep = image if isinstance(image, Prepared) else prepare(image, path=path)
     h, w = prep.shape
+    if no_emitter_mask is not None and np.shape(no_emitter_mask) != (h, w):
+        raise CuboidmapsError(path, "no_emitter_mask", f"expected shape {(h, w)}, got {np.shape(no_emitter_mask)}")
     lum = prep.scalar
     warnings = prep.stray.messages()
     omega_rows = cv.solid_angles(h, w)                       # (H,) sr per pixel of each row
@@ -1010,42 +1143,44 @@ def detect_emitters(image, profile: EmitterProfile = ENERGY_PROFILE, *, path: st
     peak = prep.scalar_max if prep.scalar_max is not None else float(cv2.minMaxLoc(lum)[1])
     tau = max(profile.min_contrast * level, min(profile.contrast * level, profile.cap_of_peak * peak))
     empty.threshold = tau
-    flat, vals = prep.bright(np.float32(tau))
-    if flat.size == 0:
-        return empty
-    rows = (flat // w).astype(np.int32)
-    cols = (flat - rows.astype(np.int64) * w).astype(np.int32)
-    # components on a grid of cells of half the merge distance (so the cost does not grow with
-    # the resolution): a cell is bright when it holds a bright pixel; cells joined by a 3x3
-    # dilation are one light, so gaps up to about merge_deg close, at any resolution
+    tau32 = np.float32(tau)
+    low = np.float32(min(tau, max(profile.min_contrast * level, profile.extent_fraction * tau)))
     c = max(1, int(round(profile.merge_deg / 2 / 360.0 * w)))
-    gh, gw = -(-h // c), -(-w // c)
-    grid = np.zeros((gh, gw + 2), np.uint8)
-    grid[rows // c, cols // c + 1] = 1
-    grid[:, 0], grid[:, -1] = grid[:, gw], grid[:, 1]         # the seam: wrap the margin columns
-    grown = cv2.dilate(grid, np.ones((3, 3), np.uint8))[:, 1:gw + 1]
-    n, labels = cv2.connectedComponents(np.ascontiguousarray(grown), connectivity=8, ltype=cv2.CV_32S)
-    comp = _wrap_union(labels, n)[labels[rows // c, cols // c]]
-    omega = omega_rows[rows]
-    e_px = vals.astype(np.float64) * omega
-    energy = np.bincount(comp, weights=e_px, minlength=n)
-    rgbf = prep.rgb.reshape(-1, 3)
-    found = []
-    for k in np.flatnonzero(energy >= profile.min_share * total):
-        sel = np.flatnonzero(comp == k)
-        rr, cc, ww, ee = rows[sel], cols[sel], omega[sel], e_px[sel]
-        x0, y0, x1, y1 = _bbox(rr, cc, w)
-        ucols = cc - np.int32(x0)
-        ucols[ucols < 0] += w
-        cx = (x0 + float(ucols @ ee) / float(ee.sum()) + 0.5) % w
-        cy = float(rr @ ee) / float(ee.sum()) + 0.5
-        d = cv.pixel_to_direction(np.array([cx]), np.array([cy]), h, w)[0]
-        sa = float(ww.sum())
-        rgb = (rgbf[flat[sel]].astype(np.float64) * ww[:, None]).sum(0) / sa
-        found.append(Emitter(rows=rr, cols=cc, bbox=(x0, y0, x1, y1), centroid=(cx, cy),
-                             direction=tuple(float(v) for v in d), solid_angle_sr=sa, energy=float(energy[k]),
-                             energy_share=float(energy[k]) / total, rgb=tuple(float(v) for v in rgb),
-                             luminance=float(np.asarray(rgb) @ LUMINANCE_WEIGHTS), peak=float(vals[sel].max())))
+    cmax = _cell_max(lum, c)
+    seed = cmax >= tau32
+    if not seed.any():
+        return empty
+    labels, n = _cell_components(seed, cmax >= low)
+    # the extent is relative to each light's own peak (the half-maximum for 0.5): a cell keeps
+    # the pixels >= extent_fraction x the peak of the region it joined, and the regions are
+    # formed again, so the glow between two spots does not make them one light
+    region_peak = np.zeros(n, np.float32)
+    np.maximum.at(region_peak, labels.ravel(), cmax.ravel())
+    cell_thr = np.minimum(tau32, np.maximum(low, np.float32(profile.extent_fraction) * region_peak[labels]))
+    extent = cmax >= cell_thr
+    labels, n = _cell_components(seed, extent)
+    cell_thr = np.where(extent, cell_thr, np.float32(np.inf))  # a cell only dilated into holds no pixel
+    seeded = np.zeros(n, bool)
+    seeded[labels[seed]] = True
+    seeded[0] = False
+    # an upper bound of each region's energy (every pixel of its cells at the cell's maximum):
+    # regions that cannot reach min_share are not measured
+    gh, gw = cmax.shape
+    cell_rows = np.minimum(np.arange(gh + 1) * c, h)
+    cell_omega = np.add.reduceat(omega_rows, cell_rows[:-1])   # (gh,) sr of one column of a cell row
+    col_w = np.diff(np.minimum(np.arange(gw + 1) * c, w)).astype(np.float64)
+    bound = np.bincount(labels.ravel(), weights=(np.where(extent, cmax, 0) * cell_omega[:, None] * col_w).ravel(),
+                        minlength=n)
+    need = profile.min_share * total
+    off_mask = None if no_emitter_mask is None else np.asarray(no_emitter_mask, bool)
+    rgb_img = prep.rgb
+    found, off_surface = [], []
+    for k in np.flatnonzero(seeded & (bound >= need)):
+        e = _measure_region(prep, labels == k, cell_thr, cmax, c, omega_rows, total, need, off_mask)
+        if e is not None:
+            (off_surface if e[1] else found).append(e[0])
     found.sort(key=lambda e: (-e.energy, e.bbox))
+    off_surface.sort(key=lambda e: (-e.energy, e.bbox))
     empty.emitters = found
+    empty.off_surface = off_surface
     return empty

@@ -11,6 +11,7 @@ import pytest
 from cuboidmaps import conventions as cv
 from cuboidmaps import hdrio
 from cuboidmaps.cli import main
+from cuboidmaps.errors import CuboidmapsError
 from cuboidmaps.labeling import label_bench as B
 from cuboidmaps.labeling import lights as L
 
@@ -150,3 +151,58 @@ def test_cli_reads_exr_hdr_and_ldr(tmp_path, capsys):
     assert out[".png"]["emitter_detection"]["relative_units"] is True and out[".png"]["input_notes"]
     assert out[".exr"]["lights"]  # the thesis rule beside: this light holds > 1.5 % of the panorama
     assert main(["lights", str(tmp_path / "missing.hdr")]) == 1
+
+
+def test_floor_mask_takes_a_sun_patch_off_the_emitters():
+    # a ceiling light and a sunlit floor patch as bright as a lamp: without the floor mask both
+    # are emitters; with it (labelling passes the face segmentation's floor) the patch is listed
+    # apart, and the light stays
+    img = scene(256, 512, rects=[((20.0, 40.0, 60.0, 70.0), 40000.0), ((-60.0, -20.0, -60.0, -35.0), 20000.0)])
+    assert len(L.detect_emitters(img).emitters) == 2
+    floor = np.zeros((256, 512), bool)
+    floor[int(256 * (90 + 25) / 180):] = True                       # below 25 degrees under the horizon
+    d = L.detect_emitters(img, no_emitter_mask=floor)
+    (light,), (patch,) = d.emitters, d.off_surface
+    assert np.degrees(np.arcsin(light.direction[2])) > 55 and np.degrees(np.arcsin(patch.direction[2])) < -30
+    assert d.to_json()["off_surface"][0]["pixels"] == patch.pixels
+    with pytest.raises(CuboidmapsError):
+        L.detect_emitters(img, no_emitter_mask=floor[:10])
+
+
+def test_extent_joins_a_window_to_its_sunlit_reveal():
+    # a window whose sky (8000) sits below tau (10 x the median = 10000; a bright ceiling light
+    # keeps the cap at half the peak out of the way) with a sunlit reveal (12000) along its
+    # bottom: the half-maximum extent makes it one light the size of the window; without the
+    # extent only the reveal is found
+    rects = [((100.0, 104.0, 70.0, 74.0), 50000.0), ((-40.0, 0.0, -10.0, 20.0), 8000.0),
+             ((-40.0, 0.0, -10.0, -8.0), 5000.0)]                      # scene() adds: 12000 there
+    img = scene(256, 512, rects=rects)
+    window = lambda d: min(d.emitters, key=lambda e: abs(e.centroid[0] - 512 * 160 / 360))  # noqa: E731
+    joined = window(L.detect_emitters(img))
+    alone = window(L.detect_emitters(img, L.EmitterProfile(extent_fraction=1.0)))
+    assert joined.bbox[3] - joined.bbox[1] == pytest.approx(30 / 180 * 256, abs=2)
+    assert alone.bbox[3] - alone.bbox[1] <= 4
+    assert joined.energy_share > 5 * alone.energy_share
+
+
+def test_extent_follows_each_lights_own_peak_so_a_glow_does_not_join_two_spots():
+    # two spots 10 degrees apart with a glow between them above the extent threshold (half of
+    # tau) but below half of the spots' peak: two lights, each without the glow
+    rects = [((0.0, 3.0, 40.0, 43.0), 40000.0), ((13.0, 16.0, 40.0, 43.0), 40000.0),
+             ((3.0, 13.0, 40.0, 43.0), 6000.0)]
+    d = L.detect_emitters(scene(256, 512, rects=rects))
+    p = L.ENERGY_PROFILE
+    assert 6000 >= max(p.min_contrast * d.reference_level, p.extent_fraction * d.threshold)  # the glow may extend
+    assert len(d.emitters) == 2
+    assert all(e.pixels <= 5 * 5 for e in d.emitters)  # 3 degrees (4.3 pixels) square each; the glow is 14 wide
+    assert all(e.peak == 40000 for e in d.emitters)
+
+
+@pytest.mark.parametrize("channel", [0, 1, 2])
+def test_one_infinite_channel_is_a_stray_pixel(channel):
+    # +inf in one channel makes the luminance +inf or NaN; the preparation's one pass finds it
+    img = scene(32, 64, rects=[((0.0, 40.0, 0.0, 30.0), 30000.0)])
+    img[3, 5, channel] = np.inf
+    prep = L.prepare(img)
+    assert prep.stray.kinds["posinf"].first == (3, 5) and prep.valid is not None and not prep.valid[3, 5]
+    assert np.isfinite(prep.scalar).all() and prep.scalar_max == pytest.approx(30000.0)
