@@ -209,8 +209,11 @@ def score_emitters(faces: list[dict]) -> dict:
     not a false positive). Matching one to one per face (`match_one_to_one`). precision =
     matched detections / all detections (an unmatched one is a false positive, a sun patch
     included); recall = owed emitters matched / owed emitters. Sun patches (unmatched
-    detections where the sun falls) are also counted apart."""
+    detections where the sun falls) are also counted apart; `lights_false_positives` lists each
+    false positive (the face's "where" home/room/face, the detection's index among the face's
+    emitters in labels.json, whether it is a sun patch)."""
     tp = fp_ = sun = owed_hit = owed_n = 0
+    fps = []
     for f in faces:
         pairs = match_one_to_one(f["dets"], f["trues"])
         hit_d = {i for i, _ in pairs}
@@ -220,12 +223,14 @@ def score_emitters(faces: list[dict]) -> dict:
             if i not in hit_d:
                 fp_ += 1
                 sun += bool(f["sunlit"][i])
+                fps.append({"where": f.get("where"), "detection": i, "sun_patch": bool(f["sunlit"][i])})
         owed_n += sum(bool(o) for o in f["owed"])
         owed_hit += sum(1 for j, o in enumerate(f["owed"]) if o and j in hit_t)
     return {"light_precision": tp / (tp + fp_) if tp + fp_ else None,
             "light_recall": owed_hit / owed_n if owed_n else None,
             "lights_detected": tp + fp_, "lights_matched": tp, "lights_false_positive": fp_,
-            "lights_false_positive_sun_patches": sun, "lights_visible": owed_n, "lights_found": owed_hit}
+            "lights_false_positive_sun_patches": sun, "lights_visible": owed_n, "lights_found": owed_hit,
+            "lights_false_positives": fps}
 
 
 def _emitter_face(rl: dict, face: str, fv: dict, seen: dict, truth: dict, legend: list, room_id: str, th,

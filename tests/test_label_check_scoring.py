@@ -45,6 +45,7 @@ def test_score_emitters_known_answer():
     assert s["light_recall"] == pytest.approx(2 / 3)
     assert (s["lights_matched"], s["lights_false_positive"], s["lights_false_positive_sun_patches"]) == (3, 1, 1)
     assert (s["lights_visible"], s["lights_found"]) == (3, 2)
+    assert s["lights_false_positives"] == [{"where": None, "detection": 2, "sun_patch": True}]
     assert lc.score_emitters([])["light_precision"] is None
 
 
