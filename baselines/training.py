@@ -31,7 +31,7 @@ import random
 import re
 import time
 from pathlib import Path
-from typing import Any, Callable, Mapping
+from typing import Any, Callable, Iterable, Mapping
 
 import numpy as np
 import torch
@@ -211,13 +211,19 @@ class _TorchSettings:
 def run_training(run_dir: str | os.PathLike, config: dict,
                  build: Callable[[dict], tuple[Any, Any, Any]],
                  train_epoch: Callable[[Any, Any, int, torch.Generator], dict],
-                 *, epochs: int, seed: int, progress: bool = True) -> dict:
+                 *, epochs: int, seed: int, progress: bool = True,
+                 keep: Callable[[list[dict]], Iterable[int]] | None = None) -> dict:
     """Train `epochs` epochs into run_dir, resuming from its last checkpoint.
 
     config: JSON-able dict, the run's identity (method, options, dataset identity, bins ...);
     build(full_config) -> (torch.nn.Module, torch.optim.Optimizer, lr scheduler or None), called
     after seeding; train_epoch(model, optimizer, epoch (1-based), generator) -> dict of
     JSON-able figures (e.g. {"loss": float}); the scheduler steps once after each epoch.
+    keep: None keeps every epoch's checkpoint; else keep(history) -> the epochs whose
+    checkpoints to keep besides the last one (which resuming needs): after each epoch's
+    checkpoint is saved, every other checkpoint not in keep(history) is deleted (a checkpoint is
+    135 MB for the cuboid model). keep must never want back an epoch it dropped; resuming is
+    exact either way (it reads only the last checkpoint).
     Returns {"epochs", "train_seconds" (sum of the epochs' wall seconds, earlier sessions
     included), "history" (one dict per epoch: epoch, seconds, lr and train_epoch's figures),
     "checkpoint" (path of the last one), "config" (as stored)}. Raises CuboidmapsError for a
@@ -270,11 +276,23 @@ def run_training(run_dir: str | os.PathLike, config: dict,
                           "scheduler": None if scheduler is None else scheduler.state_dict(),
                           "rng": _rng_state(), "generator": gen.get_state(), "history": history,
                           "config_digest": digest}, checkpoint_path(run_dir, epoch))
+            if keep is not None:
+                prune_checkpoints(run_dir, set(keep(history)) | {epoch})
             if progress:
                 bar.set_postfix({k: f"{v:.4g}" for k, v in figures.items() if isinstance(v, float)})
         bar.close()
     return {"epochs": epochs, "train_seconds": float(sum(h["seconds"] for h in history)), "history": history,
             "checkpoint": str(checkpoint_path(run_dir, epochs)), "config": cfg}
+
+
+def prune_checkpoints(run_dir: str | os.PathLike, wanted: set[int]) -> list[int]:
+    """Deletes the run's checkpoints whose epoch is not in `wanted`; returns the epochs deleted."""
+    gone = []
+    for e, p in checkpoints(run_dir).items():
+        if e not in wanted:
+            p.unlink()
+            gone.append(e)
+    return gone
 
 
 def read_config(run_dir: str | os.PathLike, method: str | None = None) -> dict:

@@ -14,12 +14,14 @@ from cuboidmaps.baselines import queries as qs
 from cuboidmaps.baselines import training
 from cuboidmaps.baselines.cuboid import data, report
 from cuboidmaps.baselines.cuboid import model as net
-from cuboidmaps.baselines.cuboid.method import CuboidMethod, best_epoch, check_options, classes_dict, predict_dataset
+from cuboidmaps.baselines.cuboid.method import (CuboidMethod, HeadPredictor, best_epoch, check_options, classes_dict,
+                                                kept_epochs, make_optimizer, predict_dataset, select_heads)
 from cuboidmaps.cuboidmap import CuboidMap
 from cuboidmaps.labeling.classes_to_cuboid import cuboid_from_classes
 from cuboidmaps.errors import CuboidmapsError, UsageError
 
-FAST = {"epochs": 1, "input_size": 64, "progress": False, "figures": False}
+#: keep_checkpoints=all: the tests below compare every epoch's weights (pruning: test_keep_selected...)
+FAST = {"epochs": 1, "input_size": 64, "progress": False, "figures": False, "keep_checkpoints": "all"}
 
 
 def _weights(run_dir, epoch=None):
@@ -336,13 +338,18 @@ def test_chosen_epoch_is_the_validation_argmax_and_load_uses_it(runs):
     hist = training.read_checkpoint(training.checkpoints(run)[2])["history"]
     val = [h["val_mean_accuracy"] for h in hist]
     assert all(v is not None for v in val)
-    assert res["c"]["best_epoch"] == 1 + int(np.argmax(val)) and res["c"]["selected_by"] == "val_mean_accuracy"
+    assert res["c"]["best_epoch"] == 1 + int(np.argmax(val)) and res["c"]["selected_by"] == "per-task val accuracy"
     sel = json.loads((run / "selection.json").read_text())
     assert sel["best_epoch"] == res["c"]["best_epoch"] and [e["val_mean_accuracy"] for e in sel["per_epoch"]] == val
-    # load() and the test table use the chosen epoch's weights, not the last
+    # load() and the test table use the selected heads' epochs' weights, not the last
     loaded = CuboidMethod.load(run)
-    ck = training.read_checkpoint(training.checkpoints(run)[sel["best_epoch"]])
-    assert all(torch.equal(v, ck["model"][k]) for k, v in loaded.model.state_dict().items())
+    heads = [sel["head_epochs"][f"{p}.{f}"] for p, f in data.TASKS]
+    assert loaded.predictor.head_epochs == heads == select_heads(hist, "per_task", True)["head_epochs"]
+    assert set(loaded.predictor.models) == {e for e in heads if e > 0}
+    for e, m in loaded.predictor.models.items():
+        ck = training.read_checkpoint(training.checkpoints(run)[e])
+        assert all(torch.equal(v, ck["model"][k]) for k, v in m.state_dict().items())
+    assert loaded.predictor.constants.tolist() == cfg["train_majority"]
 
 
 def test_test_labels_never_read_for_the_choice(runs, tiny_pairs, tmp_path):
@@ -360,7 +367,122 @@ def test_test_labels_never_read_for_the_choice(runs, tiny_pairs, tmp_path):
     table.to_parquet(bad / qs.PAIRS_PARQUET)
     got = CuboidMethod.train(root, bad, tmp_path / "run", {**FAST, "epochs": 2})
     assert got["table"] and got["best_epoch"] == res["c"]["best_epoch"]
+    assert (json.loads((tmp_path / "run" / "selection.json").read_text())["head_epochs"]
+            == json.loads((base / "c" / "selection.json").read_text())["head_epochs"])
     h_bad = training.read_checkpoint(training.checkpoints(tmp_path / "run")[2])["history"]
     h_ok = training.read_checkpoint(training.checkpoints(base / "c")[2])["history"]
     assert [h["val_mean_accuracy"] for h in h_bad] == [h["val_mean_accuracy"] for h in h_ok]
     assert _weights(tmp_path / "run", got["best_epoch"]) == _weights(base / "c", got["best_epoch"])
+
+
+# ---------------------------------------------------------------- per-head selection, pruning, recipe options
+def _hist(correct, labelled, majority):
+    """A history from per-epoch val_correct lists (epochs 1..)."""
+    return [{"epoch": e + 1, "val_correct": c, "val_labelled": labelled, "val_majority_correct": majority,
+             "val_mean_accuracy": float(np.mean([a / n for a, n in zip(c, labelled) if n]))}
+            for e, c in enumerate(correct)]
+
+
+def test_select_heads_known_answers():
+    n = len(data.TASKS)
+    labelled = [10] * n
+    labelled[5] = 0                                  # a task no validation pair labels
+    majority = [6] * n
+    c1, c2, c3 = [6] * n, [6] * n, [6] * n           # every epoch ties the prior: the prior
+    c1[0], c2[0], c3[0] = 7, 9, 9                     # task 0: epoch 2 (ties: the earliest)
+    c1[1], c2[1], c3[1] = 5, 5, 8                     # task 1: epoch 3
+    c1[2], c2[2], c3[2] = 4, 5, 5                     # task 2: worse than the prior: the prior
+    h = _hist([c1, c2, c3], labelled, majority)
+    sel = select_heads(h, "per_task", prior_heads=True)
+    want = [0] * n
+    want[0], want[1] = 2, 3
+    assert sel["head_epochs"] == want and sel["best_epoch"] == 3
+    accs = [a / 10 for j, a in enumerate([9, 8] + [6] * (n - 2)) if j != 5]
+    assert sel["val_mean_accuracy"] == pytest.approx(np.mean(accs))
+    # without prior heads epoch 0 does not compete: ties go to epoch 1, the unlabelled task to best_epoch
+    sel = select_heads(h, "per_task", prior_heads=False)
+    assert sel["head_epochs"][:3] == [2, 3, 2] and sel["head_epochs"][5] == 3 and sel["head_epochs"][4] == 1
+    assert select_heads(h, "mean", True)["head_epochs"] == [3] * n
+    assert select_heads([{"epoch": 1}, {"epoch": 2}], "per_task", True)["head_epochs"] == [2] * n  # no validation
+    assert kept_epochs(h, "per_task", True) == {2, 3}
+
+
+def test_pruning_as_training_goes_equals_pruning_at_the_end():
+    """An epoch kept_epochs drops after some epoch is never kept again (what keep_checkpoints=selected needs)."""
+    rng = np.random.default_rng(0)
+    n = len(data.TASKS)
+    for _ in range(50):
+        labelled = list(rng.integers(0, 4, n))
+        correct = [[int(rng.integers(0, k + 1)) for k in labelled] for _e in range(8)]
+        h = _hist(correct, labelled, [int(rng.integers(0, k + 1)) for k in labelled])
+        alive = set()
+        for e in range(1, 9):
+            alive = (alive | {e}) & (kept_epochs(h[:e], "per_task", True) | {e})
+        assert kept_epochs(h, "per_task", True) <= alive
+
+
+def test_keep_selected_checkpoints_resume_exact(runs, tiny_pairs, tmp_path):
+    """keep_checkpoints=selected, 1 epoch then resumed to 2: the same weights and figures as run c
+    (every checkpoint kept, 2 epochs straight), and only the last and the selected epochs kept."""
+    base, res = runs
+    root, pairs = tiny_pairs
+    opts = {**FAST, "keep_checkpoints": "selected"}
+    CuboidMethod.train(root, pairs, tmp_path / "r", {**opts, "epochs": 1})
+    resumed = CuboidMethod.train(root, pairs, tmp_path / "r", {**opts, "epochs": 2})
+    hist = training.read_checkpoint(training.checkpoints(base / "c")[2])["history"]
+    assert set(training.checkpoints(tmp_path / "r")) == kept_epochs(hist, "per_task", True) | {2}
+    assert _weights(tmp_path / "r") == _weights(base / "c")
+    assert resumed["mean_accuracy"] == res["c"]["mean_accuracy"] and resumed["head_epochs"] == res["c"]["head_epochs"]
+    CuboidMethod.load(tmp_path / "r")  # every selected epoch's weights are still there
+
+
+def test_head_predictor_combines_epochs_and_constants():
+    classes = {"size": 3, "ambient": 3, "light": 2, "strength": 3, "light_size": 3}
+    n = len(data.TASKS)
+
+    def constant_model(cls):  # predicts class cls for every head and image
+        m = net.CuboidNet(classes)
+        prior = [np.where(np.arange(2 if p == "light" else 3) == min(cls, 1 if p == "light" else 2), 0.0, -5.0)
+                 for p, _f in data.TASKS]
+        net.init_heads_to_prior(m, prior)
+        return m
+
+    heads = [1] * n
+    heads[0], heads[3], heads[7] = 2, 0, 0
+    consts = np.zeros(n, dtype=np.int64)
+    consts[3], consts[7] = 2, 1
+    pred = HeadPredictor({1: constant_model(1), 2: constant_model(2)}, heads, consts, None).classes(
+        torch.zeros(2, 3, 64, 64, dtype=torch.uint8))
+    want = np.ones(n, dtype=np.int64)
+    want[0], want[3], want[7] = 2, 2, 1
+    assert pred.shape == (2, n) and (pred == want).all()
+
+
+def test_recipe_options_known_answers():
+    x = torch.zeros(2, 3, 2, 2, dtype=torch.uint8)
+    x[:, 1] = 255
+    x[1, 2] = 51
+    st = data.channel_stats(x)
+    assert st["mean"] == pytest.approx([0.0, 1.0, 0.1]) and st["std"][0] == pytest.approx(1e-6)
+    assert st["std"][2] == pytest.approx(float(torch.tensor([0.0] * 4 + [0.2] * 4, dtype=torch.float64).std()))
+    z = data.normalise(x, st)
+    assert z[:, 1].abs().max() == 0 and z[1, 2].mean() == pytest.approx(0.1 / st["std"][2])
+    hdr = torch.full((1, 3, 2, 2), 0.5)
+    assert torch.equal(data.normalise(hdr), hdr)  # HDR without stats: as is (the thesis's setup)
+    img = torch.rand(3, 3, 16, 16, generator=torch.Generator().manual_seed(0))
+    g = torch.Generator().manual_seed(1)
+    assert torch.allclose(data.jitter_batch(img, 0.0, g), img, atol=1e-6)  # no zoom: the same image
+    a = data.jitter_batch(img, 0.3, torch.Generator().manual_seed(2))
+    assert torch.equal(a, data.jitter_batch(img, 0.3, torch.Generator().manual_seed(2))) and not torch.allclose(a, img)
+    assert a.min() >= img.min() - 1e-6 and a.max() <= img.max() + 1e-6  # nothing from outside the crop
+    flat = torch.full((1, 3, 8, 8), 0.25)
+    assert torch.allclose(data.jitter_batch(flat, 0.5, g), flat)
+    model = net.CuboidNet(classes={"size": 3, "ambient": 3, "light": 2, "strength": 3, "light_size": 3})
+    opt = make_optimizer(model, check_options({"weight_decay": 0.05}))
+    assert isinstance(opt, torch.optim.AdamW) and [g["weight_decay"] for g in opt.param_groups] == [0.05, 0.0]
+    assert all(p.ndim <= 1 for p in opt.param_groups[1]["params"])  # biases (the priors) and norms: no decay
+    assert type(make_optimizer(model, check_options({"weight_decay": 0}))) is torch.optim.Adam  # the thesis's
+    with pytest.raises(UsageError, match="jitter"):
+        check_options({"jitter": 0.9})
+    with pytest.raises(UsageError, match="select"):
+        check_options({"select": "best"})

@@ -101,3 +101,21 @@ def test_fewer_epochs_than_done_refused_and_load_weights_by_epoch(tmp_path):
         training.load_weights(tmp_path / "r", torch.nn.Linear(3, 3))
     # the deterministic settings are restored after training
     assert not torch.are_deterministic_algorithms_enabled()
+
+
+def test_keep_prunes_to_the_wanted_and_last_checkpoints_and_resume_stays_exact(tmp_path):
+    def keep(history):  # the epoch of the lowest loss so far (ties: the earliest), as a selection would
+        return {min(history, key=lambda h: (h["loss"], h["epoch"]))["epoch"]}
+
+    straight = training.run_training(tmp_path / "s", {"lr": 0.01}, build, train_epoch, epochs=4, seed=0,
+                                     progress=False, keep=keep)
+    best = keep(straight["history"]).pop()
+    assert set(training.checkpoints(tmp_path / "s")) == {best, 4}
+    training.run_training(tmp_path / "r", {"lr": 0.01}, build, train_epoch, epochs=2, seed=0, progress=False, keep=keep)
+    assert max(training.checkpoints(tmp_path / "r")) == 2
+    training.run_training(tmp_path / "r", {"lr": 0.01}, build, train_epoch, epochs=4, seed=0, progress=False, keep=keep)
+    assert weights(tmp_path / "r") == weights(tmp_path / "s")
+    assert set(training.checkpoints(tmp_path / "r")) == {best, 4}
+    ck = training.read_checkpoint(training.checkpoints(tmp_path / "r")[best])
+    assert ck["epoch"] == best and [h["epoch"] for h in ck["history"]] == list(range(1, best + 1))
+    assert training.prune_checkpoints(tmp_path / "r", {4}) == ([best] if best != 4 else [])

@@ -13,9 +13,10 @@ train-sweep: test mean accuracy against training seconds for epochs {1, 2, 5, 10
     sizes {128, 224} (`--dataset` required: the demo dataset). One 20-epoch run per size; epoch
     e's checkpoint of it is exactly an e-epoch run (the learning-rate schedule and the batches
     depend on the epoch number only), so each point's training seconds are the run's first e
-    epochs; each point scores the checkpoint an e-epoch run chooses (the best of epochs 1..e on
-    the validation homes, column best_epoch); runs train on one thread (SWEEP_THREADS) and the plot's x axis is training CPU
-    seconds. Milestones run interleaved ((1 epoch, 128), (1, 224), (2, 128), ...);
+    epochs; each point scores what an e-epoch run selects on the validation homes (per head the
+    best of epochs 0..e, epoch 0 being the head's prior: method.select_heads; columns best_epoch,
+    the validation mean's argmax, and heads_at_prior); runs train the default recipe (method.DEFAULTS)
+    on one thread (SWEEP_THREADS) and the plot's x axis is training CPU seconds. Milestones run interleaved ((1 epoch, 128), (1, 224), (2, 128), ...);
     $CUBOIDMAPS_SWEEP_BUDGET_S (seconds, default none) stops starting new ones, and the points
     not reached are listed. Writes sweep.md (the table) and pareto.png under the work folder
     ($CUBOIDMAPS_SWEEP_DIR, default <tmp>/cuboidmaps-train-sweep/<dataset digest>; a killed
@@ -34,7 +35,7 @@ from cuboidmaps.errors import UsageError
 
 from .. import training
 from . import data
-from .method import CuboidMethod, best_epoch, check_options, evaluate_run
+from .method import CuboidMethod, check_options, evaluate_run, select_heads
 
 DEMO_TRAIN_PAIRS = 214     # the demo preset's training pairs (docs/pairs.md: 240 pairs, 214 train)
 THESIS_TRAIN_PAIRS = 11750  # thesis §3.3 (the figure)
@@ -135,11 +136,13 @@ def run_sweep(args) -> dict:
                                                   "labels": str(labels), "progress": True, "figures": False})
             train_ds, test_ds = sets[size]
             hist = training.read_checkpoint(training.checkpoints(run)[e])["history"]
-            # an e-epoch run's choice: the validation's best of epochs 1..e (never the test's)
-            chosen = best_epoch(hist)
-            ev = evaluate_run(run, train_ds, test_ds, space, root, pairs, epoch=chosen, write=False)
+            # an e-epoch run's choice: the validation's picks among epochs 0..e (never the test's)
+            full = check_options({"epochs": e})
+            sel = select_heads(hist, full["select"], full["prior_init"])
+            ev = evaluate_run(run, train_ds, test_ds, space, root, pairs, head_epochs=sel["head_epochs"], write=False)
             majority = ev["majority_mean_accuracy"]
-            rows.append({"input_size": size, "epochs": e, "best_epoch": chosen,
+            rows.append({"input_size": size, "epochs": e, "best_epoch": sel["best_epoch"],
+                         "heads_at_prior": sum(h == 0 for h in sel["head_epochs"]),
                          "train_seconds": round(sum(h["seconds"] for h in hist), 1),
                          "train_cpu_seconds": round(sum(h["cpu_seconds"] for h in hist), 1),
                          "mean_accuracy": round(ev["mean_accuracy"], 4),

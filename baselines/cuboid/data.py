@@ -183,14 +183,50 @@ def read_crop(pairs_dir: Path, rel: str, kind: str, size: int) -> np.ndarray:
     return np.ascontiguousarray(img.transpose(2, 0, 1))
 
 
-def normalise(batch: torch.Tensor) -> torch.Tensor:
-    """(B, 3, S, S) uint8 LDR -> float32 ImageNet-normalised; float32 (HDR, already log) as is."""
-    if batch.dtype == torch.uint8:
-        x = batch.float() / 255.0
-        mean = torch.tensor(IMAGENET_MEAN).view(1, 3, 1, 1)
-        std = torch.tensor(IMAGENET_STD).view(1, 3, 1, 1)
-        return (x - mean) / std
-    return batch.float()
+def as_float(batch: torch.Tensor) -> torch.Tensor:
+    """(B, 3, S, S) uint8 LDR -> float32 in [0, 1]; float32 (HDR, already log) as is."""
+    return batch.float() / 255.0 if batch.dtype == torch.uint8 else batch.float()
+
+
+def normalise(batch: torch.Tensor, stats: dict | None = None) -> torch.Tensor:
+    """(B, 3, S, S) crops -> float32 network input: `as_float`, then per channel (x - mean) / std
+    with stats {"mean": (3,), "std": (3,)} (`channel_stats` of the fitting crops, recorded in the
+    run's config) or, without stats, ImageNet's for LDR and nothing for HDR (the thesis's setup)."""
+    x = as_float(batch)
+    if stats is None:
+        if batch.dtype != torch.uint8:
+            return x
+        stats = {"mean": IMAGENET_MEAN, "std": IMAGENET_STD}
+    mean = torch.tensor(stats["mean"], dtype=torch.float32).view(1, 3, 1, 1)
+    std = torch.tensor(stats["std"], dtype=torch.float32).view(1, 3, 1, 1)
+    return (x - mean) / std
+
+
+def channel_stats(images: torch.Tensor) -> dict:
+    """{"mean": [3 floats], "std": [3 floats]} per channel over (N, 3, S, S) crops (uint8 LDR as
+    [0, 1], HDR as its log values), float64 sums; std floored at 1e-6 (a flat channel)."""
+    x = as_float(images).double()
+    mean = x.mean(dim=(0, 2, 3))
+    std = x.std(dim=(0, 2, 3)).clamp_min(1e-6)
+    return {"mean": [float(v) for v in mean], "std": [float(v) for v in std]}
+
+
+def jitter_batch(x: torch.Tensor, amount: float, gen: torch.Generator) -> torch.Tensor:
+    """Random zoom-in crops of a float (B, 3, S, S) batch, resized back to S (bilinear): per
+    image a square of side s * S, s uniform in [1 - amount, 1], at a uniform position inside
+    the crop. The labels stay right: the crop stays centred on the passageway within
+    (1 - s) / 2 of its width and nothing outside the original crop comes in (no flip, no rotation:
+    left / right, ceiling / floor keep their places)."""
+    import torch.nn.functional as F
+    b = x.shape[0]
+    s = 1.0 - amount * torch.rand(b, generator=gen)
+    t = (torch.rand(b, 2, generator=gen) * 2.0 - 1.0) * (1.0 - s)[:, None]
+    theta = torch.zeros(b, 2, 3)
+    theta[:, 0, 0] = s
+    theta[:, 1, 1] = s
+    theta[:, :, 2] = t
+    grid = F.affine_grid(theta, list(x.shape), align_corners=False)
+    return F.grid_sample(x, grid, mode="bilinear", padding_mode="border", align_corners=False)
 
 
 class PairsDataset(torch.utils.data.Dataset):

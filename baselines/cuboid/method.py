@@ -54,8 +54,17 @@ DEFAULTS: dict[str, Any] = {
     "workers": 0,             # DataLoader worker processes (crops are in memory: 0 is fastest here)
     "prior_init": True,       # heads start at the training classes' log prior (model.init_heads_to_prior)
     "val_fraction": 0.15,     # training homes held out to choose the epoch (data.validation_homes); 0: last epoch
+    # --- not in the thesis; chosen on the validation homes (docs/training.md, "Recipe search")
+    "normalise": "data",      # "data": per-channel mean / std of the fitting crops; "imagenet" (LDR; HDR as is)
+    "jitter": 0.1,            # random zoom-in crop, side in [1 - jitter, 1] of the crop (data.jitter_batch); 0 = off
+    "weight_decay": 0.05,     # decoupled (AdamW) on weights, not on biases or batch norm; 0 = Adam as the thesis
+    "label_smoothing": 0.1,   # cross-entropy label smoothing; 0 = off
+    "dropout": 0.2,           # dropout on the pooled features before the heads; 0 = off
+    "select": "per_task",     # "per_task": each head's epoch (0 = its prior) by its validation accuracy; "mean": one epoch
+    "keep_checkpoints": "selected",  # "selected": the last (resume) and the selected epochs' only; "all"
 }
-CHOICES = {"input": ("ldr", "hdr"), "class_weights": ("none", "balanced")}
+CHOICES = {"input": ("ldr", "hdr"), "class_weights": ("none", "balanced"), "normalise": ("imagenet", "data"),
+           "select": ("per_task", "mean"), "keep_checkpoints": ("selected", "all")}
 EVAL_DIR = "eval"
 #: RUN/selection.json: the epoch chosen on the validation homes and every epoch's validation score
 #: (config.json is the run's identity and cannot change after training; the checkpoints' history
@@ -91,6 +100,11 @@ def check_options(options: Mapping[str, Any]) -> dict:
             raise UsageError(None, f"--option {name}", f"expected a positive number{' in [0, 1]' if name == 'flip' else ''}, "
                                                       f"got {v!r}")
         opts[name] = float(v)
+    for name, hi in (("jitter", 0.5), ("weight_decay", 1.0), ("label_smoothing", 0.5), ("dropout", 0.9)):
+        v = opts[name]
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0 <= v <= hi:
+            raise UsageError(None, f"--option {name}", f"expected a number in [0, {hi}], got {v!r}")
+        opts[name] = float(v)
     if not isinstance(opts["prior_init"], bool):
         raise UsageError(None, "--option prior_init", f"expected true or false, got {opts['prior_init']!r}")
     v = opts["val_fraction"]
@@ -103,6 +117,18 @@ def check_options(options: Mapping[str, Any]) -> dict:
     return opts
 
 
+def make_optimizer(model: net.CuboidNet, opts: dict) -> torch.optim.Optimizer:
+    """Adam at opts["lr"] (the thesis's), or with weight_decay > 0 AdamW decaying the weights of
+    convolutions and linear layers only (biases, which hold the heads' priors, and batch norm's
+    scales are not pulled to 0)."""
+    if opts["weight_decay"] <= 0:
+        return torch.optim.Adam(model.parameters(), lr=opts["lr"])
+    decay = [p for n, p in model.named_parameters() if p.ndim > 1]
+    rest = [p for n, p in model.named_parameters() if p.ndim <= 1]
+    return torch.optim.AdamW([{"params": decay, "weight_decay": opts["weight_decay"]},
+                              {"params": rest, "weight_decay": 0.0}], lr=opts["lr"])
+
+
 def _file_digest(path: Path) -> str:
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()[:16]
 
@@ -113,15 +139,14 @@ def _loader(ds, batch_size: int, generator: torch.Generator | None, workers: int
 
 
 def make_train_epoch(train_ds: data.PairsDataset, opts: dict, weights, val_ds: data.PairsDataset | None = None,
-                     val_majority: np.ndarray | None = None):
-    """The epoch function run_training calls: shuffled batches, flips from the epoch's
-    generator, summed cross-entropy, Adam step. Figures: loss (mean per batch), images,
-    data_seconds (waiting for batches), step_seconds (forward, backward, step), cpu_seconds
-    (process CPU time of the epoch, all threads: on a shared machine it says what wall time hides)
-    and, with val_ds, val_mean_accuracy (the epoch's weights on the validation homes, Table 4.1's
-    mean over non-empty cells; None when no cell is labelled) and val_majority_mean_accuracy
-    (val_majority, the fitting pairs' majority classes, on the same cells). They go into the
-    checkpoint's history, so a resumed run chooses from every epoch's figure."""
+                     val_majority: np.ndarray | None = None, stats: dict | None = None):
+    """The epoch function run_training calls: shuffled batches, flips and zoom jitter from the
+    epoch's generator, normalised with `stats` (data.normalise), summed cross-entropy (label
+    smoothing per opts), optimizer step. Figures: loss (mean per batch), images, data_seconds
+    (waiting for batches), step_seconds (forward, backward, step), cpu_seconds (process CPU time
+    of the epoch, all threads: on a shared machine it says what wall time hides) and, with
+    val_ds, `validation_scores`'s figures of the epoch's weights on the validation homes. They
+    go into the checkpoint's history, so a resumed run chooses from every epoch's figures."""
 
     def train_epoch(model, optimizer, epoch, gen):
         loader = _loader(train_ds, opts["batch_size"], gen, opts["workers"], shuffle=True)
@@ -137,8 +162,11 @@ def make_train_epoch(train_ds: data.PairsDataset, opts: dict, weights, val_ds: d
             t1 = time.perf_counter()
             if opts["flip"] > 0:
                 x, y = data.flip_batch(x, y, torch.rand(len(y), generator=gen) < opts["flip"])
+            x = data.normalise(x, stats)
+            if opts["jitter"] > 0:
+                x = data.jitter_batch(x, opts["jitter"], gen)
             optimizer.zero_grad()
-            loss = net.loss(model(data.normalise(x)), y, weights)
+            loss = net.loss(model(x), y, weights, opts["label_smoothing"])
             loss.backward()
             optimizer.step()
             total += loss.item()
@@ -149,21 +177,26 @@ def make_train_epoch(train_ds: data.PairsDataset, opts: dict, weights, val_ds: d
         figures = {"loss": total / max(batches, 1), "images": images, "data_seconds": wait, "step_seconds": step,
                    "cpu_seconds": time.process_time() - cpu0}
         if val_ds is not None and len(val_ds):
-            figures.update(validation_scores(model, val_ds, val_majority))
+            figures.update(validation_scores(model, val_ds, val_majority, stats))
         return figures
 
     return train_epoch
 
 
-def validation_scores(model, val_ds: data.PairsDataset, majority: np.ndarray) -> dict:
-    """{"val_mean_accuracy", "val_majority_mean_accuracy"} of the model on val_ds (eval mode;
-    the caller's train mode is restored)."""
+def validation_scores(model, val_ds: data.PairsDataset, majority: np.ndarray, stats: dict | None = None) -> dict:
+    """The model on val_ds (eval mode; the caller's train mode is restored): val_mean_accuracy
+    and val_majority_mean_accuracy (Table 4.1's mean over non-empty cells; None when no cell is
+    labelled) and, per data.TASKS entry, val_correct, val_labelled and val_majority_correct
+    (lists of ints: what per-head selection compares)."""
     was_training = model.training
-    pred = predict_dataset(model, val_ds)
+    pred = predict_dataset(model, val_ds, stats=stats)
     model.train(was_training)
     sc = report.score(pred, majority, val_ds.labels.numpy(), val_ds.difficulty)["all"]
     return {"val_mean_accuracy": report.finite_or_none(report.mean_accuracy(sc["model"])),
-            "val_majority_mean_accuracy": report.finite_or_none(report.mean_accuracy(sc["majority"]))}
+            "val_majority_mean_accuracy": report.finite_or_none(report.mean_accuracy(sc["majority"])),
+            "val_correct": [sc["model"][t][0] for t in data.TASKS],
+            "val_labelled": [sc["model"][t][1] for t in data.TASKS],
+            "val_majority_correct": [sc["majority"][t][0] for t in data.TASKS]}
 
 
 def best_epoch(history: list[dict]) -> int:
@@ -173,6 +206,103 @@ def best_epoch(history: list[dict]) -> int:
     if not scored:
         return int(history[-1]["epoch"])
     return -max(scored)[1]
+
+
+def select_heads(history: list[dict], mode: str, prior_heads: bool) -> dict:
+    """Which epoch's weights predict each head (data.TASKS order), from the validation figures
+    in `history` only (the test split chooses nothing).
+
+    mode "mean": every head takes best_epoch (the validation mean's argmax). mode "per_task":
+    head j takes the epoch whose val_correct[j] is highest, ties to the earliest; with
+    `prior_heads` (prior-initialised heads) epoch 0 competes too: the untrained head, which
+    predicts its prior's class for every image, scored by val_majority_correct[j]. So a head
+    that no epoch improves on validation keeps its prior, and a head with no labelled
+    validation pair (a face no validation home lights) keeps its prior (with prior_heads) or
+    takes best_epoch. Without validation figures (val_fraction=0, or a history from before
+    per-head figures) every head takes best_epoch (the last epoch without validation).
+    Returns {"head_epochs": [int per task] (0 = the prior), "best_epoch", "by",
+    "val_mean_accuracy" (of the selection: mean over labelled tasks; None without validation)}."""
+    best = best_epoch(history)
+    scored = [h for h in history if h.get("val_correct") is not None]
+    by = "val_mean_accuracy" if any(h.get("val_mean_accuracy") is not None for h in history) else "last epoch"
+    if mode == "mean" or not scored:
+        rec = next(h for h in history if h["epoch"] == best)
+        return {"head_epochs": [best] * len(data.TASKS), "best_epoch": best, "by": by,
+                "val_mean_accuracy": rec.get("val_mean_accuracy")}
+    labelled = scored[0]["val_labelled"]
+    heads, accs = [], []
+    for j, n in enumerate(labelled):
+        if n == 0:
+            heads.append(0 if prior_heads else best)
+            continue
+        cands = [(h["val_correct"][j], -int(h["epoch"])) for h in scored]
+        if prior_heads:
+            cands.append((scored[0]["val_majority_correct"][j], 0))
+        c, neg = max(cands)
+        heads.append(-neg)
+        accs.append(c / n)
+    return {"head_epochs": heads, "best_epoch": best, "by": "per-task val accuracy",
+            "val_mean_accuracy": float(np.mean(accs)) if accs else None}
+
+
+def kept_epochs(history: list[dict], mode: str, prior_heads: bool) -> set[int]:
+    """The checkpoints a run keeps under keep_checkpoints=selected (besides the last, which
+    run_training always keeps): the epochs select_heads picks and best_epoch. A prefix's pick
+    only moves to a strictly better later epoch (ties keep the earlier), so an epoch dropped
+    now is never picked later: pruning as training goes equals pruning at the end."""
+    sel = select_heads(history, mode, prior_heads)
+    return {e for e in sel["head_epochs"] if e > 0} | {sel["best_epoch"]}
+
+
+class HeadPredictor:
+    """Classes per head from a run's selected epochs: one CuboidNet per distinct selected epoch
+    (eval mode), and the constant class of every head whose selected epoch is 0 (its prior's
+    class, refit on the whole training split: `constants`). `stats`: the run's input
+    normalisation (data.normalise)."""
+
+    def __init__(self, models: dict[int, net.CuboidNet], head_epochs: list[int], constants: np.ndarray,
+                 stats: dict | None):
+        self.models = {e: m.eval() for e, m in models.items()}
+        self.head_epochs = [int(e) for e in head_epochs]
+        self.constants = np.asarray(constants, dtype=np.int64)
+        self.stats = stats
+
+    def classes(self, crops: torch.Tensor) -> np.ndarray:
+        """(B, 3, S, S) crops as stored (uint8 LDR / float32 log HDR) -> (B, len(TASKS)) int64."""
+        out = np.broadcast_to(self.constants, (crops.shape[0], len(data.TASKS))).copy()
+        x = data.normalise(crops, self.stats)
+        with torch.no_grad():
+            for e, m in self.models.items():
+                cols = [j for j, he in enumerate(self.head_epochs) if he == e]
+                out[:, cols] = net.predict_classes(m(x)).numpy()[:, cols]
+        return out
+
+    def predict_dataset(self, ds: data.PairsDataset, batch_size: int = 20) -> np.ndarray:
+        """(N, len(TASKS)) int64 predicted classes of a dataset's pairs."""
+        out = [self.classes(x) for x, _y in _loader(ds, batch_size, None, 0, shuffle=False)]
+        return np.concatenate(out) if out else np.zeros((0, len(data.TASKS)), dtype=np.int64)
+
+
+def run_selection(run_dir: Path, cfg: dict, history: list[dict] | None = None) -> dict:
+    """select_heads of a run folder's history with its config's options (runs from before
+    per-head selection: "mean")."""
+    o = cfg["options"]
+    return select_heads(run_history(run_dir) if history is None else history, o.get("select", "mean"),
+                        bool(o.get("prior_init", False)))
+
+
+def load_predictor(run_dir: Path, cfg: dict, head_epochs: list[int] | None = None) -> HeadPredictor:
+    """The HeadPredictor of a run: `head_epochs` (default: run_selection's), the weights of each
+    distinct epoch, the config's training-majority constants and input stats."""
+    run_dir = Path(run_dir)
+    heads = run_selection(run_dir, cfg)["head_epochs"] if head_epochs is None else list(head_epochs)
+    models = {}
+    for e in sorted({e for e in heads if e > 0}):
+        m = net.build_model(cfg["classes"])
+        training.load_weights(run_dir, m, e)
+        models[e] = m
+    constants = cfg.get("train_majority") or [0] * len(data.TASKS)
+    return HeadPredictor(models, heads, np.asarray(constants), cfg.get("input_stats"))
 
 
 def run_history(run_dir: Path) -> list[dict]:
@@ -185,13 +315,13 @@ def run_history(run_dir: Path) -> list[dict]:
     return list(training.read_checkpoint(done[max(done)])["history"])
 
 
-def predict_dataset(model, ds: data.PairsDataset, batch_size: int = 20) -> np.ndarray:
+def predict_dataset(model, ds: data.PairsDataset, batch_size: int = 20, stats: dict | None = None) -> np.ndarray:
     """(N, len(TASKS)) int64 predicted classes of a dataset's pairs (eval mode, no grad)."""
     model.eval()
     out = []
     with torch.no_grad():
         for x, _y in _loader(ds, batch_size, None, 0, shuffle=False):
-            out.append(net.predict_classes(model(data.normalise(x))).numpy())
+            out.append(net.predict_classes(model(data.normalise(x, stats))).numpy())
     return np.concatenate(out) if out else np.zeros((0, len(data.TASKS)), dtype=np.int64)
 
 
@@ -232,8 +362,8 @@ class CuboidMethod(Method):
     demo_options = {"tiny": {"epochs": 1, "input_size": 64, "threads": 1, "val_fraction": 0.0},
                     "demo": {"epochs": 12, "input_size": 128, "threads": 1}}
 
-    def __init__(self, model: net.CuboidNet, config: dict, bins: Bins, run_dir: Path | None = None):
-        self.model = model.eval()
+    def __init__(self, predictor: HeadPredictor, config: dict, bins: Bins, run_dir: Path | None = None):
+        self.predictor = predictor
         self.config = config
         self.bins = bins
         self.run_dir = run_dir
@@ -271,6 +401,8 @@ class CuboidMethod(Method):
             net.load_trunk_weights(net.build_model(space), opts["weights"])  # refuse a bad file before RUN exists
             weights_digest = _file_digest(Path(opts["weights"]))
         epochs, seed = opts["epochs"], opts["seed"]
+        stats = data.channel_stats(fit_ds.images) if opts["normalise"] == "data" else None
+        train_majority = data.majority_classes(train_ds.labels, space)
         recorded = {k: v for k, v in opts.items() if k not in ("epochs", "seed", "labels", "weights")}
         config = {"method": cls.name, "options": recorded, "weights_digest": weights_digest,
                   "classes": space.classes, "bins": space.bins_json,
@@ -278,6 +410,10 @@ class CuboidMethod(Method):
                   "pairs_digest": _file_digest(pairs_dir / "pairs.parquet"),
                   "train_pairs": len(train_ds), "test_pairs": len(test_ds), "threads": opts["threads"],
                   "val_homes": val_homes, "fit_pairs": len(fit_ds), "val_pairs": 0 if val_ds is None else len(val_ds),
+                  # the input normalisation (normalise=data: the fitting crops' channel stats) and the
+                  # constant classes of heads that keep their prior (select_heads: the whole
+                  # training split's majority, refit once the validation has chosen)
+                  "input_stats": stats, "train_majority": [int(c) for c in train_majority],
                   "paths": {"dataset": str(dataset), "pairs": str(pairs_dir), "labels": str(labels_dir),
                             "weights": opts["weights"]}}
         cw = data.class_weights(fit_ds.labels, space) if opts["class_weights"] == "balanced" else None
@@ -285,29 +421,42 @@ class CuboidMethod(Method):
         fit_majority = data.majority_classes(fit_ds.labels, space)
 
         def build(cfg):
-            model = net.build_model(space, opts["weights"])
+            model = net.build_model(space, opts["weights"], dropout=opts["dropout"])
             if opts["prior_init"]:
                 net.init_heads_to_prior(model, prior)
-            optimizer = torch.optim.Adam(model.parameters(), lr=opts["lr"])
+            optimizer = make_optimizer(model, opts)
             sched = torch.optim.lr_scheduler.StepLR(optimizer, step_size=opts["lr_step"], gamma=opts["lr_gamma"])
             return model, optimizer, sched
 
+        keep = None
+        if opts["keep_checkpoints"] == "selected":
+            def keep(history):
+                return kept_epochs(history, opts["select"], opts["prior_init"])
         res = training.run_training(run_dir, config, build,
-                                    make_train_epoch(fit_ds, opts, cw, val_ds, fit_majority), epochs=epochs,
-                                    seed=seed, progress=progress)
-        best = best_epoch(res["history"])
+                                    make_train_epoch(fit_ds, opts, cw, val_ds, fit_majority, stats), epochs=epochs,
+                                    seed=seed, progress=progress, keep=keep)
+        sel = select_heads(res["history"], opts["select"], opts["prior_init"])
+        best = sel["best_epoch"]
         best_rec = next(h for h in res["history"] if h["epoch"] == best)
-        selection = {"best_epoch": best, "by": "val_mean_accuracy" if val_ds is not None else "last epoch",
+        selection = {"best_epoch": best, "by": sel["by"], "select": opts["select"],
+                     "head_epochs": {f"{p}.{f}": e for (p, f), e in zip(data.TASKS, sel["head_epochs"])},
+                     "heads_at_prior": sum(e == 0 for e in sel["head_epochs"]),
                      "val_homes": val_homes, "val_pairs": config["val_pairs"],
-                     "val_mean_accuracy": best_rec.get("val_mean_accuracy"),
+                     "val_mean_accuracy": sel["val_mean_accuracy"],
                      "val_majority_mean_accuracy": best_rec.get("val_majority_mean_accuracy"),
-                     "per_epoch": [{"epoch": h["epoch"], "val_mean_accuracy": h.get("val_mean_accuracy")}
-                                   for h in res["history"]]}
+                     "val_best_epoch_mean_accuracy": best_rec.get("val_mean_accuracy"),
+                     "per_epoch": [{"epoch": h["epoch"], "val_mean_accuracy": h.get("val_mean_accuracy"),
+                                    "val_correct": h.get("val_correct")} for h in res["history"]],
+                     "val_labelled": best_rec.get("val_labelled"),
+                     "val_majority_correct": best_rec.get("val_majority_correct")}
         write_json(run_dir / SELECTION_JSON, selection)
-        ev = evaluate_run(run_dir, train_ds, test_ds, space, dataset, pairs_dir, epoch=best, figures=figures)
+        ev = evaluate_run(run_dir, train_ds, test_ds, space, dataset, pairs_dir, head_epochs=sel["head_epochs"],
+                          figures=figures)
         return {"mean_accuracy": ev["mean_accuracy"], "majority_mean_accuracy": ev["majority_mean_accuracy"],
                 "easy_mean_accuracy": ev["easy_mean_accuracy"], "hard_mean_accuracy": ev["hard_mean_accuracy"],
                 "epochs": res["epochs"], "best_epoch": best, "selected_by": selection["by"],
+                "heads_at_prior": selection["heads_at_prior"],
+                "head_epochs": sorted({e for e in sel["head_epochs"]}),
                 "val_mean_accuracy": selection["val_mean_accuracy"],
                 "val_majority_mean_accuracy": selection["val_majority_mean_accuracy"],
                 "val_homes": val_homes, "val_pairs": config["val_pairs"],
@@ -328,9 +477,7 @@ class CuboidMethod(Method):
         binset, probs = lbins.parse_bins(cfg["bins"], f"{path}: bins")
         if probs:
             raise CuboidmapsError.from_problems(probs)
-        model = net.build_model(cfg["classes"])
-        training.load_weights(run_dir, model, best_epoch(run_history(run_dir)))
-        return cls(model, cfg, Bins.from_json(binset.to_json(), str(path)), run_dir)
+        return cls(load_predictor(run_dir, cfg), cfg, Bins.from_json(binset.to_json(), str(path)), run_dir)
 
     def pair_prediction(self, query: Query) -> np.ndarray:
         """(len(TASKS),) int64 predicted classes of the query's pair (cached per pair)."""
@@ -340,9 +487,7 @@ class CuboidMethod(Method):
             kind = o["input"]
             x = data.read_crop(query.pairs_dir, str(query.pair["crop_ldr" if kind == "ldr" else "crop_hdr"]), kind,
                                o["input_size"])
-            with torch.no_grad():
-                out = self.model(data.normalise(torch.from_numpy(x)[None]))
-            self._pred_cache[key] = net.predict_classes(out)[0].numpy()
+            self._pred_cache[key] = self.predictor.classes(torch.from_numpy(x)[None])[0]
         return self._pred_cache[key]
 
     def cuboid(self, query: Query) -> CuboidMap:
@@ -357,14 +502,14 @@ class CuboidMethod(Method):
 
 
 def evaluate_run(run_dir: Path, train_ds: data.PairsDataset, test_ds: data.PairsDataset, space: data.LabelSpace,
-                 dataset: Path, pairs_dir: Path, epoch: int | None = None, figures: bool = True,
+                 dataset: Path, pairs_dir: Path, head_epochs: list[int] | None = None, figures: bool = True,
                  write: bool = True) -> dict:
-    """Scores a run's checkpoint (`epoch`, or the validation's best_epoch) on the test split into RUN/eval/
-    (tables, scores.json, one CuboidMap per test pair, and the PNGs unless `figures` is False);
-    returns the mean accuracies. write=False: the accuracies only, nothing written (the sweep)."""
-    model = net.build_model(space)
-    training.load_weights(run_dir, model, best_epoch(run_history(run_dir)) if epoch is None else epoch)
-    pred = predict_dataset(model, test_ds)
+    """Scores a run's selected heads (`head_epochs`, one epoch per data.TASKS entry, 0 = the
+    prior's constant; default: the run's select_heads) on the test split into RUN/eval/ (tables,
+    scores.json, one CuboidMap per test pair, and the PNGs unless `figures` is False); returns
+    the mean accuracies. write=False: the accuracies only, nothing written (the sweep)."""
+    cfg = training.read_config(run_dir, CuboidMethod.name)
+    pred = load_predictor(run_dir, cfg, head_epochs).predict_dataset(test_ds)
     maj = data.majority_classes(train_ds.labels, space)
     scores = report.score(pred, maj, test_ds.labels.numpy(), test_ds.difficulty)
     out = Path(run_dir) / EVAL_DIR

@@ -28,13 +28,16 @@ class CuboidNet(nn.Module):
     "strength": (B, 5, k), "light_size": (B, 5, k)} logits (faces in data.FACES /
     data.LIGHT_FACES order)."""
 
-    def __init__(self, classes: dict):
+    def __init__(self, classes: dict, dropout: float = 0.0):
         super().__init__()
         from torchvision.models import resnet18
         trunk = resnet18(weights=None)
         trunk.fc = nn.Identity()
         self.trunk = trunk
         self.classes = dict(classes)
+        # dropout on the pooled features, before every head (no parameters: a checkpoint of a
+        # run with dropout loads into a model without it, which is what eval mode computes)
+        self.drop = nn.Dropout(dropout) if dropout > 0 else nn.Identity()
         self.size = nn.Linear(FEATURES, classes["size"])
         self.ambient = nn.Linear(FEATURES, len(FACES) * classes["ambient"])
         self.light = nn.Linear(FEATURES, len(LIGHT_FACES) * 2)
@@ -42,7 +45,7 @@ class CuboidNet(nn.Module):
         self.light_size = nn.Linear(FEATURES, len(LIGHT_FACES) * classes["light_size"])
 
     def forward(self, x: torch.Tensor) -> dict:
-        f = self.trunk(x)
+        f = self.drop(self.trunk(x))
         b = f.shape[0]
         return {"size": self.size(f),
                 "ambient": self.ambient(f).view(b, len(FACES), -1),
@@ -63,16 +66,19 @@ def logits_per_task(out: dict) -> list[torch.Tensor]:
     return res
 
 
-def loss(out: dict, labels: torch.Tensor, weights: list[torch.Tensor] | None = None) -> torch.Tensor:
+def loss(out: dict, labels: torch.Tensor, weights: list[torch.Tensor] | None = None,
+         label_smoothing: float = 0.0) -> torch.Tensor:
     """Sum over tasks of the mean cross-entropy over the batch's labelled entries (-1 skipped;
     a task with none in the batch adds nothing). labels (B, len(TASKS)) int64; weights: per
-    task (k,) class weights or None."""
+    task (k,) class weights or None; label_smoothing: torch's (the target puts that much of
+    its mass evenly over the k classes)."""
     total = out["size"].new_zeros(())
     for j, logits in enumerate(logits_per_task(out)):
         y = labels[:, j]
         ok = y >= 0
         if bool(ok.any()):
-            total = total + F.cross_entropy(logits[ok], y[ok], weight=None if weights is None else weights[j])
+            total = total + F.cross_entropy(logits[ok], y[ok], weight=None if weights is None else weights[j],
+                                            label_smoothing=label_smoothing)
     return total
 
 
@@ -82,9 +88,9 @@ def predict_classes(out: dict) -> torch.Tensor:
     return torch.stack([lg.argmax(dim=1) for lg in logits_per_task(out)], dim=1)
 
 
-def build_model(space: LabelSpace | dict, weights: str | None = None) -> CuboidNet:
+def build_model(space: LabelSpace | dict, weights: str | None = None, dropout: float = 0.0) -> CuboidNet:
     classes = space.classes if isinstance(space, LabelSpace) else space
-    model = CuboidNet(classes)
+    model = CuboidNet(classes, dropout)
     if weights:
         load_trunk_weights(model, weights)
     return model
