@@ -64,7 +64,7 @@ def render_envmap(cmap: CuboidMap, point, height: int, width: int, *, yaw: float
     P = _check_point(point)
     half = cmap.half
     lim = half - _effective_margin(half, margin)
-    p = np.clip(cmap.to_local(P), -lim, lim)
+    p = np.minimum(np.maximum(cmap.to_local(P), -lim), lim)  # (np.clip's Python layers cost more here)
     H, W = int(height), int(width)
     rot = float(yaw) - cmap.yaw  # local azimuth = panorama azimuth + rot
     psi = _columns(W) + rot
@@ -172,8 +172,9 @@ def _draw_ambient(out, amb, p, half, psi, ux, uy, H, W, corners) -> None:
         for k, (col, xc) in enumerate(zip(*corners)):
             wall3[col] = xc * amb[_WALL_IDX[k]] + (1.0 - xc) * amb[_WALL_IDX[k - 1]]
         wall = wall3.reshape(-1)
-    ceil3 = np.tile(amb[1].astype(np.float32), W)
-    floor3 = np.tile(amb[0].astype(np.float32), W)
+    amb32 = amb.astype(np.float32)
+    ceil3 = amb32[1:2].repeat(W, 0).reshape(-1)  # (3W,): C-level repeat, not np.tile's Python
+    floor3 = amb32[0:1].repeat(W, 0).reshape(-1)
     yrow = _rows(H)[4]
     # both boundaries at once, (2, W): ceiling (row 0) and floor (row 1)
     dz = np.array([[c - pz], [-c - pz]])
@@ -229,10 +230,10 @@ def _ramp_integral(alpha, beta, xa, xb):
     flat = np.abs(beta) < 1e-9
     b = np.where(flat, 1.0, beta)
     z = np.stack([alpha + b * xb, alpha + b * xa])
-    zc = np.clip(z, 0.0, 1.0)
+    zc = np.minimum(np.maximum(z, 0.0), 1.0)
     prim = 0.5 * zc * zc + np.maximum(z - 1.0, 0.0)  # an antiderivative of clip(z, 0, 1)
     slanted = (prim[0] - prim[1]) / b
-    level = np.clip(alpha + beta * 0.5 * (xa + xb), 0.0, 1.0) * (xb - xa)
+    level = np.minimum(np.maximum(alpha + beta * 0.5 * (xa + xb), 0.0), 1.0) * (xb - xa)
     return np.where(flat, level, slanted)
 
 
@@ -299,7 +300,7 @@ def _corner_columns(out, amb, p, half, rot, H, W, corners) -> None:
     # the area of row i above y(x) = y0 + slope x is the integral of clip(y(x) - i) over the
     # part (ceiling); below it, of clip(i + 1 - y(x)) (floor)
     alpha = _SIGNS * (y0[:, None, :] - ri) + _FLOOR_ONE
-    area = _ramp_integral(alpha, np.broadcast_to(_SIGNS * slope[:, None, :], alpha.shape), xa, xb)  # (2, rows, 8)
+    area = _ramp_integral(alpha, _SIGNS * slope[:, None, :], xa, xb)  # (2, rows, 8)
     part = (area[0][..., None] * amb[1] + area[1][..., None] * amb[0]
             + ((xb - xa) - area[0] - area[1])[..., None] * wall_rgb)  # (rows, 8, 3)
     val = (part[:, :4] + part[:, 4:]).astype(np.float32)  # (rows, 4, 3)
@@ -353,7 +354,8 @@ def _box_overlap(e, fw, half_ext):
     lo = np.maximum(e - 0.5 * fw, -half_ext)
     hi -= lo
     hi /= fw
-    return np.clip(hi, 0.0, 1.0, out=hi)
+    np.maximum(hi, 0.0, out=hi)
+    return np.minimum(hi, 1.0, out=hi)
 
 
 def _light_region(lt: Light, p, half, rot, H, W):
@@ -452,7 +454,7 @@ def _draw_light(out, lt: Light, p, half, rot, ux, uy, H, W, amb_face, exact: lis
         hf = (np.hypot(ra[e0:e1], rb[e0:e1]) * grow).astype(f32)[:, None]
         for j0, j1 in slices:
             if cap[1] > cap[0]:
-                out[cap[0]:cap[1], 3 * j0:3 * j1] = np.tile(rgb, j1 - j0)
+                out[cap[0]:cap[1], 3 * j0:3 * j1] = rgb[None, :].repeat(j1 - j0, 0).reshape(-1)
             if e1 <= e0:
                 continue
             cx, cy = ux[j0:j1].astype(f32), uy[j0:j1].astype(f32)
@@ -506,7 +508,7 @@ def _draw_wall_lights(out, lights, p, half, rot, ux, uy, H, W, amb, exact: list)
     f32 = np.float32
     dpsi, dth = 2 * np.pi / W, np.pi / H
     grow = 0.5 * (1.0 + _KMIN) * (1.0 + 1e-4)  # as in _draw_light: a bound on c1 A per unit (gx + gy)
-    spans, params = [], []  # per column run: (j0, j1); (n, delta, cs, ct, hs, ht, drgb)
+    spans, params, colours = [], [], []  # per column run: (j0, j1); (n, delta, cs, ct, hs, ht); drgb
     r0, r1 = H, 0
     for lt in lights:
         (i0, i1), slices = _light_region(lt, p, half, rot, H, W)
@@ -518,18 +520,20 @@ def _draw_wall_lights(out, lights, p, half, rot, ux, uy, H, W, amb, exact: list)
         for j0, j1 in slices:
             spans.append((j0, j1))
             params.append((n, sgn * float(half[n]) - float(p[n]), lt.center[0], lt.center[1],
-                           lt.extent[0] / 2, lt.extent[1] / 2, *drgb))
+                           lt.extent[0] / 2, lt.extent[1] / 2))
+            colours.append(drgb)
     if not spans:
         return
     counts = [j1 - j0 for j0, j1 in spans]
     cols = np.concatenate([np.arange(j0, j1) for j0, j1 in spans])
-    n_c, delta, cs, ct, hs, ht, dr, dg, db = np.repeat(np.array(params, dtype=np.float64), counts, axis=0).T
+    n_c, delta, cs, ct, hs, ht = np.repeat(np.array(params, dtype=np.float64), counts, axis=0).T
+    drgb = np.repeat(np.array(colours, dtype=np.float32), counts, axis=0)  # (C, 3)
     on_x = n_c == 0
     uxc, uyc = ux[cols], uy[cols]
     un = np.where(on_x, uxc, uyc)  # the direction's component along the wall's normal axis
     um = np.where(on_x, uyc, uxc)  # and along the wall's s axis
     ok = delta * un > 0
-    inv = np.divide(1.0, un, out=np.zeros_like(un), where=ok)
+    inv = np.divide(1.0, un, out=np.zeros(un.shape), where=ok)
     es = np.where(on_x, float(p[1]), float(p[0])) + delta * um * inv - cs   # s offset, per column
     ad = np.abs(delta)
     inv2 = inv * inv
@@ -567,11 +571,11 @@ def _draw_wall_lights(out, lights, p, half, rot, ux, uy, H, W, amb, exact: list)
             g1s = delta[ck] * inv2[ck] * dpsi
             g1t = g1s * tt[rk] * um[ck]
             g2t = delta[ck] * inv[ck] * dth / (ctt[rk] * ctt[rk])
-            exact.append((r0 + rk, cols[ck], c_t[k] * cov_s[ck], np.stack([dr[ck], dg[ck], db[ck]], 1).astype(f32),
+            exact.append((r0 + rk, cols[ck], c_t[k] * cov_s[ck], drgb[ck],
                           hs[ck], ht[ck], es[ck], et_e[k].astype(np.float64), g1s, g1t, np.zeros_like(g1s), g2t))
     cov *= cov_s
     tmp = np.repeat(cov, 3, axis=1)
-    tmp *= np.stack([dr, dg, db], 1).astype(f32).reshape(-1)
+    tmp *= drgb.reshape(-1)
     c0 = 0
     for (j0, j1), c in zip(spans, counts):
         out[r0:r1, 3 * j0:3 * j1] += tmp[:, 3 * c0:3 * (c0 + c)]
@@ -672,7 +676,7 @@ def _clip_below(u, w, lim):
     d = u - lim
     d2 = d[:, nxt]
     cross = (d > 0) != (d2 > 0)
-    f = np.divide(d, d - d2, out=np.zeros_like(d), where=cross)
+    f = np.divide(d, d - d2, out=np.zeros(d.shape), where=cross)
     nu = np.empty((u.shape[0], 2 * u.shape[1]))
     nw = np.empty_like(nu)
     np.minimum(u, lim, out=nu[:, 0::2])
@@ -694,8 +698,8 @@ def _exact_cover(es, et, g1s, g1t, g2s, g2t, hs, ht) -> np.ndarray:
     than a pixel), then the shoelace formula. A degenerate footprint (area ~0) takes the point
     coverage of its centre."""
     es, et = np.asarray(es, np.float64), np.asarray(et, np.float64)
-    hs = np.broadcast_to(np.asarray(hs, np.float64), es.shape)[:, None]
-    ht = np.broadcast_to(np.asarray(ht, np.float64), es.shape)[:, None]
+    hs = (np.asarray(hs, np.float64) if isinstance(hs, np.ndarray) else np.full(es.shape, float(hs)))[:, None]
+    ht = (np.asarray(ht, np.float64) if isinstance(ht, np.ndarray) else np.full(es.shape, float(ht)))[:, None]
     ms, mt = np.abs(es), np.abs(et)
     sig_s, sig_t = np.copysign(1.0, es), np.copysign(1.0, et)
     vs = np.multiply.outer(g1s * sig_s, _PX)
@@ -715,7 +719,8 @@ def _exact_cover(es, et, g1s, g1t, g2s, g2t, hs, ht) -> np.ndarray:
     foot = np.abs(g1s * g2t - g1t * g2s)
     ok = foot > 1e-300
     cov = np.divide(area, foot, out=((ms <= hs[:, 0]) & (mt <= ht[:, 0])).astype(np.float64), where=ok)
-    return np.clip(cov, 0.0, 1.0).astype(np.float32)
+    np.maximum(cov, 0.0, out=cov)
+    return np.minimum(cov, 1.0, out=cov).astype(np.float32)
 
 
 def _apply_exact(out, exact: list, W: int) -> None:
@@ -732,10 +737,10 @@ def _apply_exact(out, exact: list, W: int) -> None:
         rows = np.concatenate([e[0] for e in exact])
         cols = np.concatenate([e[1] for e in exact])
         prod = np.concatenate([e[2] for e in exact])
-    hs = np.concatenate([np.broadcast_to(np.asarray(e[4], np.float64), (k,)) for e, k in zip(exact, n)])
-    ht = np.concatenate([np.broadcast_to(np.asarray(e[5], np.float64), (k,)) for e, k in zip(exact, n)])
+    hs = np.concatenate([e[4] if isinstance(e[4], np.ndarray) else np.full(k, e[4]) for e, k in zip(exact, n)])
+    ht = np.concatenate([e[5] if isinstance(e[5], np.ndarray) else np.full(k, e[5]) for e, k in zip(exact, n)])
     cov = _exact_cover(*cat, hs, ht)
-    drgb = np.concatenate([np.broadcast_to(np.asarray(e[3], np.float32), (k, 3)) for e, k in zip(exact, n)])
+    drgb = np.concatenate([e[3][None, :].repeat(k, 0) if e[3].ndim == 1 else e[3] for e, k in zip(exact, n)])
     flat = out.reshape(-1, 3)
     np.add.at(flat, rows * W + cols, (cov - prod)[:, None] * drgb)
 
@@ -745,7 +750,7 @@ def _add_light(view, drgb, cov) -> None:
     light's strength minus its face's ambient. The colour is tiled along the row (3 cols,) so
     that every loop runs over contiguous rows: a trailing axis of 3 is 3-5x slower in numpy."""
     tmp = np.repeat(cov, 3, axis=1)
-    tmp *= np.tile(drgb, cov.shape[1])
+    tmp *= drgb[None, :].repeat(cov.shape[1], 0).reshape(-1)
     view += tmp
 
 
