@@ -30,8 +30,10 @@ Other stages (no Blender):
   same dataset (every sixth query).
 Writes under --out (default <tmp>/cuboidmaps-accuracy-time): one Pareto plot per knob (<knob>.png: error
 against seconds, dataset renders and object renders side by side, the front drawn),
-summary.md (the tables) and accuracy_time.json. Seconds are wall seconds of the render alone
-(2 threads); the 1-minute load average is recorded beside them.
+summary.md (the tables) and accuracy_time.json. Seconds: for the dataset renders the Blender
+child's CPU seconds of the render (every thread; another process's load does not inflate it),
+wall beside it; for the object renders wall seconds of the render alone (2 threads); the
+1-minute load average is recorded beside them.
 """
 from __future__ import annotations
 
@@ -152,9 +154,9 @@ def dataset_section(tmp: Path, quick: bool) -> dict:
         g = next(x for x in knobs if x["knob"] == "path_guiding" and str(x["value"]).endswith("on"))
         variants.append({"name": "guiding_again", "settings": g["settings"]})
         d = tmp / f"dataset_{label}"
-        secs = blender.run_job(JOB, {"index": index, "seed": 0, "plan_config": STANDARD.to_json(), "camera": cam,
-                                     "resolution": width, "variants": variants, "out_dir": str(d)},
-                               threads=2)["seconds"]
+        res = blender.run_job(JOB, {"index": index, "seed": 0, "plan_config": STANDARD.to_json(), "camera": cam,
+                                    "resolution": width, "variants": variants, "out_dir": str(d)}, threads=2)
+        secs, cpu = res["seconds"], res["cpu_seconds"]
         faces, lights = label_items(plan, cam)
         ref = label_values_of(d, "ref", faces, lights)
         same = {}
@@ -165,13 +167,13 @@ def dataset_section(tmp: Path, quick: bool) -> dict:
                 x = {**x, "value": width}
             same[x["name"]] = name
             rows.append({"stage": "synth", "scene": label, "knob": x["knob"], "value": x["value"],
-                         "seconds": round(secs[name], 3),
+                         "seconds": round(cpu[name], 3), "wall_seconds": round(secs[name], 3),
                          "label_rel_err": None if (e := ST.label_error(label_values_of(d, name, faces, lights), ref))
                          is None else round(e, 5),
                          "image_rel_mae": None if (m := _image_rel_mae(d, name, "ref")) is None else round(m, 5)})
         guiding_det[label] = _bytes(d / f"{g['name']}.exr") == _bytes(d / "guiding_again.exr")
         info[label] = {"home": plan.id, "camera": plan.cameras[cam].id, "facts": ST.scene_facts(plan, cam),
-                       "reference_seconds": round(secs["ref"], 2)}
+                       "reference_cpu_seconds": round(cpu["ref"], 2)}
     return {"rows": rows, "guiding_deterministic": guiding_det, "scenes": info, "width": width,
             "reference_samples": high}
 
@@ -346,7 +348,8 @@ def _plot(knob: str, rows: list[dict], out: Path) -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    stages = sorted({r["stage"] for r in rows})
+    order = ("synth", "harness", "label", "train", "ni_warp")
+    stages = sorted({r["stage"] for r in rows}, key=lambda st: order.index(st) if st in order else len(order))
     fig, axes = plt.subplots(1, len(stages), figsize=(5 * len(stages), 3.8), squeeze=False)
     for ax, st in zip(axes[0], stages):
         for scene, marker in zip(sorted({r["scene"] for r in rows if r["stage"] == st}), "os^dv"):
@@ -419,8 +422,9 @@ def run(args) -> dict:
         head = (f"# Accuracy against time (cuboidmaps bench accuracy-time{' --quick' if quick else ''})\n\n"
                 f"Load average {load0:.1f} at the start, {load1:.1f} at the end (2 cores). Synth: "
                 f"{ds['width']} x {ds['width'] // 2}, reference {ds['reference_samples']} spp; harness: "
-                f"{ob['size'][0]} x {ob['size'][1]}, reference {ob['reference_samples']} spp. Seconds: wall, the "
-                f"render alone (2 threads); train: CPU seconds on one thread; NI++: CPU s per query.")
+                f"{ob['size'][0]} x {ob['size'][1]}, reference {ob['reference_samples']} spp. Seconds: synth, the "
+                f"render's CPU seconds (2 threads, wall beside); harness, wall seconds of the render (2 threads); "
+                f"train: CPU seconds on one thread; NI++: CPU s per query.")
         md = out / "summary.md"
         md.with_name(".summary.md.tmp").write_text(_markdown(rows, head), encoding="utf-8")
         os.replace(md.with_name(".summary.md.tmp"), md)

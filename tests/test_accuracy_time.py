@@ -98,6 +98,15 @@ def test_reference_and_variants_come_from_the_table():
     assert set(sel["calibration"]) >= {"source", *sel["effects_off"]}
 
 
+def test_denoiser_row_reads_the_samples():
+    p = STD[0]
+    assert ST.select(p, 16, camera=0, resolution=256)["cycles"]["use_denoising"]
+    assert ST.select(p, 16, camera=0, resolution=256, noise_target=0.01)["cycles"]["use_denoising"]
+    high = ST.select(p, ST.DENOISE_BELOW_SAMPLES, camera=0)
+    assert not high["cycles"]["use_denoising"] and not high["passes"]["Combined"]["denoised"]
+    assert "fixture_pixels" in ST.select(p, 16, camera=0)["passes"]["Combined"]
+
+
 def test_noise_samples_known_answers():
     # 2 % at 4 spp -> 1 % needs 4x the samples
     assert ST.noise_samples(0.02, 4, 0.01) == 16
@@ -148,5 +157,9 @@ def test_render_json_records_the_selection_and_noise_target(tmp_path):
         assert all(e in rec["reasons"] for e in rec["effects_off"])
         assert "source" in rec["calibration"] and "effects_fraction" in rec["time_saved"]
         n = rec["noise_target"]
-        assert n["target"] == 0.05 and n["pilot_resolution"] == [32, 16]
-        assert rec["cycles"]["samples"] == n["samples"] <= 64 and n["samples"] >= ST.MIN_SAMPLES
+        assert n["target"] == 0.05 and rec["cycles"]["samples"] == n["samples"] <= 64
+        if rec["facts"]["lit_only_indirectly"]:  # no pilots there: the most samples allowed
+            assert n["samples"] == 64 and n["pilot_samples"] == 0
+        else:
+            assert n["pilot_resolution"] == [32, 16] and n["samples"] >= ST.MIN_SAMPLES
+            assert n["predicted_error"] <= 0.05 or n["samples"] == 64

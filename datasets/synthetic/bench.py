@@ -42,6 +42,10 @@ from .scene import legend
 
 JOB = "cuboidmaps.datasets.synthetic.render_job:render_variants"
 THESIS_PANORAMAS = 16000
+#: The selected-vs-fixed section: the first cameras of the first demo homes (a full-effects
+#: 256-spp reference each: the bench's costliest renders).
+SELECTED_HOMES = 3
+SELECTED_CAMERAS = 2
 
 
 def _find_home(want_glossy: bool, seed: int = 0) -> tuple[int, int]:
@@ -215,21 +219,30 @@ def label_values_of(d: Path, name: str, faces, lights, min_pixels: int = 20) -> 
     return label_values(rgb, m, faces, lights, min_pixels)
 
 
+def fixed_preset(plan, samples: int) -> dict:
+    """The settings every panorama of a home got before the selection was per panorama (issue
+    16): the home's selection with 8 diffuse bounces and the light tree on."""
+    s = settings_mod.select(plan, samples)
+    s["cycles"].update(diffuse_bounces=settings_mod.DIFFUSE_BASE, use_light_tree=True)
+    s["cycles"]["max_bounces"] = s["cycles"]["diffuse_bounces"] + s["cycles"]["glossy_bounces"]
+    return s
+
+
 def _selected(tmp: Path, quick: bool, samples: int) -> dict:
     """The scene-selected settings against the fixed preset, per panorama of the demo homes.
 
     Per panorama (first SELECTED_CAMERAS cameras of each demo home, seed 0): a full-effects
-    reference (settings.reference at `high` spp, its own seed), the fixed preset (the home's
-    settings at the preset's `samples`, denoised, as every panorama was rendered before the
-    noise target) and its labels' error against the reference (settings.label_error); then the
-    selection with that error as its noise target (two pilots choose its samples, capped at
-    4 x the preset's); time fraction = its seconds, pilots included, over the fixed render's.
+    reference (settings.reference at `high` spp, its own seed), the fixed preset
+    (`fixed_preset` at the preset's `samples`) and its labels' error against the reference
+    (settings.label_error); then the selection with that error as its noise target (two pilots choose its samples, capped at
+    2 x the preset's); time fraction = its CPU seconds (the Blender child's, every thread,
+    pilots included) over the fixed render's; wall seconds beside them.
     The selection's own error against the reference: the selection at `high` spp, undenoised,
     with the reference's seed (what is left is the selection's bias plus little noise)."""
     from .render_job import label_items
     width, high = (64, 128) if quick else (128, 256)
-    homes = 1 if quick else 4
-    per_home = 2
+    homes = 1 if quick else SELECTED_HOMES
+    per_home = SELECTED_CAMERAS
     demo = resolve_config("demo")
     rows = []
     for index in range(homes):
@@ -238,16 +251,18 @@ def _selected(tmp: Path, quick: bool, samples: int) -> dict:
             d = tmp / f"selected_{index}_{cam}"
             sel_hi = settings_mod.select(plan, high, camera=cam, resolution=width)
             sel_hi["cycles"].update(use_denoising=False, use_adaptive_sampling=False)
-            fixed = settings_mod.select(plan, samples)
+            fixed = fixed_preset(plan, samples)
             v1 = [{"name": "ref", "settings": settings_mod.reference(high), "seed": 12345},
                   {"name": "selected_hi", "settings": sel_hi, "seed": 12345},
                   {"name": "fixed", "settings": fixed}]
-            secs = _variants(index, cam, width, v1, d, threads=2)
+            r1 = blender.run_job(JOB, {"index": index, "seed": 0, "plan_config": demo.plan.to_json(), "camera": cam,
+                                       "resolution": width, "variants": v1, "out_dir": str(d)}, threads=2)
+            secs, cpu1 = r1["seconds"], r1["cpu_seconds"]
             faces, lights = label_items(plan, cam)
             ref = label_values_of(d, "ref", faces, lights)
             fixed_err = settings_mod.label_error(label_values_of(d, "fixed", faces, lights), ref)
             bias = settings_mod.label_error(label_values_of(d, "selected_hi", faces, lights), ref)
-            cap = settings_mod.select(plan, 4 * samples, camera=cam, resolution=width)
+            cap = settings_mod.select(plan, 2 * samples, camera=cam, resolution=width)
             r = blender.run_job(JOB, {"index": index, "seed": 0, "plan_config": demo.plan.to_json(), "camera": cam,
                                       "resolution": width, "out_dir": str(d), "variants": [
                                           {"name": "selected", "settings": cap, "noise_target": fixed_err}]},
@@ -257,13 +272,16 @@ def _selected(tmp: Path, quick: bool, samples: int) -> dict:
             rows.append({"section": "selected", "home": plan.id, "camera": plan.cameras[cam].id,
                          "fixed_error": round(fixed_err, 5), "selected_error": round(sel_err, 5),
                          "selected_samples": n["samples"], "pilot_error": n["pilot_error"],
+                         "fixed_cpu_s": round(cpu1["fixed"], 3), "selected_cpu_s": round(r["cpu_seconds"]["selected"], 3),
                          "fixed_seconds": round(secs["fixed"], 3), "selected_seconds": round(r["seconds"]["selected"], 3),
                          "pilot_seconds": n["pilot_seconds"],
-                         "time_fraction": round(r["seconds"]["selected"] / secs["fixed"], 4),
+                         "time_fraction": round(r["cpu_seconds"]["selected"] / cpu1["fixed"], 4),
+                         "wall_time_fraction": round(r["seconds"]["selected"] / secs["fixed"], 4),
                          "selected_bias": round(bias, 5), "reference_seconds": round(secs["ref"], 3)})
     med = lambda k: round(float(np.median([x[k] for x in rows])), 4)  # noqa: E731
     return {"rows": rows, "selected_time_fraction": med("time_fraction"), "time_fraction_target": 0.6,
             "selected_error_rel": med("selected_bias"), "error_rel_target": 0.01,
+            "wall_time_fraction": med("wall_time_fraction"),
             "median_fixed_error": med("fixed_error"), "median_selected_error": med("selected_error"),
             "panoramas": len(rows), "resolution": [width, width // 2], "reference_samples": high,
             "fixed_samples": samples}

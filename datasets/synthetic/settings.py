@@ -26,13 +26,12 @@ The scene facts (`scene_facts`) are properties of the plan and of the camera's s
 - volumes -> volume bounces (never);
 - passageways between the camera's space and the nearest lit space (a fixture or a window: the
   sky) -> diffuse bounce depth: DIFFUSE_BASE + DIFFUSE_PER_HOP per passageway, capped at the
-  reference's 16 (light from a neighbour reaches the camera's space one bounce later per door);
+  reference's 16 (light from a neighbour arrives by longer paths: measured 6.5 % off with 8);
 - a space with no fixture and no window (lit only through a passageway) -> path guiding, where
   the bench measured that it lowers the error per second (`GUIDING_WHERE_INDIRECT`);
-- samples, resolution and the noise target -> adaptive sampling (>= ADAPTIVE_FROM_SAMPLES), the
-  denoiser (below DENOISE_BELOW_SAMPLES; with a noise target only from
-  DENOISE_MIN_WIDTH_WITH_TARGET, since it did not lower the faces' ambient error at equal time)
-  and the light tree (homes with at least LIGHT_TREE_MIN_LIGHTS emitters).
+- samples -> adaptive sampling (>= ADAPTIVE_FROM_SAMPLES) and the denoiser (below
+  DENOISE_BELOW_SAMPLES, with or without a noise target); emitters -> the light tree (only
+  from LIGHT_TREE_MIN_LIGHTS: with a home's 13 it doubled the error and cost more).
 Kept for every render: no glossy filter (blur_glossy 0: the filter raised the faces' ambient
 error from 2.5 % to 4.2 % on 8 glossy-floor panoramas and saved no time, docs/synthetic.md);
 the indirect clamp at twice the brightest fixture (bit-identical to unclamped on the bench's
@@ -55,31 +54,39 @@ VOLUME_BOUNCES = 2
 #: Diffuse depth of a space with a fixture or a window: 4 left the faces' ambient 4.6 % dark
 #: against 8 (bench synth, plain home, 256 x 128); 8 against 16 is 0.5 % (docs/synthetic.md).
 DIFFUSE_BASE = 8
-#: One more passageway between the camera and the light: its light arrives one bounce later
-#: and its multiple-bounce tail with it; 2 per passageway keeps the tail's depth.
-DIFFUSE_PER_HOP = 2
+#: A space lit only through a passageway: its light arrives by longer paths. With 8 bounces its
+#: labels were 6.5 % off, with 16 2.3 %, for 1.4 % more CPU (bench accuracy-time, knob
+#: diffuse_bounces, 128 x 64, 16 spp): such spaces take the reference's 16.
+DIFFUSE_PER_HOP = 8
 REFERENCE_DIFFUSE = 16
 DENOISE_BELOW_SAMPLES = 512
-#: A render with a noise target is judged by the labels' faces' ambient, which the denoiser does
-#: not lower: at equal time the undenoised render was closer (128 x 64: 1.2 % at 16 spp in 0.59 s
-#: against 1.4 % denoised in 0.92 s; 256 x 128: 0.78 % in 6.3 s against 0.92 % in 6.8 s; plain
-#: home, 256-spp reference, bench accuracy-time knob "denoiser"). Such renders are denoised only
-#: from this width on (not measured above 256); renders without a target keep the denoiser for
-#: the pictures (it cuts their image error about three times).
-DENOISE_MIN_WIDTH_WITH_TARGET = 512
+#: Renders with a noise target are denoised too: without it the thesis rule's face ambient (the
+#: mean of the pixels under ambient_max) was further off, since the cut drops the bright half of
+#: the noise (bench synth, demo home0002 pano01, 128 x 64: 40 spp undenoised 4.7 % against 16 spp
+#: denoised 2.2 %; on one lit room, 16 spp undenoised was closer, 1.2 % against 1.4 %).
 ADAPTIVE_FROM_SAMPLES = 16
 ADAPTIVE_THRESHOLD = 0.01
-#: The light tree pays off with several emitters (every standard home has 5..30 fixtures plus
-#: the sun and the portals); with one light it only adds its build.
-LIGHT_TREE_MIN_LIGHTS = 2
-#: Path guiding in spaces lit only through a passageway; set from the bench's measurement of
-#: error per second (knob "path_guiding", docs/accuracy_time.md).
+#: The light tree is for many emitters. On a glossy glazed home with 13 (fixtures, windows' portals,
+#: the sun) it doubled the labels' error and cost 28 % more CPU at 128 x 64 (16 spp: 1.4 % in
+#: 1.04 CPU-s against 0.7 % in 0.81 without; 64 spp: 1.07 % against 0.48 %; bench accuracy-time,
+#: knob light_tree; other widths not measured): the tree from 64 emitters, more than any home here.
+LIGHT_TREE_MIN_LIGHTS = 64
+#: Path guiding in spaces lit only through a passageway, if it lowered the error per second. It did
+#: not: at 16 spp 9.9 % in 1.14 CPU-s against 4.1 % in 0.92 without, at 64 spp 5.0 % against 2.0 %
+#: (bench accuracy-time, knob path_guiding, 128 x 64; the same in a lit room). Deterministic
+#: (use_deterministic_guiding: same seed, same pixels, checked by the bench). Off.
 GUIDING_WHERE_INDIRECT = False
 GUIDING_TRAINING_SAMPLES = 16
 CLAMP_INDIRECT = 2.0 * LIGHT_STRENGTH[1] / HDR_SCALE
 #: The noise target: relative RMS error over the faces' ambient and the lights' strengths.
 NOISE_TARGET = 0.01
 PILOT_SAMPLES = 2
+#: A space lit only through a passageway takes the most samples allowed, without pilots: its
+#: light arrives by rare long paths, and 4 pilot samples underestimate that variance (bench synth,
+#: demo home0001 pano00: the pilots' samples gave 7.0 % against the 3.8 % of the fixed 16 spp).
+PILOTS_SKIP_INDIRECT = True
+PILOTS_SKIP_REASON = ("lit only through a passageway: rare long paths, which 4 pilot samples underestimate; "
+                      "the most samples allowed")
 #: The pilots render at 1 / PILOT_DOWNSCALE of the width and height: a face's noise scales
 #: with 1 / sqrt(pixels x samples), so a quarter of the pixels measures it at a quarter of the cost.
 PILOT_DOWNSCALE = 2
@@ -156,13 +163,8 @@ def _adaptive(f: dict) -> dict:
 def _denoise_needed(f: dict) -> tuple[bool, str]:
     if f["samples"] >= DENOISE_BELOW_SAMPLES:
         return False, f"samples {f['samples']} >= {DENOISE_BELOW_SAMPLES}: noise-free enough"
-    if f["noise_target"] is None:
-        return True, f"samples {f['samples']} < {DENOISE_BELOW_SAMPLES}: denoised for the pictures"
-    w = f["resolution"] or 0
-    if w >= DENOISE_MIN_WIDTH_WITH_TARGET:
-        return True, f"noise target, width {w} >= {DENOISE_MIN_WIDTH_WITH_TARGET}: denoised"
-    return False, (f"noise target {f['noise_target']}, width {w} < {DENOISE_MIN_WIDTH_WITH_TARGET}: the denoiser "
-                   f"raised the faces' ambient error at equal time (bench accuracy-time)")
+    return True, (f"samples {f['samples']} < {DENOISE_BELOW_SAMPLES}: denoised (the thesis rule's face ambient "
+                  f"cuts noisy pixels at ambient_max; undenoised it was further off, bench synth)")
 
 
 def _const(d: dict) -> Callable[[dict], dict]:
@@ -280,8 +282,7 @@ def select(plan: HomePlan, samples: int, *, camera: int | None = None, resolutio
            noise_target: float | None = None) -> dict:
     """Settings for panorama `camera` of `plan` (None: every panorama of the home, at its
     deepest space) at `samples` samples per pixel and width `resolution` (None: not known);
-    `noise_target`: the samples were chosen by the pilots for that target (the denoiser row
-    reads it).
+    `noise_target`: the samples were chosen by the pilots for that target (kept in "facts").
 
     Returns {"cycles": {property: value} for scene.cycles, "view_layer": {property: value},
     "passes": {pass: how it is sampled}, "reasons": {effect: why}, "effects_off": [names],
