@@ -255,6 +255,31 @@ def test_finishing_a_home_keeps_its_owner_file_until_the_rename_and_a_resume_dro
     assert whole_homes == ["home0000"] and damaged == {} and not (final / owner.OWNER_JSON).exists()
 
 
+def test_a_damaged_home_is_set_aside_with_only_its_matching_panoramas(tmp_path):
+    ds = tmp_path
+    schema.write_json(ds / schema.DATASET_JSON, {"name": "x"})
+    home = ds / schema.HOMES_DIR / "home0000"
+    _fake_panorama(home, "pano00", 1)
+    _fake_panorama(home, "pano01", 2)
+    schema.write_json(home / schema.HOME_JSON, {"id": "home0000"})
+    progress.write_manifest(home)
+    (home / "panos" / "pano01" / "rgb.exr").write_bytes(b"")
+    whole_homes, damaged = gen.check_homes(ds, 1, "sizes")
+    assert whole_homes == [] and damaged == {"home0000": ["panos/pano01/rgb.exr"]} and not home.exists()
+    tmp = ds / schema.HOMES_DIR / f".tmp-home0000-{os.getpid()}"
+    assert owner.read_owner(tmp)["released"] is True and progress.whole_panoramas(tmp) == ["pano00"]
+    assert sorted(p.name for p in tmp.iterdir()) == [owner.OWNER_JSON, "panos"]
+    mine, whole = progress.claim(ds, "home0000")  # the next job takes it over at once
+    assert whole == ["pano00"] and owner.read_owner(mine).get("released") is None
+
+
+def test_synth_threads_and_verify_flags_are_checked(tmp_path, capsys):
+    for argv in (["--threads", "0"], ["--verify", "crc"]):
+        assert main(["synth", "--out", str(tmp_path / "x"), *TINY_FLAGS, *argv]) == 2
+        assert argv[0] in capsys.readouterr().err
+    assert not (tmp_path / "x").exists()
+
+
 # ---------------------------------------------------------------- identity
 def test_the_source_digest_follows_code_not_comments(tmp_path):
     a = tmp_path / "a.py"

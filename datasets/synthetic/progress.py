@@ -139,22 +139,27 @@ def claim(dataset: str | os.PathLike, home: str) -> tuple[Path, list[str]]:
     homes = dataset / schema.HOMES_DIR
     mine = homes / f"{TMP_PREFIX}{home}-{os.getpid()}"
     mark = _job_mark(dataset)
-    if mine.exists():  # a pid reused from an earlier boot or host: not ours, and stale
-        shutil.rmtree(mine)
-    stale = [p for p in temporaries(homes, home) if p != mine and owner.folder_stale(p)]
+    # a folder already under my name was left by an earlier process with my pid (another
+    # boot), or released to me by this process: gone either way, a candidate like the stale
+    stale = [p for p in temporaries(homes, home) if p == mine or owner.folder_stale(p)]
     usable = [p for p in stale if (owner.read_owner(p) or {}).get("job") == mark]
-    usable.sort(key=lambda p: -len(whole_panoramas(p)))
+    usable.sort(key=lambda p: (-len(whole_panoramas(p)), p != mine))
     got = None
     for p in usable:
-        try:
-            os.rename(p, mine)  # the claim: of two jobs renaming the same folder one wins
-        except OSError:
-            continue
+        if p != mine:
+            if mine.exists():
+                _remove(mine)
+            try:
+                os.rename(p, mine)  # the claim: of two jobs renaming the same folder one wins
+            except OSError:
+                continue
         got = p
         break
     for p in stale:
-        if p != got:
+        if p != got and p != mine:
             _remove(p)
+    if got is None and mine.exists():
+        _remove(mine)
     durable.make_dirs(mine)
     owner.write_owner(mine, job=mark, home=home)
     if got is not None:
@@ -215,11 +220,13 @@ def set_aside(dataset: str | os.PathLike, home: str, bad: list[str]) -> Path:
     dataset = Path(dataset)
     homes = dataset / schema.HOMES_DIR
     tmp = homes / f"{TMP_PREFIX}{home}-{os.getpid()}"
+    # the released owner file first: killed before the rename, the resume drops it from the
+    # home and sets the home aside again; killed after, the temporary is claimable
+    owner.write_owner(homes / home, released=True, job=_job_mark(dataset), home=home)
     durable.rename_dir(homes / home, tmp)
     bad_panos = {Path(rel).parts[1] for rel in bad if len(Path(rel).parts) > 2 and Path(rel).parts[0] == schema.PANOS_DIR}
     for cam in bad_panos:
         _remove(tmp / schema.PANOS_DIR / cam)
-    owner.write_owner(tmp, released=True, job=_job_mark(dataset), home=home)
     tidy(tmp)  # home.json, truth.json and the manifest go: the job writes them again
     return tmp
 

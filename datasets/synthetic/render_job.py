@@ -12,6 +12,7 @@ render.json (the Cycles settings and why). Per home: home.json and truth.json.
 """
 from __future__ import annotations
 
+import errno
 import os
 import shutil
 import time
@@ -22,6 +23,7 @@ import numpy as np
 from cuboidmaps import blender, hdrio, schema
 from cuboidmaps import conventions as cv
 
+from . import progress
 from . import scene as sc_mod
 from . import settings as settings_mod
 from .plan import HDR_SCALE, HomePlan, Material, PlanConfig, generate_home
@@ -30,7 +32,7 @@ from .plan import HDR_SCALE, HomePlan, Material, PlanConfig, generate_home
 FACES_EXR = "faces.exr"
 FACES_CHANNEL = "id"
 RENDER_JSON = "render.json"
-TMP_PREFIX = ".tmp-"
+TMP_PREFIX = progress.TMP_PREFIX
 
 
 def panorama_seed(seed: int, index: int, k: int) -> int:
@@ -220,7 +222,14 @@ def _render(scene, path: Path, light_ids: np.ndarray) -> tuple[np.ndarray, np.nd
     t = time.perf_counter()
     bpy.ops.render.render(write_still=True)
     seconds = time.perf_counter() - t
-    rgb, noisy, depth, index = _parts(path)
+    try:
+        rgb, noisy, depth, index = _parts(path)
+    except hdrio.ExrError:
+        # Blender does not report a failed write: a full disk leaves a short file behind
+        free = shutil.disk_usage(path.parent).free
+        if free < max(path.stat().st_size if path.exists() else 0, 1 << 20):
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(path)) from None
+        raise
     path.unlink()
     if noisy is not None:
         fixture = np.isin(index, light_ids)
@@ -258,17 +267,12 @@ def noise_target_samples(scene, plan: HomePlan, k: int, settings: dict, seed: in
     width and height, seeds seed + 1 and seed + 2), the relative RMS error of their mean over
     the faces' ambient and fixtures' strengths (settings.relative_rms), and the samples that
     bring it to `target` at full size (settings.noise_samples, at most `max_samples`).
-    A space lit only through a passageway takes `max_samples` without pilots
-    (settings.PILOTS_SKIP_INDIRECT). Returns {"samples", "pilot_samples" (both pilots),
-    "pilot_resolution", "pilot_error", "predicted_error", "pilot_seconds", "target"}."""
+    Returns {"samples", "pilot_samples" (both pilots), "pilot_resolution", "pilot_error",
+    "predicted_error", "pilot_seconds", "target"}."""
     faces, lights = label_items(plan, k)
-    w, h = scene.render.resolution_x, scene.render.resolution_y
-    if settings_mod.PILOTS_SKIP_INDIRECT and settings.get("facts", {}).get("lit_only_indirectly"):
-        return {"target": target, "pilot_samples": 0, "pilot_resolution": None, "pilot_error": None,
-                "samples": int(max_samples), "predicted_error": None, "pilot_seconds": 0.0,
-                "reason": settings_mod.PILOTS_SKIP_REASON}
     pilot = settings_mod.pilot_settings(settings)
     settings_mod.apply(scene, pilot)
+    w, h = scene.render.resolution_x, scene.render.resolution_y
     d = settings_mod.PILOT_DOWNSCALE
     scene.render.resolution_x, scene.render.resolution_y = max(w // d, 2), max(h // d, 1)
     frac = (scene.render.resolution_x * scene.render.resolution_y) / (w * h)
@@ -343,6 +347,14 @@ def render_panorama(scene, plan: HomePlan, k: int, pano_dir: Path, settings: dic
             "samples": settings["cycles"]["samples"]}
 
 
+def panorama_stats(pano_dir: Path) -> dict:
+    """mask_stats of a panorama already on disk (an earlier attempt's), from its rgb.exr and
+    faces.exr: the same numbers its render gave (both are stored exactly as rendered)."""
+    rgb = hdrio.read_rgb(pano_dir / schema.RGB_EXR)
+    index = hdrio.read_channel(pano_dir / FACES_EXR, FACES_CHANNEL)
+    return mask_stats(rgb, np.rint(index).astype(np.int32), schema.THESIS_THRESHOLDS.ambient_max)
+
+
 # ---------------------------------------------------------------- one home (the job)
 def render_home(dataset: str, index: int, seed: int, plan_config: dict, resolution: int, samples: int,
                 noise_target: float | None = None) -> dict:
@@ -350,39 +362,48 @@ def render_home(dataset: str, index: int, seed: int, plan_config: dict, resoluti
     dataset/homes/<home id>/ (atomically); each panorama with its own selection
     (settings.select for its camera) and, with `noise_target` (relative RMS error of the faces'
     ambient and fixtures' strengths), the samples its pilots ask for, at most `samples`.
-    Returns {"home", "status" ("rendered" or "exists"), "panoramas", "render_seconds" and
-    "panorama_samples" (per panorama), "build_seconds", "total_seconds"}."""
+    Returns {"home", "status" ("rendered" or "exists"), "panoramas", "reused" (panoramas an
+    earlier attempt had finished), "render_seconds" and "panorama_samples" (per panorama
+    rendered now), "build_seconds", "total_seconds"}."""
     t0 = time.perf_counter()
     plan = generate_home(seed, index, PlanConfig.from_json(plan_config))
     homes = Path(dataset) / schema.HOMES_DIR
     final = homes / plan.id
     if final.is_dir():
         return {"home": plan.id, "status": "exists", "panoramas": len(plan.cameras)}
-    tmp = homes / f"{TMP_PREFIX}{plan.id}-{os.getpid()}"
-    if tmp.exists():
-        shutil.rmtree(tmp)
-    tmp.mkdir(parents=True)
-    settings = settings_mod.select(plan, samples)
-    scene = build_scene(plan, resolution, settings)
-    build = time.perf_counter() - t0
+    # progress is per panorama: a retried or resumed home claims the temporary an earlier
+    # attempt left and renders only the panoramas it lacks (progress.py)
+    tmp, whole = progress.claim(dataset, plan.id)
+    scene, build = None, 0.0
     times, stats, spp = [], {}, []
-    for k, cam in enumerate(plan.cameras):
-        r = render_panorama(scene, plan, k, tmp / schema.PANOS_DIR / cam.id,
-                            panorama_settings(plan, k, resolution, samples), tmp, noise_target=noise_target)
-        times.append(round(r["seconds"], 4))
-        stats[cam.id] = r["stats"]
-        spp.append(r["samples"])
-    schema.write_json(tmp / schema.HOME_JSON, sc_mod.to_home(plan).to_json())
-    schema.write_json(tmp / "truth.json", sc_mod.truth_json(plan, stats))
     try:
-        os.rename(tmp, final)
-        status = "rendered"
-    except OSError:
-        if not final.is_dir():
-            raise
-        shutil.rmtree(tmp)  # another run finished the same home first (same bytes)
-        status = "exists"
-    return {"home": plan.id, "status": status, "panoramas": len(plan.cameras), "render_seconds": times,
+        for k, cam in enumerate(plan.cameras):
+            pdir = tmp / schema.PANOS_DIR / cam.id
+            if cam.id in whole:
+                try:
+                    stats[cam.id] = panorama_stats(pdir)
+                    continue
+                except hdrio.ExrError:  # damaged after all (the decode is full): render it again
+                    shutil.rmtree(pdir)
+            if scene is None:  # built only when some panorama is missing
+                settings = settings_mod.select(plan, samples)
+                scene = build_scene(plan, resolution, settings)
+                build = time.perf_counter() - t0
+            staging = tmp / schema.PANOS_DIR / f"{TMP_PREFIX}{cam.id}"
+            r = render_panorama(scene, plan, k, staging,
+                                panorama_settings(plan, k, resolution, samples), tmp, noise_target=noise_target)
+            progress.finish_panorama(staging, pdir)
+            times.append(round(r["seconds"], 4))
+            stats[cam.id] = r["stats"]
+            spp.append(r["samples"])
+        schema.write_json(tmp / schema.HOME_JSON, sc_mod.to_home(plan).to_json())
+        schema.write_json(tmp / "truth.json", sc_mod.truth_json(plan, stats))
+        status = progress.finish_home(tmp, final)
+    except BaseException:
+        progress.abandon(tmp)  # keep the whole panoramas, remove the rest
+        raise
+    return {"home": plan.id, "status": status, "panoramas": len(plan.cameras),
+            "reused": len(plan.cameras) - len(times), "render_seconds": times,
             "build_seconds": round(build, 4), "total_seconds": round(time.perf_counter() - t0, 4),
             "pixels": resolution * (resolution // 2), "samples": samples, "panorama_samples": spp}
 
@@ -397,8 +418,7 @@ def render_variants(index: int, seed: int, plan_config: dict, camera: int, resol
     selection at the samples the pilots ask for)}, writing out_dir/<name>.exr (stored units;
     fixture pixels undenoised as in the dataset) and out_dir/<name>.faces.exr. A warm-up
     render first loads the kernels. Returns {"seconds": {name: render seconds, pilots
-    included}, "cpu_seconds": {name: this process's CPU seconds for the variant (all threads,
-    pilots and reading the render back included, writing the files not)}, "noise": {name: noise_target_samples' record}}."""
+    included}, "noise": {name: noise_target_samples' record}}."""
     plan = generate_home(seed, index, PlanConfig.from_json(plan_config))
     scene = build_scene(plan, resolution, variants[0]["settings"])
     _point_camera(scene, plan.cameras[camera].camera_to_world)
@@ -409,9 +429,8 @@ def render_variants(index: int, seed: int, plan_config: dict, camera: int, resol
     scene.render.resolution_x, scene.render.resolution_y = 32, 16
     scene.cycles.samples = 1
     _render(scene, scratch, ids)  # warm-up: kernels, BVH
-    seconds, cpu, noise = {}, {}, {}
+    seconds, noise = {}, {}
     for v in variants:
-        c0 = time.process_time()
         settings = v["settings"]
         w = int(v.get("resolution", resolution))
         scene.render.resolution_x, scene.render.resolution_y = w, w // 2
@@ -426,8 +445,7 @@ def render_variants(index: int, seed: int, plan_config: dict, camera: int, resol
         settings_mod.apply(scene, settings)
         scene.cycles.seed = pano_seed
         rgb, _, idx, t = _render(scene, scratch, ids)
-        cpu[v["name"]] = time.process_time() - c0  # every thread's CPU: robust to other processes' load
         seconds[v["name"]] = t + pilot_s
         hdrio.write_rgb(out / f"{v['name']}.exr", rgb)
         hdrio.write_exr(out / f"{v['name']}.{FACES_EXR}", {FACES_CHANNEL: idx.astype(np.float32)})
-    return {"seconds": seconds, "cpu_seconds": cpu, "noise": noise}
+    return {"seconds": seconds, "noise": noise}
