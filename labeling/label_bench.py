@@ -118,21 +118,29 @@ def _angle_deg(a, b) -> float:
     return float(np.degrees(np.arccos(np.clip(np.dot(a, b), -1.0, 1.0))))
 
 
-def emitter_resolution(full: "L.EmitterDetection", widths) -> list[dict]:
-    """The bench panorama drawn again at each width (2:1): its emitters against those of `full`
-    (the same scene at the bench size), each paired with the nearest in direction. Per width:
-    emitters found, the largest direction difference (degrees) and relative energy-share
-    difference, and whether the count matches."""
+def emitter_resolution(full: "L.EmitterDetection", rgb: np.ndarray, widths) -> list[dict]:
+    """The bench panorama at lower resolutions, each the same scene: `rgb` (the full-size
+    panorama) averaged over blocks of pixels (cv2.INTER_AREA), i.e. rendered with bigger pixels
+    (a box filter; drawing the scene again at each width would change it: its soft edges are
+    clamped to 0.6 px). Its emitters against those of `full`, each paired with the nearest in
+    direction. Per width: emitters found, whether the count matches, the largest direction
+    difference (degrees) and relative energy-share difference over all emitters, and per
+    emitter (share at full size, relative difference, pixels and rim share at this width)."""
     out = []
     for w in widths:
-        d = L.detect_emitters(synthetic_panorama(w // 2, w, seed=0))
-        dirs, rel = [], []
-        for e in d.emitters:
-            b = min(full.emitters, key=lambda f: _angle_deg(e.direction, f.direction))
+        d = L.detect_emitters(cv2.resize(rgb, (w, w // 2), interpolation=cv2.INTER_AREA))
+        dirs, rel, per = [], [], []
+        for e in full.emitters:
+            b = min(d.emitters, key=lambda f: _angle_deg(e.direction, f.direction), default=None)
+            if b is None:
+                continue
             dirs.append(_angle_deg(e.direction, b.direction))
-            rel.append(abs(e.energy_share - b.energy_share) / b.energy_share)
+            rel.append(abs(b.energy_share - e.energy_share) / e.energy_share)
+            per.append({"share": round(e.energy_share, 6), "rel_diff": round(rel[-1], 6), "pixels": b.pixels,
+                        "rim_share": round(b.rim_share, 6)})
         out.append({"width": w, "emitters": len(d.emitters), "same_count": len(d.emitters) == len(full.emitters),
-                    "max_direction_diff_deg": max(dirs, default=None), "max_energy_rel_diff": max(rel, default=None)})
+                    "max_direction_diff_deg": max(dirs, default=None), "max_energy_rel_diff": max(rel, default=None),
+                    "per_emitter": per})
     return out
 
 
@@ -169,7 +177,7 @@ def run(args) -> dict:
     t_emit = timeit(lambda: L.detect_emitters(rgb), repeat=3 if quick else 5, warmup=0)
     prepared = L.prepare(rgb)
     t_emit_prep = timeit(lambda: L.detect_emitters(prepared), repeat=3 if quick else 5, warmup=1)
-    resolution = emitter_resolution(emitters, (512, 1024) if quick else (1024, 2048, 4096))
+    resolution = emitter_resolution(emitters, rgb, (512, 1024) if quick else (1024, 2048, 4096))
     child = _child_rss(rgb, th.name)
     size = f"{w}x{h}"
     table = [

@@ -924,6 +924,11 @@ class Emitter:
     solid_angle_sr: sum of the pixels' solid angles; energy: sum of luminance x solid angle
     (HDR units x sr); energy_share: energy / the panorama's; rgb: solid-angle-weighted mean RGB
     radiance; luminance: its luminance; peak: the largest luminance.
+    rim_share: the light's energy uncertainty from the pixel grid: the energy above the
+    reference level of the pixels that touch the light but stayed below its threshold (a
+    partly covered edge pixel), over the light's energy. A light a few pixels across whose
+    level is near the threshold has a large one: its energy may differ by about that much at
+    another resolution (docs/labels.md, "resolution").
     """
 
     rows: np.ndarray
@@ -937,6 +942,7 @@ class Emitter:
     rgb: tuple[float, float, float]
     luminance: float
     peak: float
+    rim_share: float = 0.0
 
     @property
     def pixels(self) -> int:
@@ -947,7 +953,7 @@ class Emitter:
                 "direction": [round(v, 6) for v in self.direction],
                 "solid_angle_sr": round(self.solid_angle_sr, 9), "energy_share": round(self.energy_share, 6),
                 "rgb": [round(v, 4) for v in self.rgb], "luminance": round(self.luminance, 4),
-                "peak": round(self.peak, 4)}
+                "peak": round(self.peak, 4), "rim_share": round(self.rim_share, 6)}
 
 
 @dataclass
@@ -1031,8 +1037,29 @@ def _cell_components(seed_cells: np.ndarray, extent_cells: np.ndarray):
     return _wrap_union(labels, n)[labels], n
 
 
+def _rim_energy(lum: np.ndarray, rows: np.ndarray, cols: np.ndarray, bbox, omega_rows: np.ndarray,
+                level: float) -> float:
+    """Energy above `level` (luminance - level, x solid angle) of the pixels 8-adjacent to a
+    light's pixels (rows, cols; bbox as Light.bbox) that are not its own: the light that a
+    partly covered edge pixel holds but the threshold left out. Rows stop at the poles,
+    columns wrap."""
+    h, w = lum.shape
+    x0, y0, x1, y1 = bbox
+    local = np.zeros((y1 - y0 + 2, x1 - x0 + 2), np.uint8)
+    ucols = cols - np.int32(x0)
+    ucols[ucols < 0] += w
+    local[rows - y0 + 1, ucols + 1] = 1
+    ring = cv2.dilate(local, np.ones((3, 3), np.uint8)) > local
+    rr, cc = np.nonzero(ring)
+    rr = rr + (y0 - 1)
+    keep = (rr >= 0) & (rr < h)
+    rr, cc = rr[keep], (cc[keep] + (x0 - 1)) % w
+    above = lum[rr, cc].astype(np.float64) - level
+    return float(np.clip(above, 0, None) @ omega_rows[rr])
+
+
 def _measure_region(prep: Prepared, cells: np.ndarray, cell_thr: np.ndarray, cell_max: np.ndarray, c: int,
-                    omega_rows: np.ndarray, total: float, need: float, off_mask: np.ndarray | None):
+                    omega_rows: np.ndarray, total: float, need: float, off_mask: np.ndarray | None, level: float):
     """One region of detect_emitters at full resolution: its pixels are those of its cells
     ((gh, gw) bool) at or above their cell's threshold (cell_thr (gh, gw) float32; cell_max: the
     cells' largest values). Works on the
@@ -1094,9 +1121,11 @@ def _measure_region(prep: Prepared, cells: np.ndarray, cell_thr: np.ndarray, cel
     rgb_m = rgb_sub * mask[..., None]
     rgb = (omega @ cv2.reduce(rgb_m, 1, cv2.REDUCE_SUM, dtype=cv2.CV_64F).reshape(ny, 3)) / sa
     peak = float(cv2.minMaxLoc(masked)[1])
-    e = Emitter(rows=rows, cols=cols, bbox=(x0, int(rows[0]), x1, int(rows[-1]) + 1), centroid=(cx, cy),
+    bbox = (x0, int(rows[0]), x1, int(rows[-1]) + 1)
+    e = Emitter(rows=rows, cols=cols, bbox=bbox, centroid=(cx, cy),
                 direction=tuple(float(v) for v in d), solid_angle_sr=sa, energy=energy, energy_share=energy / total,
-                rgb=tuple(float(v) for v in rgb), luminance=float(np.asarray(rgb) @ LUMINANCE_WEIGHTS), peak=peak)
+                rgb=tuple(float(v) for v in rgb), luminance=float(np.asarray(rgb) @ LUMINANCE_WEIGHTS), peak=peak,
+                rim_share=_rim_energy(prep.scalar, rows, cols, bbox, omega_rows, level) / energy)
     on_off = False
     if off_mask is not None:
         off_sub = off_mask[y0:y1, pcols[0]:pcols[-1] + 1] if cx1 <= gw else off_mask[y0:y1][:, pcols]
@@ -1176,7 +1205,7 @@ def detect_emitters(image, profile: EmitterProfile = ENERGY_PROFILE, *, no_emitt
     rgb_img = prep.rgb
     found, off_surface = [], []
     for k in np.flatnonzero(seeded & (bound >= need)):
-        e = _measure_region(prep, labels == k, cell_thr, cmax, c, omega_rows, total, need, off_mask)
+        e = _measure_region(prep, labels == k, cell_thr, cmax, c, omega_rows, total, need, off_mask, level)
         if e is not None:
             (off_surface if e[1] else found).append(e[0])
     found.sort(key=lambda e: (-e.energy, e.bbox))

@@ -121,8 +121,11 @@ def main(args) -> int:
         print_table([{"#": k + 1, "bbox": str(list(e.bbox)), "pixels": e.pixels,
                       "energy %": f"{100 * e.energy_share:.2f}", "solid angle sr": f"{e.solid_angle_sr:.3g}",
                       "rgb": "(" + ", ".join(f"{v:.4g}" for v in e.rgb) + ")", "peak": f"{e.peak:.4g}",
-                      "direction": "(" + ", ".join(f"{v:.3f}" for v in e.direction) + ")"}
+                      "direction": "(" + ", ".join(f"{v:.3f}" for v in e.direction) + ")",
+                      "energy +- %": f"{100 * e.rim_share:.1f}"}
                      for k, e in enumerate(em.emitters)])
+        print("(energy +- %: the energy of the light's partly covered edge pixels, its uncertainty "
+              "on this pixel grid)")
     else:
         print("no emitters")
     print("labelling rule:")

@@ -206,3 +206,29 @@ def test_one_infinite_channel_is_a_stray_pixel(channel):
     prep = L.prepare(img)
     assert prep.stray.kinds["posinf"].first == (3, 5) and prep.valid is not None and not prep.valid[3, 5]
     assert np.isfinite(prep.scalar).all() and prep.scalar_max == pytest.approx(30000.0)
+
+
+def test_the_weakest_lights_keep_their_energy_at_every_resolution():
+    # spots of 0.5 to 3 degrees, each about 0.25 % of the energy (0.5 degree: 1.4 pixels at
+    # 1024 wide), beside a window holding a third of it: the same lights at 1K, 2K and 4K,
+    # every energy within 5 % of the 4K one, except where the light's rim share (its energy
+    # uncertainty on that pixel grid) says more: the 3-degree spot at 2.2 x the threshold is
+    # 8.5 pixels across at 1K, its edge pixels hold 7 % of its energy, and it is 5.3 % low there
+    sizes = [0.5, 1.0, 2.0, 3.0]
+    spots = [((-170.0 + 40 * k, -170.0 + 40 * k + s, 30.0 + 3 * k, 30.0 + 3 * k + s), 2e5 / s ** 2)
+             for k, s in enumerate(sizes)]
+    rects = [((-60.0, -20.0, -5.0, 25.0), 20000.0)]
+    runs = [L.detect_emitters(scene(w // 2, w, spots=spots, rects=rects)) for w in (1024, 2048, 4096)]
+    ref = runs[-1]
+    assert len(ref.emitters) == 5 and min(e.energy_share for e in ref.emitters) < 0.003
+    for d in runs:
+        assert len(d.emitters) == 5
+        for e in ref.emitters:
+            b = min(d.emitters, key=lambda f: _angle_deg(e.direction, f.direction))
+            assert _angle_deg(e.direction, b.direction) < 0.5
+            assert b.energy_share == pytest.approx(e.energy_share, rel=max(0.05, b.rim_share + e.rim_share))
+            if b.rim_share + e.rim_share <= 0.05:
+                assert b.energy_share == pytest.approx(e.energy_share, rel=0.05)
+    # the caveat is not vacuous: one light at 1K needs it, and none at 2K
+    assert sum(e.rim_share > 0.05 for e in runs[0].emitters) == 1
+    assert all(e.rim_share <= 0.05 for e in runs[1].emitters)
