@@ -73,28 +73,35 @@ class Alignment:
         return d
 
 
-def fuse_floor(panoramas, floor: Floor, *, voxel_m: float = 0.03, stride: int = 1) -> FloorReconstruction:
+def fuse_floor(panoramas, floor: Floor, *, voxel_m: float = 0.03, stride: int | None = 1) -> FloorReconstruction:
     """Fuse panoramas of one floor. panoramas: iterable of (depth (H, W), camera_to_world (4, 4));
-    `stride` subsamples pixels (an 8K panorama has 33 M). Wall points are those between 0.3 m
-    above the lowest floor and 0.3 m below the highest ceiling of the floor whose ray is within
-    45 degrees of horizontal."""
+    `stride` subsamples pixels (an 8K panorama has 33 M; None: width / 1024 per panorama, at
+    least 1). `panoramas` may be a generator: each depth is used once and let go. Wall points
+    are those between 0.3 m above the lowest floor and 0.3 m below the highest ceiling of the
+    floor (the plan's) whose ray is within 45 degrees of horizontal. Floor points are those
+    within 0.05 m of the measured floor: the median height of the points seen about 64
+    degrees below horizontal (the plan's floor_z where none is; a plan's heights may be off)."""
     z_floor = min(r.floor_z for r in floor.rooms)
     z_ceil = max(r.ceiling_z for r in floor.rooms)
     chunks, wall_mask, floor_mask = [], [], []
     for depth, pose in panoramas:
-        d = np.asarray(depth)[::stride, ::stride]
-        o, dirs = geometry.equirect_rays(np.asarray(depth).shape[0], np.asarray(depth).shape[1], pose,
-                                         dtype=np.float64, stride=stride)
+        depth = np.asarray(depth)
+        step = stride if stride is not None else max(1, depth.shape[1] // 1024)
+        d = np.ascontiguousarray(depth[::step, ::step])  # a copy: the full depth can go
+        o, dirs = geometry.equirect_rays(depth.shape[0], depth.shape[1], pose, dtype=np.float64, stride=step)
+        del depth
         ok = np.isfinite(d) & (d > 0)
         pts = o + dirs[ok] * d[ok][:, None]
         chunks.append(pts)
         horiz = np.abs(dirs[ok][:, 2]) < np.sqrt(0.5)
         wall_mask.append(horiz & (pts[:, 2] > z_floor + 0.3) & (pts[:, 2] < z_ceil - 0.3))
-        floor_mask.append(np.abs(pts[:, 2] - z_floor) < 0.05)
+        floor_mask.append(pts[dirs[ok][:, 2] < -0.9, 2])  # steeply down: the floor under the camera
     if not chunks:
         raise CuboidmapsError(None, "panoramas", f"floor {floor.id!r} has no panoramas with depth")
     pts = np.concatenate(chunks)
-    labels = np.concatenate(wall_mask).astype(np.float64) + 2 * np.concatenate(floor_mask)
+    down = np.concatenate(floor_mask)
+    z_meas = float(np.median(down)) if down.size else z_floor
+    labels = np.concatenate(wall_mask).astype(np.float64) + 2 * (np.abs(pts[:, 2] - z_meas) < 0.05)
     pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts))
     # carry the wall / floor flags through the voxel grid as a colour channel
     pc.colors = o3d.utility.Vector3dVector(np.stack([labels, labels, labels], 1) / 3.0)

@@ -327,11 +327,8 @@ def label_home(dataset: str, home_id: str, out: str, write_masks: bool = True) -
         try:
             if not fviews:
                 raise CuboidmapsError(hdir / schema.HOME_JSON, f"floors[{floor.id}]", "no panorama with depth on this floor")
-            first = hdrio.read_depth(fviews[0][1] / schema.DEPTH_EXR, allow_nonfinite=True)
-            stride = max(1, first.shape[1] // 1024)
-            del first
             rec = fp.fuse_floor(((hdrio.read_depth(v[1] / schema.DEPTH_EXR, allow_nonfinite=True), v[2]) for v in fviews),
-                                floor, stride=stride)
+                                floor, stride=None)
             al = fp.align_floorplan(rec, floor, path=str(hdir / schema.HOME_JSON)).to_json()
             # the plan moved onto the scan (when the correction is worth applying): what the
             # rooms are segmented with, and what the pairs stage reads back from labels.json
@@ -505,7 +502,7 @@ def inputs_digest(dataset: Path, home_id: str) -> str:
 
 
 #: Bump when labelling changes what it writes, so finished homes are redone.
-LABELS_CODE_VERSION = "labels-3"
+LABELS_CODE_VERSION = "labels-4"
 
 
 def viewpoints(home: schema.Home, room_id: str, cuboid: cb.RoomCuboid):
