@@ -486,3 +486,20 @@ def test_recipe_options_known_answers():
         check_options({"jitter": 0.9})
     with pytest.raises(UsageError, match="select"):
         check_options({"select": "best"})
+
+
+def test_sweep_rows_resume_without_training_again(tiny_pairs, tmp_path, monkeypatch):
+    from types import SimpleNamespace
+
+    from cuboidmaps.baselines.cuboid import bench
+    root, pairs = tiny_pairs
+    monkeypatch.setenv("CUBOIDMAPS_SWEEP_DIR", str(tmp_path / "sweep"))
+    args = SimpleNamespace(dataset=str(root), pairs=str(pairs), quick=True)
+    first = bench.run_sweep(args)
+    assert first["points"] == 2 and [r["epochs"] for r in first["table"]] == [1, 2]
+    assert (tmp_path / "sweep" / "pareto.png").stat().st_size > 1000
+    ck = training.checkpoints(tmp_path / "sweep" / "input64")
+    stamps = {e: p.stat().st_mtime_ns for e, p in ck.items()}
+    again = bench.run_sweep(args)  # a 2-epoch run would refuse a 1-epoch request: the rows are reused
+    assert again["table"] == first["table"]
+    assert {e: p.stat().st_mtime_ns for e, p in training.checkpoints(tmp_path / "sweep" / "input64").items()} == stamps

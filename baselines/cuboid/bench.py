@@ -32,6 +32,7 @@ from pathlib import Path
 
 from cuboidmaps import provenance
 from cuboidmaps.errors import UsageError
+from cuboidmaps.schema import read_json, write_json
 
 from .. import training
 from . import data
@@ -44,6 +45,7 @@ SWEEP_SIZES = (128, 224)
 #: The sweep trains on one thread: its CPU seconds are then a single core's wall time, a figure a
 #: shared machine does not distort (two spinning threads there burn CPU waiting for each other).
 SWEEP_THREADS = 1
+SWEEP_ROWS = "sweep_rows.json"
 
 
 def _inputs(args, folder: Path, homes: int) -> tuple[Path, Path, Path, bool]:
@@ -121,13 +123,29 @@ def run_sweep(args) -> dict:
     ident = provenance.dataset_identity(root)["digest"]
     work = Path(os.environ.get("CUBOIDMAPS_SWEEP_DIR") or Path(tempfile.gettempdir()) / "cuboidmaps-train-sweep" / ident)
     space = data.load_label_space(labels)
-    sets = {size: (data.PairsDataset(pairs, space, split="train", size=size),
-                   data.PairsDataset(pairs, space, split="test", size=size)) for size in sizes}
+    recipe = check_options({})
+    kind = recipe["input"]
+    sets = {size: (data.PairsDataset(pairs, space, split="train", size=size, input_kind=kind),
+                   data.PairsDataset(pairs, space, split="test", size=size, input_kind=kind)) for size in sizes}
+    # points measured so far, kept across invocations: a milestone's selection needs the epochs
+    # it picked, which training on to a later milestone may prune, so a rerun (after a kill or
+    # a budget cut) takes the measured rows and trains only the milestones not yet measured
+    rows_path = work / SWEEP_ROWS
+    key = provenance.config_digest({"dataset": ident, "recipe": recipe, "threads": SWEEP_THREADS})
+    done_rows: dict = {}
+    if rows_path.is_file():
+        old, probs = read_json(rows_path)
+        if not probs and isinstance(old, dict) and old.get("key") == key:
+            done_rows = {(r["input_size"], r["epochs"]): r for r in old.get("rows", [])}
     rows, skipped, majority = [], [], None
     start = time.perf_counter()
     # milestones interleaved across sizes, so a budget cut leaves both sizes' short runs measured
     for e in epochs:
         for size in sizes:
+            if (size, e) in done_rows:
+                rows.append(done_rows[(size, e)])
+                majority = rows[-1]["majority_mean_accuracy"]
+                continue
             if time.perf_counter() - start > budget:
                 skipped.append(f"input {size}, {e} epochs")
                 continue
@@ -147,7 +165,11 @@ def run_sweep(args) -> dict:
                          "train_cpu_seconds": round(sum(h["cpu_seconds"] for h in hist), 1),
                          "mean_accuracy": round(ev["mean_accuracy"], 4),
                          "easy_mean_accuracy": ev["easy_mean_accuracy"] and round(ev["easy_mean_accuracy"], 4),
-                         "hard_mean_accuracy": ev["hard_mean_accuracy"] and round(ev["hard_mean_accuracy"], 4)})
+                         "hard_mean_accuracy": ev["hard_mean_accuracy"] and round(ev["hard_mean_accuracy"], 4),
+                         "majority_mean_accuracy": round(majority, 4)})
+            write_json(rows_path, {"key": key, "rows": rows})
+    if not rows:
+        return {"points": 0, "not_reached_within_budget": skipped, "work": str(work)}
     rows.sort(key=lambda r: (r["input_size"], r["epochs"]))
     front = pareto([(r["train_cpu_seconds"], r["mean_accuracy"]) for r in rows])
     for r, f in zip(rows, front):
@@ -166,7 +188,7 @@ def _write_sweep(work: Path, rows: list[dict], majority: float, test_pairs: int)
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    cols = list(rows[0])
+    cols = [c for c in rows[0] if c != "majority_mean_accuracy"]
     lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
     lines += ["| " + " | ".join(str(r[c]) for c in cols) + " |" for r in rows]
     md = work / "sweep.md"
