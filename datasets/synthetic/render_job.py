@@ -267,12 +267,17 @@ def noise_target_samples(scene, plan: HomePlan, k: int, settings: dict, seed: in
     width and height, seeds seed + 1 and seed + 2), the relative RMS error of their mean over
     the faces' ambient and fixtures' strengths (settings.relative_rms), and the samples that
     bring it to `target` at full size (settings.noise_samples, at most `max_samples`).
-    Returns {"samples", "pilot_samples" (both pilots), "pilot_resolution", "pilot_error",
-    "predicted_error", "pilot_seconds", "target"}."""
+    A space lit only through a passageway takes `max_samples` without pilots
+    (settings.PILOTS_SKIP_INDIRECT). Returns {"samples", "pilot_samples" (both pilots),
+    "pilot_resolution", "pilot_error", "predicted_error", "pilot_seconds", "target"}."""
     faces, lights = label_items(plan, k)
+    w, h = scene.render.resolution_x, scene.render.resolution_y
+    if settings_mod.PILOTS_SKIP_INDIRECT and settings.get("facts", {}).get("lit_only_indirectly"):
+        return {"target": target, "pilot_samples": 0, "pilot_resolution": None, "pilot_error": None,
+                "samples": int(max_samples), "predicted_error": None, "pilot_seconds": 0.0,
+                "reason": settings_mod.PILOTS_SKIP_REASON}
     pilot = settings_mod.pilot_settings(settings)
     settings_mod.apply(scene, pilot)
-    w, h = scene.render.resolution_x, scene.render.resolution_y
     d = settings_mod.PILOT_DOWNSCALE
     scene.render.resolution_x, scene.render.resolution_y = max(w // d, 2), max(h // d, 1)
     frac = (scene.render.resolution_x * scene.render.resolution_y) / (w * h)
@@ -418,7 +423,8 @@ def render_variants(index: int, seed: int, plan_config: dict, camera: int, resol
     selection at the samples the pilots ask for)}, writing out_dir/<name>.exr (stored units;
     fixture pixels undenoised as in the dataset) and out_dir/<name>.faces.exr. A warm-up
     render first loads the kernels. Returns {"seconds": {name: render seconds, pilots
-    included}, "noise": {name: noise_target_samples' record}}."""
+    included}, "cpu_seconds": {name: this process's CPU seconds for the variant (all threads,
+    pilots and reading the render back included, writing the files not)}, "noise": {name: noise_target_samples' record}}."""
     plan = generate_home(seed, index, PlanConfig.from_json(plan_config))
     scene = build_scene(plan, resolution, variants[0]["settings"])
     _point_camera(scene, plan.cameras[camera].camera_to_world)
@@ -429,8 +435,9 @@ def render_variants(index: int, seed: int, plan_config: dict, camera: int, resol
     scene.render.resolution_x, scene.render.resolution_y = 32, 16
     scene.cycles.samples = 1
     _render(scene, scratch, ids)  # warm-up: kernels, BVH
-    seconds, noise = {}, {}
+    seconds, cpu, noise = {}, {}, {}
     for v in variants:
+        c0 = time.process_time()
         settings = v["settings"]
         w = int(v.get("resolution", resolution))
         scene.render.resolution_x, scene.render.resolution_y = w, w // 2
@@ -445,7 +452,8 @@ def render_variants(index: int, seed: int, plan_config: dict, camera: int, resol
         settings_mod.apply(scene, settings)
         scene.cycles.seed = pano_seed
         rgb, _, idx, t = _render(scene, scratch, ids)
+        cpu[v["name"]] = time.process_time() - c0  # every thread's CPU: robust to other processes' load
         seconds[v["name"]] = t + pilot_s
         hdrio.write_rgb(out / f"{v['name']}.exr", rgb)
         hdrio.write_exr(out / f"{v['name']}.{FACES_EXR}", {FACES_CHANNEL: idx.astype(np.float32)})
-    return {"seconds": seconds, "noise": noise}
+    return {"seconds": seconds, "cpu_seconds": cpu, "noise": noise}
