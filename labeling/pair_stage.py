@@ -41,7 +41,7 @@ from . import label as lb
 from . import label_stage
 from . import model_inputs as mi
 from . import splits
-from .pairs import PanoView, depth_range, find_pairs
+from .pairs import PanoView, find_pairs
 
 DEFAULT_OUT = Path("derived") / "pairs"
 PAIRS_PARQUET = "pairs.parquet"
@@ -128,7 +128,7 @@ def is_easy(points: np.ndarray, src: PanoView, yaw: float, pitch: float, fov: fl
     """Is a light visible in the crop? Its points (N, 3) count where they are in the crop's field
     of view, face the source camera (their light's normal (N, 3) towards it: a lamp on the far
     side of the door wall shines away from the viewer) and are not hidden (the source depth of
-    their 2x2 pixels reaches them within EASY_TOL_ABS_M + EASY_TOL_REL x distance; invalid depth
+    their pixel reaches them within EASY_TOL_ABS_M + EASY_TOL_REL x distance; invalid depth
     never does). Without `areas` one such point is enough; with them (m^2 per point), the
     visible points' solid angle (area x cos / distance^2) must reach one source pixel's: a
     ceiling spot a tenth of a pixel across, seen through a door, is a glow in the crop, not a
@@ -152,9 +152,12 @@ def is_easy(points: np.ndarray, src: PanoView, yaw: float, pitch: float, fov: fl
         return False
     h, w = src.depth.shape
     x, y = cv.direction_to_pixel(rel[inside], h, w)
-    _, hi, valid = depth_range(src.depth, x, y)
+    # the depth of the pixel the point falls in (not its neighbours': next to a door's lintel a
+    # neighbour sees through while the point itself is hidden)
+    dep = src.depth[np.clip(np.floor(y).astype(np.int64), 0, h - 1), np.floor(x).astype(np.int64) % w]
+    valid = dep > 0  # NaN, 0 or negative: no measurement
     di = dist[inside]
-    seen = valid & (np.where(valid, hi, 0.0) >= di - EASY_TOL_ABS_M - EASY_TOL_REL * di)
+    seen = valid & (np.where(valid, dep, 0.0) >= di - EASY_TOL_ABS_M - EASY_TOL_REL * di)
     if areas is None or normals is None:
         return bool(seen.any())
     cos = np.abs(np.sum(to_cam[inside] * normals[inside], axis=1)) / di
@@ -194,6 +197,7 @@ def pair_dataset(dataset: str | Path, labels: str | Path | None = None, out: str
                                            "(pairs need the labels' split and the destination rooms' labels)")
     out = Path(out) if out is not None else root / DEFAULT_OUT
     out.mkdir(parents=True, exist_ok=True)
+    label_stage.remove_temporaries(out)  # what a killed run left
     split, probs = schema.read_json(labels / splits.SPLIT_JSON)
     if probs:
         raise CuboidmapsError.from_problems(probs)
@@ -254,7 +258,7 @@ def pair_dataset(dataset: str | Path, labels: str | Path | None = None, out: str
 
 PAIRS_JSON = "pairs.json"
 #: Bump when pairing changes what it writes, so finished homes are redone.
-PAIRS_CODE_VERSION = "pairs-6"
+PAIRS_CODE_VERSION = "pairs-7"
 
 
 def _home_digest(root: Path, home_id: str, labels_json: Path, fov_deg: float, size: int, white: float) -> str:
