@@ -369,6 +369,9 @@ def _light_region(lt: Light, p, half, rot, H, W):
     fs = min(max(ps, cs - hs), cs + hs)  # the rectangle's point nearest p's foot
     ft = min(max(pt_, ct - ht), ct + ht)
     dn = sgn * float(half[n]) - pn
+    if n != 2:
+        return _wall_region(dn, n, cs - hs - ps, cs + hs - ps, fs - ps, cs - ps, ct - ht - pt_, ct + ht - pt_,
+                            ft - pt_, rot, H, W)
     # extremes of latitude lie at corners or at points nearest the foot; of azimuth at corners
     s_pts = (cs - hs, cs + hs, cs - hs, cs + hs, fs, fs, fs, cs - hs, cs + hs, cs)
     t_pts = (ct - ht, ct - ht, ct + ht, ct + ht, ft, ct - ht, ct + ht, ft, ft, ct)
@@ -386,13 +389,40 @@ def _light_region(lt: Light, p, half, rot, H, W):
     psi_c = psis[9]  # towards the centre; the corners lie within half a turn of it
     x_c = (0.5 - (psi_c - rot) / (2 * math.pi)) * W
     xs = [x_c - ((q - psi_c + math.pi) % (2 * math.pi) - math.pi) * (W / (2 * math.pi)) for q in psis[:4]]
-    j0, j1 = math.floor(min(xs)) - 2, math.ceil(max(xs)) + 2
+    return (i0, i1), _column_slices(math.floor(min(xs)) - 2, math.ceil(max(xs)) + 2, W)
+
+
+def _wall_region(dn, n, s0, s1, sf, sc, t0, t1, tf, rot, H, W):
+    """`_light_region` of a wall light, the same ten points in fewer operations: on a wall the
+    horizontal distance and the azimuth depend on s only. dn: signed distance to the wall's
+    plane; s0, s1, sf, sc: the rectangle's sides, the point nearest p's foot and the centre
+    along s, t0, t1, tf along t, all relative to p (metres); n: the normal's axis (0 or 1)."""
+    atan2, hypot = math.atan2, math.hypot
+    r0, r1, rf = hypot(dn, s0), hypot(dn, s1), hypot(dn, sf)
+    lat = (atan2(t0, r0), atan2(t0, r1), atan2(t1, r0), atan2(t1, r1), atan2(tf, rf), atan2(t0, rf),
+           atan2(t1, rf), atan2(tf, r0), atan2(tf, r1))
+    i0 = _clip_row(math.floor((0.5 - max(lat) / math.pi) * H) - 2, H)
+    i1 = _clip_row(math.ceil((0.5 - min(lat) / math.pi) * H) + 2, H)
+    if n == 0:
+        az0, az1, psi_c = atan2(s0, dn), atan2(s1, dn), atan2(sc, dn)
+    else:
+        az0, az1, psi_c = atan2(dn, s0), atan2(dn, s1), atan2(dn, sc)
+    two_pi = 2 * math.pi
+    x_c = (0.5 - (psi_c - rot) / two_pi) * W
+    x0 = x_c - ((az0 - psi_c + math.pi) % two_pi - math.pi) * (W / two_pi)
+    x1 = x_c - ((az1 - psi_c + math.pi) % two_pi - math.pi) * (W / two_pi)
+    return (i0, i1), _column_slices(math.floor(min(x0, x1)) - 2, math.ceil(max(x0, x1)) + 2, W)
+
+
+def _column_slices(j0: int, j1: int, W: int) -> list:
+    """Columns [j0, j1) of a panorama W wide (integers, j1 > j0) as slices within [0, W): one,
+    or two across the seam; all columns when the span is W or more."""
     if j1 - j0 >= W:
-        return (i0, i1), [(0, W)]
+        return [(0, W)]
     s0 = j0 % W
     if s0 + (j1 - j0) <= W:
-        return (i0, i1), [(s0, s0 + j1 - j0)]
-    return (i0, i1), [(s0, W), (0, s0 + j1 - j0 - W)]
+        return [(s0, s0 + j1 - j0)]
+    return [(s0, W), (0, s0 + j1 - j0 - W)]
 
 
 def _draw_light(out, lt: Light, p, half, rot, ux, uy, H, W, amb_face, exact: list) -> None:
