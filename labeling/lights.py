@@ -1075,12 +1075,12 @@ def _measure_region(prep: Prepared, cells: np.ndarray, cell_thr: np.ndarray, cel
     if cx1 <= gw:
         pcols = np.arange(cx0 * c, min(cx1 * c, w))
         thr_cells, box_max = thr_cells[cy0:cy1, cx0:cx1], cell_max[cy0:cy1, cx0:cx1]
-        sub, rgb_sub = prep.scalar[y0:y1, pcols[0]:pcols[-1] + 1], prep.rgb[y0:y1, pcols[0]:pcols[-1] + 1]
+        sub = prep.scalar[y0:y1, pcols[0]:pcols[-1] + 1]
     else:  # across the seam: the columns from the box's start to the edge, then from 0
         pcols = np.concatenate([np.arange(cx0 * c, w), np.arange(0, min((cx1 - gw) * c, w))])
         ccols = np.concatenate([np.arange(cx0, gw), np.arange(0, cx1 - gw)])
         thr_cells, box_max = thr_cells[cy0:cy1][:, ccols], cell_max[cy0:cy1][:, ccols]
-        sub, rgb_sub = prep.scalar[y0:y1][:, pcols], prep.rgb[y0:y1][:, pcols]
+        sub = prep.scalar[y0:y1][:, pcols]
     ny, nx = sub.shape
     lit = np.isfinite(thr_cells)
     t_k = np.float32(thr_cells[lit].min())
@@ -1101,7 +1101,7 @@ def _measure_region(prep: Prepared, cells: np.ndarray, cell_thr: np.ndarray, cel
     energy = float(row_e.sum())
     if not energy >= need or energy <= 0:
         return None
-    col_e = omega @ masked.astype(np.float64)                                       # (nx,) energy per column
+    col_e = omega.astype(np.float32) @ masked                                       # (nx,) energy per column
     ri, ci = np.nonzero(mask)
     rows = (ri + y0).astype(np.int32)
     cols = pcols[ci].astype(np.int32)
@@ -1118,8 +1118,8 @@ def _measure_region(prep: Prepared, cells: np.ndarray, cell_thr: np.ndarray, cel
     d = cv.pixel_to_direction(np.array([cx]), np.array([cy]), h, w)[0]
     n_row = cv2.reduce(m8, 1, cv2.REDUCE_SUM, dtype=cv2.CV_64F).ravel()
     sa = float(n_row @ omega)
-    rgb_m = rgb_sub * mask[..., None]
-    rgb = (omega @ cv2.reduce(rgb_m, 1, cv2.REDUCE_SUM, dtype=cv2.CV_64F).reshape(ny, 3)) / sa
+    px_rgb = np.take(prep.rgb.reshape(-1, 3), rows.astype(np.int64) * w + cols, axis=0)   # (n, 3)
+    rgb = (omega_rows[rows] @ px_rgb.astype(np.float64)) / sa
     peak = float(cv2.minMaxLoc(masked)[1])
     bbox = (x0, int(rows[0]), x1, int(rows[-1]) + 1)
     e = Emitter(rows=rows, cols=cols, bbox=bbox, centroid=(cx, cy),
