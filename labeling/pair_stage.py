@@ -258,7 +258,7 @@ def pair_dataset(dataset: str | Path, labels: str | Path | None = None, out: str
 
 PAIRS_JSON = "pairs.json"
 #: Bump when pairing changes what it writes, so finished homes are redone.
-PAIRS_CODE_VERSION = "pairs-7"
+PAIRS_CODE_VERSION = "pairs-9"
 
 
 def _home_digest(root: Path, home_id: str, labels_json: Path, fov_deg: float, size: int, white: float) -> str:

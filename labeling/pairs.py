@@ -8,11 +8,12 @@ the destination. Two tests, each from depth, poses and home.json only:
   camera) is projected into the source, lifted again with the source depth, and the pair holds
   when the lifted point lands within `tol_m` of it and the line of sight to it passes through
   this passageway's opening (`through_opening`: a destination seen through door d0 makes no pair
-  for door d1) (the thesis says "the destination panorama's
-  location"; a camera centre is empty air that no depth sensor returns, so we test the floor
-  point under it, and the camera centre too where the depth shows it). The lifted point uses the
-  depth of the neighbouring pixels (their range, widened by `tol_m`), so the answer does not
-  depend on where the pixel grid falls on a floor seen at a grazing angle.
+  for door d1). The thesis says "the destination panorama's location"; a camera centre is empty
+  air that no depth sensor returns, so the floor point under it is tested, and the centre counts
+  when nothing stands in front of it (through this passageway). A destination panorama whose
+  centre is seen is preferred as the pair's (then one whose floor point is). The lifted point
+  uses the depth of the neighbouring pixels (their range, widened by `tol_m`), so the answer
+  does not depend on where the pixel grid falls on a floor seen at a grazing angle.
 - **opening test**: points on a grid over the passageway's rectangle are projected into the
   source; the pair holds when at least `min_open_fraction` of those inside the image are seen
   through (the source depth there is longer than the distance to the opening), i.e. the source
@@ -87,12 +88,16 @@ def depth_range(depth: np.ndarray, x: np.ndarray, y: np.ndarray):
     return np.where(valid, vals.min(0), np.nan), np.where(valid, vals.max(0), np.nan), valid
 
 
-def panorama_visible(src: PanoView, dest_point: np.ndarray, tol_m: float = 0.05) -> bool:
+def panorama_visible(src: PanoView, dest_point: np.ndarray, tol_m: float = 0.05, *, in_air: bool = False) -> bool:
     """The thesis's depth test for one world point (3,): lifted with the source depth, does the
-    point's pixel land within tol_m of it?"""
+    point's pixel land within tol_m of it? With `in_air` (a camera centre: empty air, which no
+    depth returns), whether nothing stands in front of it: all four neighbouring depths reach
+    at least its distance less tol_m."""
     h, w = src.depth.shape
     x, y, dist, _ = _project(dest_point[None], src.pose, h, w)
     lo, hi, valid = depth_range(src.depth, x, y)
+    if in_air:
+        return bool(valid[0] and lo[0] >= dist[0] - tol_m)
     return bool(valid[0] and lo[0] - tol_m <= dist[0] <= hi[0] + tol_m)
 
 
@@ -172,9 +177,15 @@ def find_pairs(home: Home, panos: list[PanoView], *, tol_m: float = 0.05, min_op
                 for src in by_room.get(src_room, []):
                     frac, bbox, cdir = opening_view(src, p, tol_m)
                     o = src.pose[:3, 3]
-                    seen = [d for d in dests
-                            if any(panorama_visible(src, q, tol_m) and through_opening(o, q, p)
-                                   for q in (np.array([d.pose[0, 3], d.pose[1, 3], fz]), d.pose[:3, 3]))]
+
+                    def sees(q, in_air=False):
+                        return panorama_visible(src, q, tol_m, in_air=in_air) and through_opening(o, q, p)
+
+                    # the camera centre in plain view (nothing in front of it, through this
+                    # passageway) is the stronger evidence; the floor point under it otherwise
+                    centre = [d for d in dests if sees(d.pose[:3, 3], in_air=True)]
+                    seen = centre + [d for d in dests if d not in centre
+                                     and sees(np.array([d.pose[0, 3], d.pose[1, 3], fz]))]
                     tests = []
                     if seen:
                         tests.append("panorama")
@@ -182,7 +193,7 @@ def find_pairs(home: Home, panos: list[PanoView], *, tol_m: float = 0.05, min_op
                         tests.append("opening")
                     if not tests:
                         continue
-                    pool = seen or dests
+                    pool = centre or seen or dests
                     dest = min(pool, key=lambda d: (float(np.linalg.norm(d.pose[:2, 3] - mid)), d.id))
                     pairs.append(Pair(home=home.id, source=src.id, source_room=src_room, dest_pano=dest.id,
                                       dest_room=dst_room, passageway=p.id, tests=tuple(tests), bbox=bbox,
