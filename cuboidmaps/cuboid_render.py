@@ -69,21 +69,17 @@ def render_envmap(cmap: CuboidMap, point, height: int, width: int, *, yaw: float
     rot = float(yaw) - cmap.yaw  # local azimuth = panorama azimuth + rot
     psi = _columns(W) + rot
     ux, uy = np.cos(psi), np.sin(psi)
-    amb = np.array([cmap.ambient[f] for f in cv.FACE_NAMES], dtype=np.float64)
+    amb, horizontal, walls = _map_tables(cmap)
     out = np.empty((H, 3 * W), dtype=np.float32)  # flat (H, W*3): contiguous loops, no 3-wide inner loops
     corners = _corner_positions(p, half, rot, W)
     _draw_ambient(out, amb, p, half, psi, ux, uy, H, W, corners)
     if corners is not None:
         _corner_columns(out, amb, p, half, rot, H, W, corners)
     exact: list = []
-    walls = []
-    for lt in _face_pieces(cmap):
-        if FACE_NORMAL[lt.face][0] == 2:
-            _draw_light(out, lt, p, half, rot, ux, uy, H, W, amb[cv.FACE_NAMES.index(lt.face)], exact)
-        else:
-            walls.append(lt)
+    for lt, rgb, drgb in horizontal:
+        _draw_light(out, lt, p, half, rot, ux, uy, H, W, rgb, drgb, exact)
     if walls:
-        _draw_wall_lights(out, walls, p, half, rot, ux, uy, H, W, amb, exact)
+        _draw_wall_lights(out, walls, p, half, rot, ux, uy, H, W, exact)
     if exact:
         _apply_exact(out, exact, W)
     _check_finite_map(out, "envmap")
@@ -425,7 +421,7 @@ def _column_slices(j0: int, j1: int, W: int) -> list:
     return [(s0, W), (0, s0 + j1 - j0 - W)]
 
 
-def _draw_light(out, lt: Light, p, half, rot, ux, uy, H, W, amb_face, exact: list) -> None:
+def _draw_light(out, lt: Light, p, half, rot, ux, uy, H, W, rgb, drgb, exact: list) -> None:
     """Add one ceiling or floor light rectangle (wall lights: `_draw_wall_lights`, all at once)
     to `out` (H, 3W) float32 in place: out += coverage x (strength -
     ambient of its face), where the coverage is the fraction of the pixel's rays that leave the
@@ -455,8 +451,6 @@ def _draw_light(out, lt: Light, p, half, rot, ux, uy, H, W, amb_face, exact: lis
     dpsi, dth = 2 * np.pi / W, np.pi / H  # radians per pixel, across and down
     cs, ct = lt.center
     hs, ht = lt.extent[0] / 2, lt.extent[1] / 2
-    rgb = np.asarray(lt.strength, dtype=np.float32)
-    drgb = (np.asarray(lt.strength, dtype=np.float64) - amb_face).astype(np.float32)
     f32 = np.float32
     # a footprint's half extent along an axis is c1 A = (max + max(min, KMIN max)) / 2 <=
     # (gx + gy) (1 + KMIN) / 2 (_footprint); the slack keeps float32 rounding on the safe side
@@ -522,7 +516,7 @@ def _draw_light(out, lt: Light, p, half, rot, ux, uy, H, W, amb_face, exact: lis
     raise AssertionError(f"{lt.face}: wall lights are drawn by _draw_wall_lights")
 
 
-def _draw_wall_lights(out, lights, p, half, rot, ux, uy, H, W, amb, exact: list) -> None:
+def _draw_wall_lights(out, lights, p, half, rot, ux, uy, H, W, exact: list) -> None:
     """Add every wall light (rectangles that do not overlap, `_face_pieces`) to `out` (H, 3W)
     float32 in one batch: out += coverage x (strength - the wall's ambient), as `_draw_light`
     defines it. The lights' column ranges (`_light_region`) are laid side by side and share
@@ -540,13 +534,11 @@ def _draw_wall_lights(out, lights, p, half, rot, ux, uy, H, W, amb, exact: list)
     grow = 0.5 * (1.0 + _KMIN) * (1.0 + 1e-4)  # as in _draw_light: a bound on c1 A per unit (gx + gy)
     spans, params, colours = [], [], []  # per column run: (j0, j1); (n, delta, cs, ct, hs, ht); drgb
     r0, r1 = H, 0
-    for lt in lights:
+    for lt, n, sgn, drgb in lights:
         (i0, i1), slices = _light_region(lt, p, half, rot, H, W)
         if i1 <= i0:
             continue
         r0, r1 = min(r0, i0), max(r1, i1)
-        n, sgn = FACE_NORMAL[lt.face]
-        drgb = np.asarray(lt.strength, dtype=np.float64) - amb[cv.FACE_NAMES.index(lt.face)]
         for j0, j1 in slices:
             spans.append((j0, j1))
             params.append((n, sgn * float(half[n]) - float(p[n]), lt.center[0], lt.center[1],
@@ -610,6 +602,29 @@ def _draw_wall_lights(out, lights, p, half, rot, ux, uy, H, W, amb, exact: list)
     for (j0, j1), c in zip(spans, counts):
         out[r0:r1, 3 * j0:3 * j1] += tmp[:, 3 * c0:3 * (c0 + c)]
         c0 += c
+
+
+def _map_tables(cmap: CuboidMap):
+    """What rendering needs of a map that no point changes, cached on the (immutable) map:
+    (ambient (6, 3) float64 in FACE_NAMES order, the ceiling / floor pieces as (light, strength
+    (3,) float32, strength - ambient (3,) float32), the wall pieces as (light, normal axis, normal
+    sign, strength - ambient (3,) float64)), the pieces from `_face_pieces`."""
+    got = cmap.__dict__.get("_tables")
+    if got is not None:
+        return got
+    amb = np.array([cmap.ambient[f] for f in cv.FACE_NAMES], dtype=np.float64)
+    amb.flags.writeable = False
+    horizontal, walls = [], []
+    for lt in _face_pieces(cmap):
+        n, sgn = FACE_NORMAL[lt.face]
+        drgb = np.asarray(lt.strength, dtype=np.float64) - amb[cv.FACE_NAMES.index(lt.face)]
+        if n == 2:
+            horizontal.append((lt, np.asarray(lt.strength, dtype=np.float32), drgb.astype(np.float32)))
+        else:
+            walls.append((lt, n, sgn, drgb))
+    tables = (amb, tuple(horizontal), tuple(walls))
+    object.__setattr__(cmap, "_tables", tables)  # not a field: equality and JSON ignore it
+    return tables
 
 
 def _face_pieces(cmap: CuboidMap) -> tuple[Light, ...]:
