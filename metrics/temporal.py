@@ -36,6 +36,7 @@ from typing import Mapping, Sequence
 import numpy as np
 
 from cuboidmaps import conventions as cv
+from cuboidmaps import durable
 from cuboidmaps.errors import CuboidmapsError
 
 
@@ -210,9 +211,6 @@ def plot(report: dict, path: str | Path, title: str = "temporal consistency") ->
     line each (the truth dashed), and with a truth a third panel: each sequence's per-step
     temporal-difference error of the map against the truth's; a PNG at `path` (written
     atomically)."""
-    import os
-    import tempfile
-
     import matplotlib
 
     matplotlib.use("Agg")
@@ -248,14 +246,9 @@ def plot(report: dict, path: str | Path, title: str = "temporal consistency") ->
         ax.legend(fontsize=8 if len(seqs) <= 5 else 7)
     fig.suptitle(title)
     p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp.png", dir=p.parent)
-    os.close(fd)
     try:
-        fig.savefig(tmp, dpi=110)
-        os.replace(tmp, p)
+        with durable.atomic_path(p, suffix=".png") as tmp:  # fsynced, renamed; removed on failure
+            fig.savefig(tmp, dpi=110)
     finally:
         plt.close(fig)
-        if os.path.exists(tmp):
-            os.unlink(tmp)
     return p
