@@ -369,9 +369,9 @@ def check_dataset(dataset: Path, out: Path, results: dict) -> dict:
                 if face not in lb.LIT_FACES or fv.get("light") is None:
                     continue
                 # the face's lights are fused over the room's panoramas (label.fuse_face_lights):
-                # a true emitter counts as shown by its best view, the panorama showing it with
-                # the most pixels, and is owed when big enough there for the thesis's rule
-                # (>= min_light_fraction of the face's pixels in that panorama). Every window
+                # a true emitter is shown with the most pixels any of them gives it, and is owed
+                # when it is big enough for the thesis's rule in one of them (>= min_light_fraction
+                # of the face's pixels in that panorama). Every window
                 # shown may be matched (a detection inside a window is light through it: the
                 # sun, a bright sky), but only windows whose sky is above light_min are owed.
                 seen, seen_ratio = {}, {}
