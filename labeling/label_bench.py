@@ -1,14 +1,17 @@
 """`cuboidmaps bench label`: light detection on a synthetic 8192x4096 HDR panorama.
 
 Figures (docs/labels.md): emitter_detection_8k_s (lights.detect_emitters from the raw panorama,
-median; emitter_detection_prepared_s on a prepared one, as labelling runs it after the rule's
-preparation), emitter_resolution (the same scene at 1K, 2K, 4K against 8K: count, direction and
-energy-share differences); light_detection_8k_s (fast detection, median of several runs, target
-<= 0.5), light_speedup_vs_reference (the reference's single run over the fast median, same
-panorama, same process, target >= 20) with identical_masks (every candidate, light or rejected,
-pixel for pixel), and peak_rss_gb (target <= 3): the peak resident memory of a child process
-that reads the panorama from an EXR with hdrio.read_rgb and runs the fast detection, as
-`cuboidmaps lights` does (the parent's own peak holds the generator and both detections).
+median wall seconds, target <= 0.5; emitter_detection_8k_cpu_s the median CPU seconds of the
+same calls, which moves far less with a shared machine's load), emitter_detection_prepared_s (on
+a prepared panorama, as labelling runs it after the rule's preparation), emitter_resolution (the
+8K panorama box-filtered to 1K, 2K, 4K: count, direction and energy-share differences, per
+emitter with its rim share); light_detection_8k_s (the thesis rule's fast detection, median of
+several runs, target <= 0.5), light_speedup_vs_reference (the reference's single run over the
+fast median, same panorama, same process, target >= 20) with identical_masks (every candidate,
+light or rejected, pixel for pixel), and peak_rss_gb (target <= 3): the peak resident memory of
+a child process that reads the panorama from an EXR with hdrio.read_rgb and runs the fast
+detection, as `cuboidmaps lights` does (the parent's own peak holds the generator and both
+detections).
 
 The whole-label figures (label_8k_s, its peak RSS, throughput against the number of homes) are
 measured by labeling/label_pipeline_bench.py in the same run.
@@ -144,6 +147,17 @@ def emitter_resolution(full: "L.EmitterDetection", rgb: np.ndarray, widths) -> l
     return out
 
 
+def _cpu_median(fn, repeat: int) -> float:
+    """Median CPU seconds of this process (all its threads) over `repeat` calls of fn: on a
+    shared machine it moves far less with the load than the wall time beside it."""
+    out = []
+    for _ in range(repeat):
+        t = time.process_time()
+        fn()
+        out.append(time.process_time() - t)
+    return float(np.median(out))
+
+
 def _child_rss(rgb: np.ndarray, profile: str) -> dict:
     from cuboidmaps import hdrio
 
@@ -175,6 +189,7 @@ def run(args) -> dict:
     same = L.same_candidates(fast, ref)
     emitters = L.detect_emitters(rgb)
     t_emit = timeit(lambda: L.detect_emitters(rgb), repeat=3 if quick else 5, warmup=0)
+    cpu_emit = _cpu_median(lambda: L.detect_emitters(rgb), repeat=3 if quick else 5)
     prepared = L.prepare(rgb)
     t_emit_prep = timeit(lambda: L.detect_emitters(prepared), repeat=3 if quick else 5, warmup=1)
     resolution = emitter_resolution(emitters, rgb, (512, 1024) if quick else (1024, 2048, 4096))
@@ -205,6 +220,7 @@ def run(args) -> dict:
         key: t_fast,
         "light_detection_target_s": 0.5,
         ("emitter_detection_8k_s" if not quick else "emitter_detection_s"): t_emit,
+        ("emitter_detection_8k_cpu_s" if not quick else "emitter_detection_cpu_s"): cpu_emit,
         "emitter_detection_prepared_s": t_emit_prep,
         "emitters": len(emitters.emitters),
         "emitter_resolution": resolution,

@@ -426,3 +426,5 @@ def test_label_bench_quick():
     out = run(SimpleNamespace(quick=True))
     assert out["identical_masks"] is True and out["lights"] == 3
     assert out["light_speedup_vs_reference"] > 1 and 0 < out["peak_rss_gb"] < 3
+    assert out["emitter_detection_cpu_s"] > 0
+    assert all(r["same_count"] and r["max_energy_rel_diff"] < 0.05 for r in out["emitter_resolution"])
