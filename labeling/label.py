@@ -322,13 +322,13 @@ def label_home(dataset: str, home_id: str, out: str, write_masks: bool = True) -
     rooms_out = {}
     alignments = {}
     pano_info: dict[str, dict] = {}
+    cache, unreadable = _DepthCache(), set()
     for floor in home.floors:
         fviews = [v for v in views.values() if v[0].floor == floor.id]
         try:
             if not fviews:
                 raise CuboidmapsError(hdir / schema.HOME_JSON, f"floors[{floor.id}]", "no panorama with depth on this floor")
-            rec = fp.fuse_floor(((hdrio.read_depth(v[1] / schema.DEPTH_EXR, allow_nonfinite=True), v[2]) for v in fviews),
-                                floor, stride=None)
+            rec = fp.fuse_floor(_fusion_depths(fviews, cache, problems, unreadable), floor, stride=None)
             al = fp.align_floorplan(rec, floor, path=str(hdir / schema.HOME_JSON)).to_json()
             # the plan moved onto the scan (when the correction is worth applying): what the
             # rooms are segmented with, and what the pairs stage reads back from labels.json
@@ -340,8 +340,9 @@ def label_home(dataset: str, home_id: str, out: str, write_masks: bool = True) -
             continue
         fhome = replace(home, floors=(floor,))
         for room in floor.rooms:
-            rviews = [v for v in views.values() if v[0].room == room.id]
-            rooms_out[room.id] = _label_room(fhome, room, rviews, th, meta, odir, write_masks, problems, pano_info)
+            rviews = [v for v in views.values() if v[0].room == room.id and v[0].id not in unreadable]
+            rooms_out[room.id] = _label_room(fhome, room, rviews, th, meta, odir, write_masks, problems, pano_info,
+                                             cache)
     result = {"format_version": LABELS_FORMAT_VERSION, "home": home_id, "rooms": rooms_out,
               "alignment": alignments, "panoramas": dict(sorted(pano_info.items())),
               "problems": [p.to_json() for p in problems]}
@@ -349,13 +350,49 @@ def label_home(dataset: str, home_id: str, out: str, write_masks: bool = True) -
     return result
 
 
-def _room_depths(rviews, problems) -> list[tuple]:
+class _DepthCache:
+    """Depth panoramas read for the floor's fusion, kept for their room while they fit in
+    BUDGET bytes (a few 8K panoramas: reading one again costs more than labelling's other steps
+    on it); beyond that they are read again."""
+
+    BUDGET = 1 << 30
+
+    def __init__(self):
+        self.kept: dict[str, np.ndarray] = {}
+
+    def read(self, pano_id: str, pano_dir: Path) -> np.ndarray:
+        if pano_id in self.kept:
+            return self.kept[pano_id]
+        depth = hdrio.read_depth(pano_dir / schema.DEPTH_EXR, allow_nonfinite=True)
+        if sum(d.nbytes for d in self.kept.values()) + depth.nbytes <= self.BUDGET:
+            self.kept[pano_id] = depth
+        return depth
+
+    def take(self, pano_id: str, pano_dir: Path) -> np.ndarray:
+        """The depth, dropped from the cache (each room reads its panoramas once)."""
+        if pano_id in self.kept:
+            return self.kept.pop(pano_id)
+        return hdrio.read_depth(pano_dir / schema.DEPTH_EXR, allow_nonfinite=True)
+
+
+def _fusion_depths(fviews, cache: _DepthCache, problems: list, unreadable: set):
+    """(depth, pose) of a floor's panoramas for fuse_floor, one at a time; one whose depth does
+    not read is reported (once), left out here and in its room."""
+    for ref, pd, pose in fviews:
+        try:
+            yield cache.read(ref.id, pd), pose
+        except CuboidmapsError as e:
+            problems.extend(e.problems)
+            unreadable.add(ref.id)
+
+
+def _room_depths(rviews, problems, cache: _DepthCache) -> list[tuple]:
     """[(ref, pano dir, pose, depth)] of a room's panoramas whose depth reads; an invalid-depth
     count is reported once per panorama."""
     out = []
     for ref, pd, pose in rviews:
         try:
-            depth = hdrio.read_depth(pd / schema.DEPTH_EXR, allow_nonfinite=True)
+            depth = cache.take(ref.id, pd)
         except CuboidmapsError as e:
             problems.extend(e.problems)
             continue
@@ -368,8 +405,8 @@ def _room_depths(rviews, problems) -> list[tuple]:
     return out
 
 
-def _label_room(home, room, rviews, th, meta, odir, write_masks, problems, pano_info) -> dict:
-    depths = _room_depths(rviews, problems)
+def _label_room(home, room, rviews, th, meta, odir, write_masks, problems, pano_info, cache) -> dict:
+    depths = _room_depths(rviews, problems, cache)
     cuboid = cb.room_cuboid(room, [(v[3], v[2]) for v in depths]) if depths else cb.plan_cuboid(room)
     heights = (cuboid.floor_z, cuboid.floor_z + cuboid.height)  # measured where depth saw them
     per_face = {f: [] for f in FACES}  # [(pano id, pixels, Detection, pose, emitters on the face)]

@@ -253,3 +253,11 @@ def test_viewer_face_accuracy_known_answer(tmp_path):
     schema.write_json(root / "homes/h0000/truth.json", truth)
     got = label_check.viewer_face_scores(root, res)
     assert got["viewer_face_accuracy"] == 0.5 and got["viewer_faces_wrong"] == ["h0000/r0/d0"]
+
+
+def test_unreadable_depth_leaves_out_its_panorama_not_the_floor(tmp_path):
+    root = make_tiny_dataset(tmp_path / "ds")
+    (root / "homes/h0000/panos/k1/depth.exr").write_bytes(b"not an exr")
+    res = lb.label_home(str(root), "h0000", str(tmp_path / "out"), write_masks=False)
+    assert sum("depth.exr" in p["path"] for p in res["problems"]) == 1  # reported once
+    assert res["rooms"]["r0"]["faces"]["ceiling"]["light"]["present"] and res["rooms"]["r1"]["panoramas"] == []
