@@ -237,7 +237,7 @@ def vertex_normals(positions, faces, *, sphere: bool = False) -> np.ndarray:
     return (acc / np.maximum(np.linalg.norm(acc, axis=1, keepdims=True), 1e-300)).astype(np.float32)
 
 
-def _smooth_mesh_from_bmesh(name: str, bm, *, sphere: bool = False):
+def smooth_mesh_from_bmesh(name: str, bm, *, sphere: bool = False):
     """A smooth-shaded bpy mesh from `bm` (freed) whose vertex normals are `vertex_normals`'
     (free normals: a float `custom_normal` attribute on the points, Blender 5's form), so two
     builds of it render the same bytes."""
@@ -298,7 +298,7 @@ def add_object(scene, name: str, point, radius: float, camera: dict | None = Non
         centre, half = (lo + hi) / 2, float(((hi - lo) / 2).max())
         for v in bm.verts:
             v.co = [(v.co[k] - centre[k]) / half for k in range(3)]
-    mesh = _smooth_mesh_from_bmesh(spec.name, bm, sphere=spec.shape == "sphere")
+    mesh = smooth_mesh_from_bmesh(spec.name, bm, sphere=spec.shape == "sphere")
     mesh.materials.append(_object_material(spec))
     obj = bpy.data.objects.new(spec.name, mesh)
     obj.location = [float(c) for c in point]

@@ -33,7 +33,7 @@ from cuboidmaps.provenance import canonical_json
 from . import images
 
 PROTOCOLS = ("stylelight", "weber")
-PROTOCOL_VERSION = {"stylelight": 1, "weber": 1}
+PROTOCOL_VERSION = {"stylelight": 2, "weber": 2}
 SPHERES = {"stylelight": ("diffuse", "matte_silver", "mirror"), "weber": ("spheres",)}
 PROTOCOL_METRICS = {
     "stylelight": ("stylelight-rmse", "stylelight-si-rmse", "stylelight-angular"),

@@ -70,24 +70,28 @@ def _diffuse(name: str, rgb):
 
 
 def _uv_sphere(name: str, location, radius: float, segments: int, rings: int, subdivision: int):
-    """A smooth-shaded UV sphere (bpy.ops.mesh.primitive_uv_sphere_add's mesh) with a
-    Catmull-Clark subdivision modifier of `subdivision` levels, as the StyleLight scripts'
-    create_smooth_sphere."""
+    """A smooth sphere: the StyleLight scripts' create_smooth_sphere (a UV sphere of `segments` x
+    `rings` under `subdivision` Catmull-Clark levels), built so that two builds are the same bytes.
+
+    Blender's subdivision is not repeatable (three fresh builds of the same subdivided 64 x 32
+    sphere gave three different vertex hashes: the evaluation is threaded), and neither are its
+    lazily computed normals (docs/rendering.md); either moved lit pixels between fresh runs. So the
+    UV sphere is built directly at the subdivided density (`segments` x 2^subdivision by `rings`
+    x 2^subdivision, bmesh's create_uvsphere) with the exact sphere's normals as free normals
+    (`insertion.smooth_mesh_from_bmesh`): the same smooth sphere to the eye, its silhouette on the
+    true sphere rather than Catmull-Clark's slightly shrunken one."""
     import bmesh
     import bpy
 
+    from cuboidmaps.insertion import smooth_mesh_from_bmesh
+
+    density = 2 ** int(subdivision)
     bm = bmesh.new()
-    bmesh.ops.create_uvsphere(bm, u_segments=segments, v_segments=rings, radius=radius)
-    mesh = bpy.data.meshes.new(name)
-    bm.to_mesh(mesh)
-    bm.free()
-    mesh.shade_smooth()
-    obj = bpy.data.objects.new(name, mesh)
+    bmesh.ops.create_uvsphere(bm, u_segments=int(segments) * density, v_segments=int(rings) * density,
+                              radius=radius)
+    obj = bpy.data.objects.new(name, smooth_mesh_from_bmesh(name, bm, sphere=True))
     obj.location = tuple(location)
     bpy.context.scene.collection.objects.link(obj)
-    if subdivision:
-        mod = obj.modifiers.new("subdivision", "SUBSURF")
-        mod.levels = mod.render_levels = int(subdivision)
     return obj
 
 

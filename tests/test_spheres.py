@@ -120,3 +120,18 @@ def test_weber_protocol_in_cycles(tmp_path):
     assert bright["weber-si-rmse"] < 0.05 * bright["weber-rmse"]
     assert bright["weber-angular"] < 1.0
     assert images.get_metric("weber-rmse").aggregate == "median"
+
+
+@pytest.mark.slow
+def test_fresh_protocol_renders_repeat_bit_for_bit(tmp_path):
+    """Two fresh renders of the same map (two caches, two Blender children) give the same pixels:
+    the spheres' normals are set, not left to Blender's lazy recomputation (docs/rendering.md)."""
+    hdrio.write_rgb(tmp_path / "base.exr", sun_map())
+    base = str(tmp_path / "base.exr")
+    first, second = (spheres.render_protocol("weber", [base], tmp_path / f"cache{i}", scale=0.125,
+                                             progress=False)[base] for i in (1, 2))
+    assert first.keys() == second.keys() and first
+    for key in first:
+        a_rgb, a_alpha = spheres.read_render(first[key])
+        b_rgb, b_alpha = spheres.read_render(second[key])
+        assert np.array_equal(a_rgb, b_rgb) and np.array_equal(a_alpha, b_alpha), key
