@@ -12,6 +12,7 @@ import pandas as pd
 
 from cuboidmaps import hdrio, schema
 from cuboidmaps.cuboidmap import render_envmap
+from cuboidmaps.envmap import panorama_as_map
 from cuboidmaps.errors import CuboidmapsError
 from cuboidmaps.labeling.to_cuboidmap import cuboidmap_from_row
 
@@ -43,7 +44,10 @@ def demo_stage(ctx) -> dict:
         pano = hdrio.read_rgb(pdir / schema.RGB_EXR)
         pose = schema.load_pose(pdir)
         h, w = pano.shape[:2]
-        env = render_envmap(cmap, pose[:3, 3], h, w, yaw=math.atan2(pose[1, 0], pose[0, 0]))
+        yaw = math.atan2(pose[1, 0], pose[0, 0])
+        env = render_envmap(cmap, pose[:3, 3], h, w, yaw=yaw)
+        # the panorama in the map's level frame: a hand-held capture is tilted by a few degrees
+        pano = panorama_as_map(pano, pose, h, w, yaw)
         lum = np.asarray([0.2126, 0.7152, 0.0722], np.float32)
         a, b = env @ lum > meta.thresholds.light_min, pano @ lum > meta.thresholds.light_min
         if (a | b).any():

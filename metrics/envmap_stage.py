@@ -11,6 +11,8 @@ PATH.json (docs/cuboidmaps.md):
      "width": 256,                               optional (--width wins)
      "truth": ["gt/0000.exr", ...],             optional ground-truth maps, one per point
      "blend": {"panorama": "rgb.exr", "position": [x, y, z], "yaw": 0.0,
+               "pose": 4x4 rows,                 optional: the panorama's whole pose (a tilted
+                                                 capture); position and yaw only when absent
                "destination": [x, y, z]}}        optional: the thesis's interpolation
 Relative paths are relative to PATH.json's folder. DIR receives frame_NNNN.exr (the cuboid map
 at each point), blended/frame_NNNN.exr (with "blend"), reference/ (with --reference),
@@ -111,8 +113,18 @@ def load_path(path: str | Path) -> dict:
             byaw = bl.get("yaw", 0.0)
             if isinstance(byaw, bool) or not isinstance(byaw, (int, float)) or not math.isfinite(byaw):
                 err("blend.yaw", f"expected a finite number of radians, got {byaw!r}")
+            bpose = None
+            if bl.get("pose") is not None:
+                try:
+                    bpose = np.asarray(bl["pose"], dtype=np.float64)
+                    why = cv.check_rigid(bpose)
+                except (TypeError, ValueError):
+                    why = "expected a 4x4 matrix of numbers"
+                if why:
+                    err("blend.pose", why)
+                    bpose = None
             blend = {"panorama": p.parent / bl["panorama"], "position": pos, "yaw": float(byaw)
-                     if isinstance(byaw, (int, float)) else 0.0, "destination": dst}
+                     if isinstance(byaw, (int, float)) else 0.0, "pose": bpose, "destination": dst}
     if bad:
         raise CuboidmapsError.from_problems(bad)
     return {"points": pts, "yaw": float(yaw), "width": width, "truth": truth, "blend": blend}
@@ -214,7 +226,12 @@ def render_path(cmap: CuboidMap, spec: dict, out: Path, *, width: int | None = N
     if spec.get("blend"):
         bl = spec["blend"]
         pano = hdrio.read_rgb(bl["panorama"])
-        pano_map = panorama_as_map(pano, cv.pose_from_position_yaw(bl["position"], bl["yaw"]), height, width, yaw)
+        # the whole pose when known: a hand-held capture is tilted by a few degrees, and a
+        # position-and-yaw pose would turn the panorama's horizon by that much
+        pano_pose = bl.get("pose")
+        if pano_pose is None:
+            pano_pose = cv.pose_from_position_yaw(bl["position"], bl["yaw"])
+        pano_map = panorama_as_map(pano, pano_pose, height, width, yaw)
         dest = pts[-1] if bl["destination"] is None else bl["destination"]
         seqs["blended"] = thesis_blend(cmap, pts, yaw, height, width, pano_map, bl["position"], dest)
         for k, m in enumerate(seqs["blended"]):
@@ -372,7 +389,8 @@ def demo_stage(ctx) -> dict:
     if pano_img is not None:
         hdrio.write_rgb(out / "source_panorama.exr", pano_img)
         spec["blend"] = {"panorama": out / "source_panorama.exr", "position": pano_pose[:3, 3],
-                         "yaw": math.atan2(pano_pose[1, 0], pano_pose[0, 0]), "destination": None}
+                         "yaw": math.atan2(pano_pose[1, 0], pano_pose[0, 0]), "pose": pano_pose,
+                         "destination": None}
     # the truth: the true maps along the path, rendered by Cycles in the generator's own scene
     # of this home (contract 6; cached, so a rerun reuses them)
     truth_note = None

@@ -160,3 +160,38 @@ def test_demo_stage_takes_lights_from_truth(tiny_dataset, tmp_path):
     win = next(lt for lt in m.lights if lt.face == "wall_ymin")
     assert win.strength == (3000.0, 3500.0, 4000.0)
     assert cv.FACE_NAMES  # faces are the world-aligned names the generator uses
+
+
+def test_path_blend_uses_a_tilted_panoramas_whole_pose(cuboid_file, tmp_path, capsys):
+    """A hand-held panorama tilted by 6 degrees: with its whole pose in "blend" the blend at the
+    panorama is the cuboid's level map; with position and yaw only the horizon is off by 6 deg."""
+    from cuboidmaps.envmap import panorama_as_map
+    from cuboidmaps.metrics import temporal
+
+    m, p = cuboid_file
+    pts = [m.to_world([-1.0 + 0.25 * k, 0.3, 0.1]).tolist() for k in range(3)]
+    c, s = np.cos(np.radians(6.0)), np.sin(np.radians(6.0))
+    pose = np.eye(4)
+    pose[:3, :3] = [[1, 0, 0], [0, c, -s], [0, s, c]]  # camera -> world: pitched about x
+    pose[:3, 3] = pts[0]
+    inverse = np.eye(4)
+    inverse[:3, :3] = pose[:3, :3].T
+    # the camera's panorama: the level map seen through the tilted camera
+    tilted = panorama_as_map(render_envmap(m, pts[0], 128, 256), inverse, 64, 128)
+    hdrio.write_rgb(tmp_path / "pano.exr", tilted)
+    errors = {}
+    for name, extra in (("whole", {"pose": pose.tolist()}), ("yaw_only", {})):
+        spec = {"points": pts, "blend": {"panorama": "pano.exr", "position": pts[0], "yaw": 0.0, **extra}}
+        (tmp_path / f"{name}.json").write_text(json.dumps(spec))
+        out = tmp_path / name
+        assert main(["envmap", str(p), "--path", str(tmp_path / f"{name}.json"), "--width", "64",
+                     "--out", str(out)]) == 0
+        capsys.readouterr()
+        blended0 = hdrio.read_rgb(out / "blended" / "frame_0000.exr")
+        errors[name] = temporal.frame_errors([blended0], [render_envmap(m, pts[0], 32, 64)])["map_error_mean"]
+    assert errors["whole"] < 0.6 * errors["yaw_only"], errors
+    # a pose that is not rigid is named
+    spec["blend"]["pose"] = [[2, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]
+    (tmp_path / "bad.json").write_text(json.dumps(spec))
+    with pytest.raises(CuboidmapsError, match="blend.pose"):
+        load_path(tmp_path / "bad.json")
