@@ -238,7 +238,8 @@ def _selected(tmp: Path, quick: bool, samples: int) -> dict:
     2 x the preset's); time fraction = its CPU seconds (the Blender child's, every thread,
     pilots included) over the fixed render's; wall seconds beside them.
     The selection's own error against the reference: the selection at `high` spp, undenoised,
-    with the reference's seed (what is left is the selection's bias plus little noise)."""
+    with the reference's seed, against the reference (raw), less the noise of two such renders
+    (the reference against itself with another seed): sqrt(raw^2 - noise^2), floored at 0."""
     from .render_job import label_items
     width, high = (64, 128) if quick else (128, 256)
     homes = 1 if quick else SELECTED_HOMES
@@ -253,6 +254,7 @@ def _selected(tmp: Path, quick: bool, samples: int) -> dict:
             sel_hi["cycles"].update(use_denoising=False, use_adaptive_sampling=False)
             fixed = fixed_preset(plan, samples)
             v1 = [{"name": "ref", "settings": settings_mod.reference(high), "seed": 12345},
+                  {"name": "ref_seed2", "settings": settings_mod.reference(high), "seed": 54321},
                   {"name": "selected_hi", "settings": sel_hi, "seed": 12345},
                   {"name": "fixed", "settings": fixed}]
             r1 = blender.run_job(JOB, {"index": index, "seed": 0, "plan_config": demo.plan.to_json(), "camera": cam,
@@ -261,7 +263,11 @@ def _selected(tmp: Path, quick: bool, samples: int) -> dict:
             faces, lights = label_items(plan, cam)
             ref = label_values_of(d, "ref", faces, lights)
             fixed_err = settings_mod.label_error(label_values_of(d, "fixed", faces, lights), ref)
-            bias = settings_mod.label_error(label_values_of(d, "selected_hi", faces, lights), ref)
+            raw_bias = settings_mod.label_error(label_values_of(d, "selected_hi", faces, lights), ref)
+            floor = settings_mod.label_error(label_values_of(d, "ref_seed2", faces, lights), ref)
+            # both high-sample renders' noise is in raw_bias (the selection's other light sampling
+            # decorrelates them); the reference against itself with another seed measures it
+            bias = float(np.sqrt(max(raw_bias ** 2 - floor ** 2, 0.0)))
             cap = settings_mod.select(plan, 2 * samples, camera=cam, resolution=width)
             r = blender.run_job(JOB, {"index": index, "seed": 0, "plan_config": demo.plan.to_json(), "camera": cam,
                                       "resolution": width, "out_dir": str(d), "variants": [
@@ -277,11 +283,13 @@ def _selected(tmp: Path, quick: bool, samples: int) -> dict:
                          "pilot_seconds": n["pilot_seconds"],
                          "time_fraction": round(r["cpu_seconds"]["selected"] / cpu1["fixed"], 4),
                          "wall_time_fraction": round(r["seconds"]["selected"] / secs["fixed"], 4),
-                         "selected_bias": round(bias, 5), "reference_seconds": round(secs["ref"], 3)})
+                         "selected_bias": round(bias, 5), "selected_vs_reference_raw": round(raw_bias, 5),
+                         "reference_noise": round(floor, 5), "reference_seconds": round(secs["ref"], 3)})
     med = lambda k: round(float(np.median([x[k] for x in rows])), 4)  # noqa: E731
     return {"rows": rows, "selected_time_fraction": med("time_fraction"), "time_fraction_target": 0.6,
             "selected_error_rel": med("selected_bias"), "error_rel_target": 0.01,
-            "wall_time_fraction": med("wall_time_fraction"),
+            "wall_time_fraction": med("wall_time_fraction"), "selected_vs_reference_raw": med("selected_vs_reference_raw"),
+            "reference_noise": med("reference_noise"),
             "median_fixed_error": med("fixed_error"), "median_selected_error": med("selected_error"),
             "panoramas": len(rows), "resolution": [width, width // 2], "reference_samples": high,
             "fixed_samples": samples}

@@ -263,9 +263,15 @@ CALIBRATION = {
                         "note": "bit-identical without windows"},
         "volume": {"face_ambient_bias_when_off": 0.0, "time_saved_fraction": 0.0, "note": "bit-identical"},
         "deep_diffuse": {"face_ambient_bias": 0.005, "time_saved_fraction": 0.0,
-                         "note": "8 against 16 diffuse bounces in a lit room"},
+                         "note": "8 against 16 diffuse bounces in a lit room: 0.5 % (bench synth); 1.4 % against "
+                                 "1.5 % at 16 spp, within the noise, for 1 % of the CPU (bench accuracy-time)"},
         "unclamped": {"face_ambient_bias": 0.0, "time_saved_fraction": 0.0, "note": "bit-identical"},
     },
+    #: bench synth, section "selected" (6 demo panoramas, 128 x 64, 2026-12-15): the selection's
+    #: labels' error against the full-effects reference (median, less the 256-spp renders' noise)
+    #: and its CPU time with a noise target over the fixed preset's at equal error (median).
+    "selection": {"label_error_vs_reference": 0.0069, "time_fraction_at_equal_error": 1.02,
+                  "source": "cuboidmaps bench synth (selected), docs/accuracy_time.md"},
 }
 
 
@@ -306,7 +312,7 @@ def select(plan: HomePlan, samples: int, *, camera: int | None = None, resolutio
     _max_bounces(cyc)
     reasons["blur_glossy"] = "no filtering: it raised the faces' ambient error at 16 spp (docs/synthetic.md)"
     cal = CALIBRATION["effects"]
-    calibration = {"source": CALIBRATION["source"],
+    calibration = {"source": CALIBRATION["source"], "selection": dict(CALIBRATION["selection"]),
                    **{n: cal[n] for n in off + approx if n in cal}}
     denoise = cyc["use_denoising"]
     return {
