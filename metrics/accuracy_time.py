@@ -20,8 +20,8 @@ Renders (Blender children; the bench process never imports bpy):
   the composite's relative MSE.
 Other stages (no Blender):
 - labelling resolution: light detection (`labeling.lights.detect_emitters`) on `bench label`'s
-  synthetic panorama drawn at LABEL_WIDTHS against the largest: emitters found, direction and
-  energy-share differences, seconds;
+  synthetic panorama box-filtered to LABEL_WIDTHS against the largest: emitters found,
+  direction and energy-share differences, CPU seconds;
 - the cuboid model's input size and epochs: `cuboidmaps bench train-sweep`'s code
   (`baselines.cuboid.bench.run_sweep`) on --dataset or a generated analytic dataset, in its
   quick shape (input 64, 1 and 2 epochs) unless --train-budget S is given (then its full grid,
@@ -264,23 +264,29 @@ def object_section(tmp: Path, quick: bool) -> dict:
 
 # ---------------------------------------------------------------- other stages
 def label_section(quick: bool) -> dict:
-    """Light detection against the panorama's width (module docstring)."""
+    """Light detection against the panorama's width (module docstring): `bench label`'s
+    panorama drawn at the largest width and box-filtered to the others (the same scene with
+    bigger pixels, as `label_bench.emitter_resolution` compares it); CPU seconds of one
+    detection (median of 3; every thread of this process)."""
     from cuboidmaps.labeling import label_bench as LB
     from cuboidmaps.labeling import lights as L
 
     widths = LABEL_WIDTHS[:3] if quick else LABEL_WIDTHS
     full_w = widths[-1]
-    full = L.detect_emitters(LB.synthetic_panorama(full_w // 2, full_w, seed=0))
+    rgb = LB.synthetic_panorama(full_w // 2, full_w, seed=0)
+    full = L.detect_emitters(rgb)
     rows = []
     for w in widths:
-        img = LB.synthetic_panorama(w // 2, w, seed=0)
-        t = time.perf_counter()
+        img = rgb if w == full_w else cv2.resize(rgb, (w, w // 2), interpolation=cv2.INTER_AREA)
+        cpu = []
         for _ in range(3):
+            t = time.process_time()
             L.detect_emitters(img)
-        secs = (time.perf_counter() - t) / 3
-        agree = LB.emitter_resolution(full, [w])[0]
+            cpu.append(time.process_time() - t)
+        agree = LB.emitter_resolution(full, rgb, [w])[0]
         rows.append({"stage": "label", "scene": "bench label panorama", "knob": "label_width", "value": w,
-                     "seconds": round(secs, 4), "emitters": agree["emitters"], "same_count": agree["same_count"],
+                     "seconds": round(float(np.median(cpu)), 4), "emitters": agree["emitters"],
+                     "same_count": agree["same_count"],
                      "max_direction_diff_deg": agree["max_direction_diff_deg"] and round(agree["max_direction_diff_deg"], 3),
                      "max_energy_rel_diff": agree["max_energy_rel_diff"] and round(agree["max_energy_rel_diff"], 4)})
     return {"rows": rows, "full_width": full_w, "full_emitters": len(full.emitters)}
