@@ -163,3 +163,25 @@ def test_render_json_records_the_selection_and_noise_target(tmp_path):
         else:
             assert n["pilot_resolution"] == [32, 16] and n["samples"] >= ST.MIN_SAMPLES
             assert n["predicted_error"] <= 0.05 or n["samples"] == 64
+
+
+def test_dataset_knobs_change_one_knob_at_a_time():
+    from cuboidmaps.metrics.accuracy_time import dataset_knobs
+
+    p, k = STD[0], 0
+    sel_at = lambda n: ST.select(p, n, camera=k, resolution=128)  # noqa: E731
+    knobs = dataset_knobs(sel_at, quick=False)
+    assert {x["knob"] for x in knobs} == {"samples", "adaptive_threshold", "denoiser", "diffuse_bounces",
+                                          "glossy_bounces", "transparent_bounces", "light_tree", "path_guiding",
+                                          "resolution"}
+    assert len({x["name"] for x in knobs}) == len(knobs)
+    base = sel_at(16)["cycles"]
+    for x in knobs:
+        if x["knob"] != "diffuse_bounces" or "same_as" in x:
+            continue
+        diff = {key for key, v in x["settings"]["cycles"].items() if base[key] != v}
+        assert diff <= {"diffuse_bounces", "max_bounces"}
+        c = x["settings"]["cycles"]
+        assert c["max_bounces"] == c["diffuse_bounces"] + c["glossy_bounces"] + c["transmission_bounces"]
+    widths = [x.get("resolution") for x in knobs if x["knob"] == "resolution"]
+    assert 128 not in widths and None in widths  # the base width is the samples knob's 16-spp render
