@@ -208,3 +208,52 @@ def test_command_line_errors_come_from_their_catalogued_site(name, argv, key, me
     assert key in recorder.raised_keys(), (key, sorted(recorder.raised_keys()))
     # refused before writing: the folder holds what the case put there, nothing more
     assert sorted(p.relative_to(work) for p in work.rglob("*")) == before
+
+
+# ---------------------------------------------------------------- the kernel's and metrics' argument checks
+def _calls():
+    import numpy as np
+
+    from cuboidmaps import cuboid_blend, executor
+    from cuboidmaps.metrics import images
+    m = np.zeros((2, 4, 3))
+    return [
+        ("blend-no-distance", lambda: cuboid_blend.blend_weights([]), "cuboidmaps.cuboid_blend:blend_weights#1",
+         "need at least one distance"),
+        ("blend-negative", lambda: cuboid_blend.blend_weights([1.0, -1.0]), "cuboidmaps.cuboid_blend:blend_weights#2",
+         "must be finite and >= 0"),
+        ("blend-count", lambda: cuboid_blend.blend_envmaps([m], [1.0, 2.0]), "cuboidmaps.cuboid_blend:blend_envmaps#1",
+         "1 maps for 2 distances"),
+        ("blend-shapes", lambda: cuboid_blend.blend_envmaps([m, np.zeros((4, 8, 3))], [1.0, 2.0]),
+         "cuboidmaps.cuboid_blend:blend_envmaps#2", "expected maps of one shape"),
+        ("blend-nan", lambda: cuboid_blend.blend_envmaps([m, m + np.nan], [1.0, 2.0]),
+         "cuboidmaps.cuboid_blend:blend_envmaps#4", "non-finite values"),
+        ("executor-name", lambda: executor.check_options("threads", 1, 0), "cuboidmaps.executor:check_options#1",
+         "--executor"),
+        ("executor-workers", lambda: executor.check_options("serial", 0, 0), "cuboidmaps.executor:check_options#2",
+         "must be an integer >= 1"),
+        ("executor-retries", lambda: executor.check_options("serial", 1, -1), "cuboidmaps.executor:check_options#3",
+         "must be an integer >= 0"),
+        ("executor-threads", lambda: executor.check_options("serial", 1, 0, 0), "cuboidmaps.executor:check_options#4",
+         "must be an integer >= 1"),
+        ("metric-name", lambda: images.get_metric("object-mes"), "cuboidmaps.metrics.images:get_metric#1",
+         "unknown metric"),
+        ("metric-shape", lambda: images.compute("full-mse", np.zeros((2, 4)), m), "cuboidmaps.metrics.images:_as_rgb#1",
+         "expected (H, W, 3) or (H, W, 4)"),
+        ("metric-sizes", lambda: images.compute("full-mse", m, np.zeros((4, 8, 3))), "cuboidmaps.metrics.images:compute#1",
+         "prediction is (2, 4), ground truth is (4, 8)"),
+        ("metric-nan", lambda: images.compute("full-mse", m + np.nan, m), "cuboidmaps.metrics.images:compute#2",
+         "holds non-finite values"),
+    ]
+
+
+@pytest.mark.parametrize("index", range(13), ids=[c[0] for c in _calls()])
+def test_argument_errors_come_from_their_catalogued_site(index, recorder):
+    from cuboidmaps.errors import CuboidmapsError
+
+    name, call, key, message = _calls()[index]
+    assert key in SITES, f"{key} is not in the catalogue"
+    with pytest.raises(CuboidmapsError, match=None) as info:
+        call()
+    assert message in str(info.value)
+    assert key in recorder.raised_keys(), (key, sorted(recorder.raised_keys()))
