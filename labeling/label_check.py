@@ -57,7 +57,9 @@ def _truth_classes(legend: list[dict], room: str) -> dict[int, str]:
         kind = e["kind"]
         if kind in ("space_face", "light") and e.get("space") == room:
             out[e["id"]] = f"{room}/{e['face']}"
-        elif kind == "furniture" and e.get("space") == room:
+        elif kind in ("furniture", "door_leaf") and e.get("space") == room:
+            # a door leaf swung into the room stands in front of its walls as furniture does;
+            # one swung into the neighbour is seen through the opening
             out[e["id"]] = "occluder"
         else:
             out[e["id"]] = "opening"
@@ -98,11 +100,13 @@ def _rect_iou(a: np.ndarray, b: np.ndarray) -> float:
     return inter / area if area > 0 else 0.0
 
 
-def _plane_coords(corners_world: np.ndarray, face: str) -> np.ndarray:
-    """Drop the face's normal axis: (N, 3) world -> (N, 2) in-plane coordinates."""
-    keep = {"floor": (0, 1), "ceiling": (0, 1), "wall_xmin": (1, 2), "wall_xmax": (1, 2),
-            "wall_ymin": (0, 2), "wall_ymax": (0, 2)}[face]
-    return np.asarray(corners_world, dtype=np.float64)[:, keep]
+def _plane_coords(corners_world: np.ndarray, room_labels: dict, face: str) -> np.ndarray:
+    """(N, 3) world points -> (N, 2) metres (u, v) in the plane of the labelled cuboid's `face`
+    (`RoomCuboid.face_frame`). Why not drop a world axis: the walls of a turned home follow no
+    world axis, and dropping one shrinks distances on them by up to cos 45 deg."""
+    origin, u, v, _, _ = cb.RoomCuboid.from_json(room_labels["cuboid"]).face_frame(face)
+    rel = np.asarray(corners_world, dtype=np.float64) - origin
+    return np.stack([rel @ u, rel @ v], axis=1)
 
 
 def _label_boxes_world(room_labels: dict, face: str, boxes_m=None) -> list[np.ndarray]:
@@ -253,10 +257,10 @@ def _emitter_face(rl: dict, face: str, fv: dict, seen: dict, truth: dict, legend
             if n < 1:
                 continue
             lum = float(np.asarray(it["rgb"] if kind == "light" else it["sky_rgb"]) @ LUM)
-            trues.append(_plane_coords(it["corners"], face))
+            trues.append(_plane_coords(it["corners"], rl, face))
             owed.append(n >= 4 and lum > th.light_min)
             names.append(it["id"])
-    return {"dets": [_plane_coords(b, face) for b in boxes], "sunlit": [_sunlit(b.mean(axis=0), truth, room_id)
+    return {"dets": [_plane_coords(b, rl, face) for b in boxes], "sunlit": [_sunlit(b.mean(axis=0), truth, room_id)
                                                                       for b in boxes],
             "trues": trues, "owed": owed, "names": names, "where": where}
 
@@ -389,7 +393,7 @@ def check_dataset(dataset: Path, out: Path, results: dict) -> dict:
                         n = seen.get(ent["id"], 0)
                         lum = float(np.asarray(li["rgb"]) @ LUM)
                         if n >= 4:
-                            trues.append((_plane_coords(li["corners"], face), lum,
+                            trues.append((_plane_coords(li["corners"], rl, face), lum,
                                           lum > th.light_min and seen_ratio.get(ent["id"], 0.0) >= th.min_light_fraction))
                 for w in truth["windows"]:
                     sky = float(np.asarray(w["sky_rgb"]) @ LUM)
@@ -397,10 +401,10 @@ def check_dataset(dataset: Path, out: Path, results: dict) -> dict:
                         ent = next(e for e in legend if e["kind"] == "window" and e["window"] == w["id"])
                         n = seen.get(ent["id"], 0)
                         if n >= 4:
-                            trues.append((_plane_coords(w["corners"], face), sky,
+                            trues.append((_plane_coords(w["corners"], rl, face), sky,
                                           sky > th.light_min and seen_ratio.get(ent["id"], 0.0) >= th.min_light_fraction))
                 boxes = _label_boxes_world(rl, face)
-                dets = [_plane_coords(b, face) for b in boxes]
+                dets = [_plane_coords(b, rl, face) for b in boxes]
                 found = set()
                 strength = fv["light"].get("strength_scalar")
                 for d, bw in zip(dets, boxes):

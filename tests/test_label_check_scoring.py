@@ -1,5 +1,7 @@
 """The strict light scorer of `label --check` (label_check.match_one_to_one, score_emitters) on
 cases of known answer."""
+import math
+
 import numpy as np
 import pytest
 
@@ -55,3 +57,27 @@ def test_sun_on_a_window_reveal_is_a_sun_patch():
     assert lc._sunlit(np.array([0.5, 5.0, 0.85]), truth, "r0")      # on the sill, in the wall's plane
     assert not lc._sunlit(np.array([3.0, 5.0, 0.85]), truth, "r0")  # elsewhere on that wall
     assert not lc._sunlit(np.array([0.5, 5.0, 0.85]), {"sky": {}, "windows": truth["windows"]}, "r0")
+
+
+def test_face_coordinates_keep_metres_on_a_turned_home():
+    """A 0.5 m x 0.3 m box on a wall of a cuboid turned by 40 degrees reads 0.5 x 0.3 in the
+    face's own (u, v) metres (dropping a world axis read 0.38 wide)."""
+    from cuboidmaps.geometry import RoomCuboid
+    from cuboidmaps.labeling import label_check as lc
+
+    cub = RoomCuboid("r", (1.0, 2.0), math.radians(40.0), 4.0, 3.0, 0.0, 2.5, "depth")
+    rl = {"cuboid": cub.to_json()}
+    for face in ("wall_xmin", "wall_ymax", "ceiling"):
+        origin, u, v, _, _ = cub.face_frame(face)
+        corners = np.array([origin + u * a + v * b for a, b in ((1.0, 0.5), (1.5, 0.5), (1.5, 0.8), (1.0, 0.8))])
+        uv = lc._plane_coords(corners, rl, face)
+        assert np.allclose(uv, [[1.0, 0.5], [1.5, 0.5], [1.5, 0.8], [1.0, 0.8]], atol=1e-9), face
+
+
+def test_truth_classes_door_leaf_in_the_room_is_an_occluder():
+    from cuboidmaps.labeling import label_check as lc
+
+    legend = [{"id": 1, "kind": "door_leaf", "space": "r0"}, {"id": 2, "kind": "door_leaf", "space": "r1"},
+              {"id": 3, "kind": "furniture", "space": "r0"}]
+    classes = lc._truth_classes(legend, "r0")
+    assert classes[1] == "occluder" and classes[2] == "opening" and classes[3] == "occluder"
