@@ -41,6 +41,7 @@ import argparse
 import hashlib
 import json
 import os
+import shutil
 import tempfile
 import time
 from pathlib import Path
@@ -418,7 +419,13 @@ def run(args) -> dict:
             pairs = Path(getattr(args, "pairs", None) or root / "derived" / "pairs")
         else:
             root, pairs = _analytic_dataset(tmp)
-        tr = train_section(args, root, pairs, out / "train_sweep")
+        # the sweep's checkpoints stay in the temporary folder (hundreds of MB); its table and plot are kept
+        tr = train_section(args, root, pairs, tmp / "train_sweep")
+        for name in ("sweep.md", "pareto.png"):
+            src = tmp / "train_sweep" / name
+            if src.exists():
+                shutil.copyfile(src, out / f"train_sweep_{name}")
+        tr["pareto_png"] = str(out / "train_sweep_pareto.png")
         wa = warp_section(root, pairs)
         rows = ds["rows"] + ob["rows"] + lb["rows"] + tr["rows"] + wa["rows"]
         plots = {}
