@@ -1131,7 +1131,10 @@ def _measure_region(prep: Prepared, cells: np.ndarray, cell_thr: np.ndarray, cel
         off_sub = off_mask[y0:y1, pcols[0]:pcols[-1] + 1] if cx1 <= gw else off_mask[y0:y1][:, pcols]
         on_e = float((cv2.reduce(np.where(off_sub, masked, np.float32(0)), 1, cv2.REDUCE_SUM,
                                  dtype=cv2.CV_64F).ravel() * omega).sum())
-        on_off = 2 * on_e > energy
+        # off by energy or by pixels: face assignment (label.face_emitters) goes by pixels, so
+        # an emitter with most of its pixels on the floor must not be kept by its energy alone
+        on_px = int(np.count_nonzero(off_sub & mask))
+        on_off = 2 * on_e > energy or 2 * on_px > rows.size
     return e, on_off
 
 

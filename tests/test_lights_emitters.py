@@ -232,3 +232,21 @@ def test_the_weakest_lights_keep_their_energy_at_every_resolution():
     # the caveat is not vacuous: one light at 1K needs it, and none at 2K
     assert sum(e.rim_share > 0.05 for e in runs[0].emitters) == 1
     assert all(e.rim_share <= 0.05 for e in runs[1].emitters)
+
+
+def test_a_patch_mostly_on_the_floor_by_pixels_is_off_even_when_its_energy_is_not():
+    # one bright region from the nadir up a low wall: most of its pixels on the floor (rows near
+    # the pole), most of its energy on the wall (rows there hold more solid angle). Face
+    # assignment goes by pixels, so it must leave the emitters (else it lands on the floor face
+    # as a false light)
+    img = scene(256, 512, rects=[((-60.0, -20.0, -89.0, -50.0), 15000.0), ((-60.0, -20.0, -50.0, -30.0), 20000.0),
+                                  ((20.0, 40.0, 60.0, 70.0), 40000.0)])
+    floor = np.zeros((256, 512), bool)
+    floor[int(256 * (90 + 50) / 180):] = True                       # below 50 degrees under the horizon
+    d = L.detect_emitters(img, no_emitter_mask=floor)
+    assert len(d.emitters) == 1 and np.degrees(np.arcsin(d.emitters[0].direction[2])) > 55
+    (patch,) = d.off_surface
+    on_floor = floor[patch.rows, patch.cols]
+    assert 2 * on_floor.sum() > patch.pixels                        # by pixels: the floor's
+    omega = np.cos(np.radians(np.linspace(90, -90, 257)[:-1] - 90 / 256))[patch.rows]
+    assert 2 * (omega * on_floor).sum() < omega.sum()               # by energy-ish: the wall's
