@@ -46,6 +46,9 @@ SWEEP_SIZES = (128, 224)
 #: shared machine does not distort (two spinning threads there burn CPU waiting for each other).
 SWEEP_THREADS = 1
 SWEEP_ROWS = "sweep_rows.json"
+#: sweep.md's columns (rows read back from sweep_rows.json come with their keys sorted)
+SWEEP_COLUMNS = ("input_size", "epochs", "best_epoch", "heads_at_prior", "train_seconds", "train_cpu_seconds",
+                 "mean_accuracy", "easy_mean_accuracy", "hard_mean_accuracy", "pareto")
 
 
 def _inputs(args, folder: Path, homes: int) -> tuple[Path, Path, Path, bool]:
@@ -188,7 +191,7 @@ def _write_sweep(work: Path, rows: list[dict], majority: float, test_pairs: int)
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    cols = [c for c in rows[0] if c != "majority_mean_accuracy"]
+    cols = list(SWEEP_COLUMNS)
     lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
     lines += ["| " + " | ".join(str(r[c]) for c in cols) + " |" for r in rows]
     md = work / "sweep.md"
