@@ -6,6 +6,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+from pathlib import Path
 
 import pytest
 
@@ -185,3 +186,16 @@ def test_dataset_knobs_change_one_knob_at_a_time():
         assert c["max_bounces"] == c["diffuse_bounces"] + c["glossy_bounces"] + c["transmission_bounces"]
     widths = [x.get("resolution") for x in knobs if x["knob"] == "resolution"]
     assert 128 not in widths and None in widths  # the base width is the samples knob's 16-spp render
+
+
+def test_synth_noise_target_flag_reaches_the_job_and_the_identity():
+    from cuboidmaps.datasets.synthetic import generate as gen
+    from cuboidmaps.errors import UsageError
+
+    plain = gen.resolve_config("tiny")
+    assert "noise_target" not in plain.identity() and gen.home_job(Path("/x"), plain, 0).kwargs["noise_target"] is None
+    cfg = gen.resolve_config("tiny", noise_target=0.01)
+    assert cfg.identity()["noise_target"] == 0.01 and gen.home_job(Path("/x"), cfg, 0).kwargs["noise_target"] == 0.01
+    for bad in (0, 1.5, True, "x"):
+        with pytest.raises(UsageError, match="--noise-target"):
+            gen.resolve_config("tiny", noise_target=bad)

@@ -4,6 +4,7 @@
                      [--resolution W] [--samples N] [--plan-height-error M]
                      [--executor serial|local|ray] [--workers N]
                      [--threads N] [--verify hashes|sizes]
+                     [--noise-target E]
 
 Prints a JSON summary on stdout. Rerunning the same command resumes: finished homes are kept,
 the rest are rendered. Exit 0 when every home is complete, 1 when some home failed every
@@ -34,6 +35,10 @@ def register(sub) -> None:
     p.add_argument("--plan-height-error", type=float, metavar="M",
                    help="home.json's floor and ceiling heights off by up to M metres (seeded; truth.json keeps "
                         "the real ones; default: the preset's, 0.2 for demo, 0 otherwise)")
+    p.add_argument("--noise-target", type=float, metavar="E",
+                   help="stop each panorama's render when its faces' ambient and fixtures' strengths are within "
+                        "relative error E (e.g. 0.01): short pilots choose its samples, at most --samples "
+                        "(docs/accuracy_time.md); default: --samples for every panorama")
     p.add_argument("--executor", default="local", choices=("serial", "local", "ray"),
                    help="serial: one home at a time with all workers' threads; local: one subprocess per "
                         "home, --workers at a time; ray: Ray tasks in fresh workers (RAY_ADDRESS for a cluster)")
@@ -51,7 +56,8 @@ def register(sub) -> None:
 
 def main(args) -> int:
     cfg = resolve_config(args.preset, homes=args.homes, seed=args.seed, resolution=args.resolution,
-                         samples=args.samples, plan_height_error=args.plan_height_error)
+                         samples=args.samples, plan_height_error=args.plan_height_error,
+                         noise_target=args.noise_target)
     try:
         summary = generate(args.out, cfg, executor=args.executor, workers=args.workers, retries=args.retries,
                            timeout=args.timeout, progress=not args.no_progress, threads=args.threads,

@@ -58,6 +58,9 @@ class SynthConfig:
     resolution: int
     samples: int
     plan: PlanConfig
+    #: relative RMS error of the faces' ambient and fixtures' strengths a panorama's render
+    #: stops at (settings.py's pilots choose its samples, at most `samples`); None: `samples` each
+    noise_target: float | None = None
 
     def identity(self) -> dict:
         """What makes two runs the same dataset (everything but the number of homes): the
@@ -67,7 +70,9 @@ class SynthConfig:
                 "blender": provenance.package_version("bpy"), "openexr": provenance.package_version("OpenEXR"),
                 "seed": self.seed,
                 "resolution": [self.resolution, self.resolution // 2], "samples": self.samples,
-                "plan": self.plan.to_json()}
+                "plan": self.plan.to_json(),
+                # only when set: datasets made without it keep their identity (and bytes)
+                **({"noise_target": self.noise_target} if self.noise_target is not None else {})}
 
 
 #: the modules whose code makes a home's bytes: the render job and all it imports of this
@@ -83,9 +88,11 @@ def generator_source() -> dict:
 
 
 def resolve_config(preset: str = "demo", homes: int | None = None, seed: int = 0, resolution: int | None = None,
-                   samples: int | None = None, plan_height_error: float | None = None) -> SynthConfig:
+                   samples: int | None = None, plan_height_error: float | None = None,
+                   noise_target: float | None = None) -> SynthConfig:
     """A preset with the given overrides; UsageError for any value out of range.
-    plan_height_error: metres, >= 0 (PlanConfig.plan_height_error; default: the preset's)."""
+    plan_height_error: metres, >= 0 (PlanConfig.plan_height_error; default: the preset's).
+    noise_target: relative error in (0, 1) (SynthConfig.noise_target; default: none)."""
     if preset not in PRESETS:
         raise UsageError(None, "--preset", f"expected one of {', '.join(PRESETS)}, got {preset!r}")
     p = PRESETS[preset]
@@ -105,7 +112,11 @@ def resolve_config(preset: str = "demo", homes: int | None = None, seed: int = 0
                 or not 0 <= plan_height_error <= 1.0:
             raise UsageError(None, "--plan-height-error", f"must be metres in 0..1, got {plan_height_error!r}")
         plan = replace(plan, plan_height_error=float(plan_height_error))
-    return SynthConfig(preset=preset, homes=homes, seed=seed, resolution=resolution, samples=samples, plan=plan)
+    if noise_target is not None and (isinstance(noise_target, bool) or not isinstance(noise_target, (int, float))
+                                     or not 0 < noise_target < 1):
+        raise UsageError(None, "--noise-target", f"must be a relative error in (0, 1), e.g. 0.01, got {noise_target!r}")
+    return SynthConfig(preset=preset, homes=homes, seed=seed, resolution=resolution, samples=samples, plan=plan,
+                       noise_target=None if noise_target is None else float(noise_target))
 
 
 def dataset_meta(cfg: SynthConfig) -> schema.DatasetMeta:
@@ -184,7 +195,7 @@ def home_job(out: Path, cfg: SynthConfig, index: int) -> ex.Job:
     """The executor job that renders home `index` of `cfg` into `out`."""
     return ex.Job(home_id(index), JOB_TARGET, {"dataset": str(out.resolve()), "index": index, "seed": cfg.seed,
                                                "plan_config": cfg.plan.to_json(), "resolution": cfg.resolution,
-                                               "samples": cfg.samples})
+                                               "samples": cfg.samples, "noise_target": cfg.noise_target})
 
 
 def generate(out: str | os.PathLike, cfg: SynthConfig, *, executor: str = "local", workers: int = 2,
