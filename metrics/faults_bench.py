@@ -338,11 +338,13 @@ def run_stage(zygote: Zygote, scenario: Scenario, folder: Path, *, trials: int =
     argv, roots = scenario.argv(work), scenario.outputs(work)
     # two uninterrupted runs: the second is warm (what a trial's command is) and times the kill
     # window; both must hash the same, or no rerun could
-    digests = []
+    digests, seconds = [], []
     for attempt in range(2):
         _fresh_copy(inputs, work)
         log = folder / f"reference{attempt}.log"
-        rc, report.reference_seconds = _run_to_end(zygote, argv, log, folder)
+        rc, took = _run_to_end(zygote, argv, log, folder)
+        seconds.append(took)
+        report.reference_seconds = min(seconds)  # the faster: more kills land before the end
         if rc != 0:
             report.failures.append(f"the uninterrupted run exited {rc}: {log.read_text()[-2000:]}")
             return report
