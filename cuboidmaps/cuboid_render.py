@@ -82,8 +82,17 @@ def render_envmap(cmap: CuboidMap, point, height: int, width: int, *, yaw: float
         _draw_wall_lights(out, walls, p, half, rot, ux, uy, H, W, exact)
     if exact:
         _apply_exact(out, exact, W)
+    # A box filter of the map's values stays within them. The linearised light footprints can
+    # step outside by a little where a face boundary crosses a light's edge inside one pixel and
+    # the point is within a pixel's footprint of that face (a full-face light of strength 0, 1 cm
+    # away: -0.076 where the reference gives +0.08, found by tests/test_hard_numbers.py); the
+    # projection onto the inputs' range only ever moves such a pixel towards its true value.
+    lo, hi = _value_bounds(cmap)
+    rgb = out.reshape(H, W, 3)
+    np.maximum(rgb, lo, out=rgb)
+    np.minimum(rgb, hi, out=rgb)
     _check_finite_map(out, "envmap")
-    return out.reshape(H, W, 3)
+    return rgb
 
 
 #: Smallest ratio of the footprint's short to long side used in the coverage formula (below it
@@ -625,6 +634,20 @@ def _map_tables(cmap: CuboidMap):
     tables = (amb, tuple(horizontal), tuple(walls))
     object.__setattr__(cmap, "_tables", tables)  # not a field: equality and JSON ignore it
     return tables
+
+
+def _value_bounds(cmap: CuboidMap) -> tuple[np.ndarray, np.ndarray]:
+    """(lo, hi), each (3,) float32: the least and greatest radiance per channel of the map's
+    faces' ambients and lights' strengths (what any pixel, a box-filtered mean, lies between),
+    cached on the map as `_map_tables` is."""
+    got = cmap.__dict__.get("_bounds")
+    if got is not None:
+        return got
+    vals = np.array([cmap.ambient[f] for f in cv.FACE_NAMES] + [lt.strength for lt in cmap.lights],
+                    dtype=np.float64).reshape(-1, 3)
+    bounds = (vals.min(axis=0).astype(np.float32), vals.max(axis=0).astype(np.float32))
+    object.__setattr__(cmap, "_bounds", bounds)  # not a field: equality and JSON ignore it
+    return bounds
 
 
 def _face_pieces(cmap: CuboidMap) -> tuple[Light, ...]:

@@ -149,9 +149,6 @@ def test_envmaps_at_faces_edges_corners_of_degenerate_cuboids_are_finite(record_
                        "render_envmap on faces, edges, corners; sizes 1e-3..1e3; values 0..1e6: finite")
 
 
-@pytest.mark.xfail(reason="render_envmap's analytic coverage gives negative radiance (-0.076 where the brute-force "
-                          "reference gives +0.08) at a point on a face of a 1 m cube, ambient (0, 0, 1) on one face: "
-                          "found by this property after 16c1150 / d044bd9; cuboidmaps/cuboid_render.py's owner fixes it")
 def test_envmaps_on_the_box_stay_within_their_inputs(record_property):
     def within(m, top):
         assert m.min() >= 0 and m.max() <= top * (1 + 1e-5) + 1e-30  # a box filter stays within its inputs
