@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import errno
 import os
+import re
 import tempfile
 from contextlib import contextmanager
 from pathlib import Path
@@ -208,3 +209,23 @@ def append_line(path: str | os.PathLike, line: str) -> None:
         os.close(fd)
     if created:
         fsync_dir(p.parent)
+
+
+#: the names `atomic_path` gives its temporaries: ".<name>.<mkstemp's 8 characters><suffix>"
+_TEMPORARY = re.compile(r"^\..+\.[A-Za-z0-9_]{8}\.[A-Za-z0-9]+$")
+
+
+def remove_temporaries(out: str | os.PathLike) -> list[Path]:
+    """Remove the atomic-write temporaries (`atomic_path`'s names) a killed run left under its
+    own output folder `out` (a stage run owns its folder; nothing else writes these names).
+    Returns them. Without this a rerun after kill -9 completes but keeps the dead run's
+    `.x.json.ab12cd34.tmp` files beside the real ones (found by the fault suite,
+    tests/test_faults.py)."""
+    out = Path(out)
+    removed = []
+    if out.is_dir():
+        for p in sorted(out.rglob(".*")):
+            if p.is_file() and _TEMPORARY.match(p.name):
+                p.unlink(missing_ok=True)
+                removed.append(p)
+    return removed

@@ -13,7 +13,6 @@ Every file is written to a temporary name and renamed.
 from __future__ import annotations
 
 import json
-import re
 import sys
 from pathlib import Path
 
@@ -37,24 +36,6 @@ def default_out(dataset: Path) -> Path:
     return dataset / DEFAULT_OUT
 
 
-#: durable.atomic_path's temporaries: mkstemp(prefix=".NAME.", suffix) gives ".NAME.XXXXXXXX.SUFFIX".
-_TEMPORARY = re.compile(r"^\..+\.[A-Za-z0-9_]{8}\.[A-Za-z0-9]+$")
-
-
-def remove_temporaries(out: Path) -> list[Path]:
-    """Remove the atomic-write temporaries a killed run of a stage left under its own output
-    folder `out` (a stage run owns its folder; nothing else writes these names). Returns them.
-    Without this a rerun after kill -9 completes but keeps the dead run's `.x.json.ab12cd34.tmp`
-    files beside the real ones (found by the fault suite, tests/test_faults.py)."""
-    removed = []
-    if out.is_dir():
-        for p in sorted(out.rglob(".*")):
-            if p.is_file() and _TEMPORARY.match(p.name):
-                p.unlink(missing_ok=True)
-                removed.append(p)
-    return removed
-
-
 def label_dataset(dataset: str | Path, out: str | Path | None = None, *, seed: int = 0,
                   test_fraction: float = 0.1, bins_profile: str = "search", bins_k: int = 3,
                   executor: str = "serial", workers: int = 1, progress: bool = True, check: bool = False) -> dict:
@@ -69,7 +50,7 @@ def label_dataset(dataset: str | Path, out: str | Path | None = None, *, seed: i
     if not homes:  # before the output folder exists: a refused run writes nothing
         raise CuboidmapsError(root / schema.HOMES_DIR, "", "holds no home folders")
     out.mkdir(parents=True, exist_ok=True)
-    remove_temporaries(out)
+    durable.remove_temporaries(out)  # what a killed run left
     todo, results = [], {}
     for h in homes:
         digest = lb.inputs_digest(root, h)

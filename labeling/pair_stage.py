@@ -197,7 +197,7 @@ def pair_dataset(dataset: str | Path, labels: str | Path | None = None, out: str
                                            "(pairs need the labels' split and the destination rooms' labels)")
     out = Path(out) if out is not None else root / DEFAULT_OUT
     out.mkdir(parents=True, exist_ok=True)
-    label_stage.remove_temporaries(out)  # what a killed run left
+    durable.remove_temporaries(out)  # what a killed run left
     split, probs = schema.read_json(labels / splits.SPLIT_JSON)
     if probs:
         raise CuboidmapsError.from_problems(probs)

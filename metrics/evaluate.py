@@ -44,7 +44,6 @@ from tqdm import tqdm
 from cuboidmaps import durable
 from cuboidmaps import hdrio, insertion, provenance, schema
 from cuboidmaps.baselines import queries as qs
-from cuboidmaps.labeling.label_stage import remove_temporaries
 from cuboidmaps.errors import CuboidmapsError, UsageError
 
 GROUND_TRUTH = "ground-truth"
@@ -274,7 +273,7 @@ def evaluate(dataset, pairs_dir, methods: list[str], out, *, runs=(), prediction
 
     qdf = qs.select_queries(load_queries(dataset, pairs_dir, queries_path, seed), max_queries, seed)
     out.mkdir(parents=True, exist_ok=True)
-    remove_temporaries(out)  # what a run killed while writing left (the fault suite found .queries.parquet.*.tmp)
+    durable.remove_temporaries(out)  # what a run killed while writing left (the fault suite found .queries.parquet.*.tmp)
     qs.write_queries(out / QUERIES, qdf)
     qrows = qdf.to_dict("records")
     preds = predict_all(sources, qs.to_query_objects(qdf, dataset, pairs_dir), dataset, out, progress=progress,

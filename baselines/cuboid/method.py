@@ -25,12 +25,11 @@ from typing import Any, Mapping
 import numpy as np
 import torch
 
-from cuboidmaps import provenance
+from cuboidmaps import durable, provenance
 from cuboidmaps.cuboidmap import CuboidMap, render_envmap
 from cuboidmaps.labeling.classes_to_cuboid import Bins, cuboid_from_classes
 from cuboidmaps.errors import CuboidmapsError, UsageError
 from cuboidmaps.labeling import bins as lbins
-from cuboidmaps.labeling.label_stage import remove_temporaries
 from cuboidmaps.schema import write_json
 
 from .. import training
@@ -521,7 +520,7 @@ def evaluate_run(run_dir: Path, train_ds: data.PairsDataset, test_ds: data.Pairs
            "n_easy": scores["easy"]["n"], "n_hard": scores["hard"]["n"]}
     if not write:
         return res
-    remove_temporaries(out)  # the figures' atomic-write temporaries of a run killed while writing them
+    durable.remove_temporaries(out)  # the figures' atomic-write temporaries of a run killed while writing them
     paths = report.write_tables(scores, out)
     report.write_scores_json(out / "scores.json", scores)
     res["table"] = str(paths["md"])
