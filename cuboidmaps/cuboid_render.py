@@ -87,12 +87,11 @@ def render_envmap(cmap: CuboidMap, point, height: int, width: int, *, yaw: float
     # the point is within a pixel's footprint of that face (a full-face light of strength 0, 1 cm
     # away: -0.076 where the reference gives +0.08, found by tests/test_hard_numbers.py); the
     # projection onto the inputs' range only ever moves such a pixel towards its true value.
-    lo, hi = _value_bounds(cmap)
-    rgb = out.reshape(H, W, 3)
-    np.maximum(rgb, lo, out=rgb)
-    np.minimum(rgb, hi, out=rgb)
+    lo, hi = _value_bounds(cmap, W)
+    np.maximum(out, lo, out=out)  # on the flat (H, 3W) rows: a 3-wide broadcast costs 9x more
+    np.minimum(out, hi, out=out)
     _check_finite_map(out, "envmap")
-    return rgb
+    return out.reshape(H, W, 3)
 
 
 #: Smallest ratio of the footprint's short to long side used in the coverage formula (below it
@@ -636,18 +635,23 @@ def _map_tables(cmap: CuboidMap):
     return tables
 
 
-def _value_bounds(cmap: CuboidMap) -> tuple[np.ndarray, np.ndarray]:
-    """(lo, hi), each (3,) float32: the least and greatest radiance per channel of the map's
-    faces' ambients and lights' strengths (what any pixel, a box-filtered mean, lies between),
-    cached on the map as `_map_tables` is."""
-    got = cmap.__dict__.get("_bounds")
-    if got is not None:
-        return got
-    vals = np.array([cmap.ambient[f] for f in cv.FACE_NAMES] + [lt.strength for lt in cmap.lights],
-                    dtype=np.float64).reshape(-1, 3)
-    bounds = (vals.min(axis=0).astype(np.float32), vals.max(axis=0).astype(np.float32))
-    object.__setattr__(cmap, "_bounds", bounds)  # not a field: equality and JSON ignore it
-    return bounds
+def _value_bounds(cmap: CuboidMap, width: int) -> tuple[np.ndarray, np.ndarray]:
+    """(lo, hi), each (3 * width,) float32: the least and greatest radiance per channel of the
+    map's faces' ambients and lights' strengths (what any pixel, a box-filtered mean, lies
+    between), tiled along a flat row of a map `width` pixels wide; cached on the map per width
+    as `_map_tables` is."""
+    cache = cmap.__dict__.get("_bounds")
+    if cache is None:
+        cache = {}
+        object.__setattr__(cmap, "_bounds", cache)  # not a field: equality and JSON ignore it
+    got = cache.get(width)
+    if got is None:
+        vals = np.array([cmap.ambient[f] for f in cv.FACE_NAMES] + [lt.strength for lt in cmap.lights],
+                        dtype=np.float64).reshape(-1, 3)
+        got = (np.tile(vals.min(axis=0).astype(np.float32), width),
+               np.tile(vals.max(axis=0).astype(np.float32), width))
+        cache[width] = got
+    return got
 
 
 def _face_pieces(cmap: CuboidMap) -> tuple[Light, ...]:
