@@ -198,3 +198,122 @@ def test_segmentation_needs_a_2d_depth(tiny_home):
     room = home.floors[0].rooms[0].id
     with pytest.raises(CuboidmapsError, match="depth"):
         sg.segment_panorama(home, room, np.ones((4, 8, 1)), np.eye(4))
+
+
+# ---------------------------------------------------------------- userstudy: make
+@pytest.fixture
+def results(tmp_path):
+    return make_results(tmp_path / "res", methods=("a", "b", "c"), queries=2)
+
+
+def _study_argv(results, out, *extra):
+    return ["study", "make", str(results), "--out", str(out), *extra]
+
+
+def test_study_make_refuses_negative_catch(results, tmp_path, capsys):
+    _cli_fails(capsys, _study_argv(results, tmp_path / "st", "--catch", "-1"), 2, "--catch")
+    assert not (tmp_path / "st").exists()
+
+
+def test_study_make_needs_a_truth_method(tmp_path, capsys):
+    res = make_results(tmp_path / "res", methods=("a", "b"), queries=2, truth="oracle")
+    _cli_fails(capsys, _study_argv(res, tmp_path / "st"), 1, "renders.parquet: method: no truth renders")
+    assert not (tmp_path / "st").exists()
+
+
+def test_study_make_refuses_a_broken_results_json(results, tmp_path, capsys):
+    (results / "results.json").write_text("{broken")
+    _cli_fails(capsys, _study_argv(results, tmp_path / "st"), 1, "results.json")
+    assert not (tmp_path / "st" / "manifest.json").exists()
+
+
+def test_study_make_refuses_empty_strings_in_renders(results, tmp_path, capsys):
+    df = pd.read_parquet(results / "renders.parquet")
+    df.loc[1, "method"] = ""
+    df.to_parquet(results / "renders.parquet")
+    _cli_fails(capsys, _study_argv(results, tmp_path / "st"), 1, "method[1]: must be a non-empty string")
+    assert not (tmp_path / "st" / "manifest.json").exists()
+
+
+def test_wrong_render_reports_an_image_it_cannot_write(results, tmp_path, monkeypatch):
+    import cv2
+
+    from cuboidmaps.userstudy import make
+
+    truth = next((results / "renders").glob("*.png"))
+    monkeypatch.setattr(cv2, "imwrite", lambda *a, **k: False)  # the disk refuses the file
+    with pytest.raises(CuboidmapsError, match="could not write the image"):
+        make.wrong_render(truth, tmp_path / "wrong.png")
+    assert list(tmp_path.glob("wrong*")) == [] and list(tmp_path.glob(".*")) == []
+
+
+# ---------------------------------------------------------------- userstudy: manifest, simulate, score
+@pytest.fixture(scope="module")
+def study(tmp_path_factory):
+    from cuboidmaps.userstudy import make
+
+    root = tmp_path_factory.mktemp("c2study")
+    res = make_results(root / "res", methods=("a", "b", "c"), queries=3)
+    return root / "study", make.make_study(res, root / "study", seed=0)
+
+
+@pytest.mark.parametrize("edit, needle", [
+    (lambda m: "{not json", "manifest.json"),
+    (lambda m: json.dumps({**m, "format": "other"}), "format: not a"),
+    (lambda m: json.dumps({k: v for k, v in m.items() if k != "questions"}), "questions: missing"),
+])
+def test_simulate_refuses_a_bad_manifest(study, tmp_path, capsys, edit, needle):
+    d, m = study
+    bad = tmp_path / "study"
+    shutil.copytree(d, bad)
+    (bad / "manifest.json").write_text(edit(m))
+    _cli_fails(capsys, ["study", "simulate", str(bad), "--raters", "2", "--prefer", "a>b>c",
+                        "--out", str(tmp_path / "resp")], 1, needle)
+    assert not (tmp_path / "resp").exists()
+
+
+@pytest.mark.parametrize("extra, field", [(["--raters", "0"], "--raters"),
+                                          (["--raters", "2", "--noise", "-1"], "options")])
+def test_simulate_refuses_bad_options(study, tmp_path, capsys, extra, field):
+    d, _ = study
+    _cli_fails(capsys, ["study", "simulate", str(d), "--prefer", "a>b>c", *extra, "--out", str(tmp_path / "r")],
+               2, field)
+    assert not (tmp_path / "r").exists()
+
+
+def _response(manifest, rater, choose, keep=lambda q: True):
+    """A response file's dict: rater answers the questions of their assignment that `keep`."""
+    from cuboidmaps.userstudy import make
+
+    by_id = {q["id"]: q for q in manifest["questions"]}
+    return {"format": make.RESPONSE_FORMAT, "version": 1, "study_id": manifest["study_id"], "rater_id": rater,
+            "started_at": "2026-01-01T00:00:00Z", "finished_at": None, "user_agent": "test",
+            "answers": [{"question_id": q, "choice": choose(by_id[q]), "seconds": 1.0, "at": "x"}
+                        for q in make.rater_questions(manifest, rater) if keep(by_id[q])]}
+
+
+def _right(q):
+    return q["expected"] if q["kind"] != "pair" else "left"
+
+
+def _wrong(q):
+    return ("right" if q["expected"] == "left" else "left") if q["kind"] != "pair" else "left"
+
+
+def _only_a_b(q):
+    return q["kind"] != "pair" or {q["left"]["method"], q["right"]["method"]} == {"a", "b"}
+
+
+@pytest.mark.parametrize("choose, keep, extra, code, needle", [
+    (_right, lambda q: True, ["--reference", "zz"], 2, "--reference"),
+    (_right, lambda q: True, ["--bootstrap", "0"], 2, "--bootstrap"),
+    (_wrong, lambda q: True, [], 1, "responses: no rater left to score"),
+    (_right, _only_a_b, [], 1, "responses: the methods are not all connected"),
+])
+def test_score_refuses(study, tmp_path, capsys, choose, keep, extra, code, needle):
+    d, m = study
+    for k in range(2):
+        schema.write_json(tmp_path / "resp" / f"r{k}.json", _response(m, f"rater-{k}", choose, keep))
+    _cli_fails(capsys, ["study", "score", str(tmp_path / "resp"), "--study", str(d), "--out", str(tmp_path / "o"),
+                        "--bootstrap", "20", *extra], code, needle)
+    assert not (tmp_path / "o").exists()
