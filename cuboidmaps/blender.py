@@ -29,7 +29,8 @@ def run_job(target: str, kwargs: dict, *, timeout: float | None = None, threads:
             log_path: str | os.PathLike | None = None) -> dict:
     """Run `target` ("package.module:function") in a fresh Python process and return its
     JSON-able result. `threads` is exported as CUBOIDMAPS_THREADS for the job (Cycles' thread
-    count). Raises BlenderJobError with the tail of the child's output on failure."""
+    count). Raises BlenderJobError on failure: one line (the output's last line), the whole output in
+    `log_path` or a temporary log file the message names."""
     with tempfile.TemporaryDirectory(prefix="cuboidmaps-job-") as tmp:
         args_p, res_p = Path(tmp) / "args.json", Path(tmp) / "result.json"
         args_p.write_text(json.dumps({"target": target, "kwargs": kwargs}), encoding="utf-8")
@@ -50,9 +51,17 @@ def run_job(target: str, kwargs: dict, *, timeout: float | None = None, threads:
             err = json.loads(res_p.read_text(encoding="utf-8")).get(blender_job.ERROR_KEY, {})
             raise BlenderJobError(None, target, err.get("message", "failed"))
         if proc.returncode != 0 or not res_p.exists():
-            tail = "\n".join(out.strip().splitlines()[-15:])
-            raise BlenderJobError(None, target, f"exited with code {proc.returncode}"
-                                                + (f"; last output:\n{tail}" if tail else ""))
+            # one line for the report (the output's last line, usually the exception), the whole
+            # output kept in a log file beside it: a traceback never reaches the user's terminal
+            lines = out.strip().splitlines()
+            where = log_path
+            if lines and not log_path:
+                fd, where = tempfile.mkstemp(prefix="cuboidmaps-job-", suffix=".log")
+                with os.fdopen(fd, "w", encoding="utf-8") as f:
+                    f.write(out)
+            last = f": {lines[-1].strip()}" if lines else ""
+            raise BlenderJobError(None, target, f"exited with code {proc.returncode}{last}"
+                                                + (f" (whole output: {where})" if where else ""))
         return json.loads(res_p.read_text(encoding="utf-8"))
 
 

@@ -49,3 +49,20 @@ def test_bad_options_and_duplicate_keys():
     with pytest.raises(ValueError, match="unique"):
         run_jobs([Job("a", ECHO, {}), Job("a", ECHO, {})], progress=False)
     assert run_jobs([], progress=False) == []
+
+
+def test_a_crashing_child_is_reported_in_one_line_with_its_whole_output_kept(tmp_path):
+    """A job that raises something other than OSError / CuboidmapsError (a bug) exits with a
+    traceback: the report is one line (the exception) naming a log file that holds all of it."""
+    from pathlib import Path
+
+    import pytest
+
+    from cuboidmaps.blender import BlenderJobError, run_job
+
+    with pytest.raises(BlenderJobError) as e:
+        run_job("json:loads", {"s": "{not json"})
+    assert "\n" not in str(e.value) and "JSONDecodeError" in str(e.value)
+    log = Path(str(e.value).rsplit("whole output: ", 1)[1].rstrip(")"))
+    assert "Traceback" in log.read_text()
+    log.unlink()
