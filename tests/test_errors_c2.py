@@ -16,14 +16,15 @@ from cuboidmaps.userstudy.testing import make_results
 
 
 def _cli_fails(capsys, argv, code, *needles):
-    """Run the CLI; exit `code`, each needle on stderr, no traceback, one line per problem."""
+    """Run the CLI: exit `code`, each needle on stderr, no traceback, problems as `cuboidmaps CMD: error:` lines."""
     capsys.readouterr()
     assert main(argv) == code
     err = capsys.readouterr().err
     assert "Traceback" not in err
     for n in needles:
         assert n in err, err
-    assert all(line.startswith("cuboidmaps ") for line in err.strip().splitlines()), err
+    problems = [line for line in err.splitlines() if ": error: " in line]  # beside any progress bar
+    assert problems and all(line.startswith("cuboidmaps ") for line in problems), err
     return err
 
 
@@ -317,3 +318,93 @@ def test_score_refuses(study, tmp_path, capsys, choose, keep, extra, code, needl
     _cli_fails(capsys, ["study", "score", str(tmp_path / "resp"), "--study", str(d), "--out", str(tmp_path / "o"),
                         "--bootstrap", "20", *extra], code, needle)
     assert not (tmp_path / "o").exists()
+
+
+# ---------------------------------------------------------------- synth truth: a render job that fails
+def test_true_envmaps_reports_a_home_whose_job_failed(tmp_path):
+    from cuboidmaps.datasets.synthetic import truth_renders as tr
+
+    root = _synth_like(tmp_path)
+    shutil.move(root / schema.HOMES_DIR / "h0000", root / schema.HOMES_DIR / "home0000")
+    meta = json.loads((root / schema.DATASET_JSON).read_text())
+    meta["generator"]["plan"] = {"no_such_option": 1}  # the job cannot rebuild the scene: it fails at once
+    schema.write_json(root / schema.DATASET_JSON, meta)
+    with pytest.raises(CuboidmapsError, match=r"home0000: render: failed after \d attempt"):
+        tr.true_envmaps(root, [ITEM], tmp_path / "o", width=8, samples=1, workers=1, progress=False)
+    assert not list((tmp_path / "o").glob("*.exr"))
+
+
+# ---------------------------------------------------------------- labeling: one home, the stage
+def _problem_fields(result):
+    return {p["field"] for p in result["problems"]}
+
+
+def test_label_home_reports_depth_of_another_size_and_a_floor_without_depth(tmp_path):
+    from cuboidmaps.labeling import label as lb
+
+    root = make_tiny_dataset(tmp_path / "ds")
+    panos = root / schema.HOMES_DIR / "h0000" / schema.PANOS_DIR
+    depth = hdrio.read_depth(panos / "k0" / schema.DEPTH_EXR)
+    hdrio.write_depth(panos / "k0" / schema.DEPTH_EXR, depth[::2, ::2])
+    res = lb.label_home(str(root), "h0000", str(tmp_path / "lab"))
+    assert "size" in _problem_fields(res)
+    for k in ("k0", "k1"):
+        (panos / k / schema.DEPTH_EXR).unlink()
+    res = lb.label_home(str(root), "h0000", str(tmp_path / "lab2"))
+    assert "floors[f0]" in _problem_fields(res)
+
+
+def test_label_home_reports_a_mask_it_cannot_write(tmp_path, monkeypatch):
+    import cv2
+
+    from cuboidmaps.labeling import label as lb
+
+    root = make_tiny_dataset(tmp_path / "ds")
+    monkeypatch.setattr(cv2, "imwrite", lambda *a, **k: False)  # the disk refuses the file
+    with pytest.raises(CuboidmapsError, match="could not be written"):
+        lb.label_home(str(root), "h0000", str(tmp_path / "lab"))
+    assert not list((tmp_path / "lab").rglob("*.png"))
+
+
+def test_label_stage_reports_a_home_whose_job_failed(tmp_path, capsys):
+    root = make_tiny_dataset(tmp_path / "ds")
+    out = tmp_path / "lab"
+    (out / "homes").mkdir(parents=True)
+    (out / "homes" / "h0000").write_text("a file where the home's folder goes")
+    _cli_fails(capsys, ["label", str(root), "--out", str(out), "--executor", "local", "--workers", "1"], 1,
+               "homes: labelling failed for h0000")
+    assert not (out / "labels.parquet").exists()
+
+
+def test_old_labels_without_emitters_are_refused_by_the_check():
+    from cuboidmaps.labeling import label_check
+
+    with pytest.raises(CuboidmapsError, match="labels"):
+        label_check._emitter_face({}, "ceiling", {"source_pano": "k0"}, {}, {}, [], "r0", None, "h/r0/ceiling")
+
+
+# ---------------------------------------------------------------- labeling: pairs
+@pytest.fixture(scope="module")
+def labelled(tmp_path_factory):
+    from cuboidmaps.labeling import label_stage
+
+    root = make_tiny_dataset(tmp_path_factory.mktemp("c2lab") / "ds")
+    labels = root.parent / "labels"
+    label_stage.label_dataset(root, labels, progress=False)
+    return root, labels
+
+
+def test_pair_check_needs_the_synthetic_truth(labelled, tmp_path, capsys):
+    root, labels = labelled
+    _cli_fails(capsys, ["pair", str(root), "--labels", str(labels), "--out", str(tmp_path / "p"), "--check"], 1,
+               "truth.json: --check needs the synthetic truth")
+    assert not (tmp_path / "p" / "report.json").exists()
+
+
+def test_pair_refuses_labels_without_their_split(labelled, tmp_path, capsys):
+    root, labels = labelled
+    shutil.copytree(labels, tmp_path / "labels")
+    (tmp_path / "labels" / "split.json").unlink()
+    _cli_fails(capsys, ["pair", str(root), "--labels", str(tmp_path / "labels"), "--out", str(tmp_path / "p")], 1,
+               "split.json")
+    assert not (tmp_path / "p" / "pairs.parquet").exists()
