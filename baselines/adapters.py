@@ -25,6 +25,7 @@ accepts strings as well as numbers.
 from __future__ import annotations
 
 import math
+import zipfile
 from pathlib import Path
 from typing import Any
 
@@ -365,7 +366,7 @@ class Li2020(_Adapter):
         try:
             with np.load(path) as z:
                 data = {k: np.asarray(z[k]) for k in z.files}
-        except (OSError, ValueError) as e:
+        except (OSError, ValueError, zipfile.BadZipFile) as e:  # an .npz is a zip: a cut copy is BadZipFile
             raise CuboidmapsError(path, "", f"not a readable .npz ({type(e).__name__})") from None
         for key in ("sg", "normal"):
             if key not in data:

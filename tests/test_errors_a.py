@@ -530,9 +530,6 @@ def test_matterport_hdr_without_imagecodecs_is_named(tmp_path, capsys, monkeypat
     assert not (tmp_path / "ds" / "homes" / mpfx.HOUSE).exists()
 
 
-@pytest.mark.xfail(strict=True, raises=ValueError,
-                   reason="zind._openings reads camera_height with a bare float(): a non-numeric value on a "
-                          "room's primary panorama escapes as a ValueError traceback instead of being named")
 def test_zind_non_numeric_camera_height_of_a_primary_panorama_is_named(tmp_path, capsys):
     home = zfx.write_home(tmp_path / "src")
     edit_json(home / zind.ZIND_JSON, lambda d: _zpano(d, "complete_room_01").update(camera_height="tall"))

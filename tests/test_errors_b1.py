@@ -170,9 +170,6 @@ def test_li2020_bad_files_name_the_file_and_array(tmp_path, queries, case, match
     assert str(path) in str(ei.value)  # even the lobe error, raised without a path, names the file
 
 
-@pytest.mark.xfail(strict=True, raises=__import__("zipfile").BadZipFile,
-                   reason="Li2020.read catches OSError and ValueError only; a truncated .npz (a zip) raises "
-                          "zipfile.BadZipFile, which escapes as a traceback")
 def test_li2020_truncated_npz_names_the_file(tmp_path, queries):
     q = queries[0]
     path = tmp_path / f"{q.query_id}.npz"

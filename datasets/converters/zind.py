@@ -226,7 +226,11 @@ def _layout_key(pano: dict) -> str:
 def _openings(path, floor_id, rooms, room_layouts, report):
     passageways, windows = [], []
     for rid, (where, pano, key, place) in room_layouts.items():
-        cam = float(pano.get("camera_height", 1.0))
+        try:
+            cam = float(pano.get("camera_height", 1.0))
+        except (TypeError, ValueError):
+            raise CuboidmapsError(path, f"{where}.camera_height",
+                                  f"expected a number (floor-plan units), got {pano.get('camera_height')!r}") from None
         for kind, field in (("door", "doors"), ("arch", "openings"), ("window", "windows")):
             try:
                 items = _wdo(pano[key].get(field, []), f"{where}.{key}.{field}", path)
