@@ -29,17 +29,17 @@ def _cli_fails(capsys, argv, code, *needles):
 
 
 # ---------------------------------------------------------------- synth: options
-def test_synth_config_and_verify_refused():
+def test_synth_config_refuses_an_unknown_preset():
     from cuboidmaps.datasets.synthetic import generate as gen
 
-    with pytest.raises(UsageError, match="--preset"):
+    with pytest.raises(UsageError, match="--preset: expected one of"):
         gen.resolve_config("enormous")
 
 
 def test_generate_refuses_an_unknown_verify_mode_before_writing(tmp_path):
     from cuboidmaps.datasets.synthetic import generate as gen
 
-    with pytest.raises(UsageError, match="--verify"):
+    with pytest.raises(UsageError, match="--verify: expected one of"):
         gen.generate(tmp_path / "out", gen.resolve_config("tiny"), verify="md5", progress=False)
     assert not (tmp_path / "out").exists()
 
@@ -49,7 +49,7 @@ def test_render_parts_refuses_a_file_without_the_passes(tmp_path):
     from cuboidmaps.datasets.synthetic import render_job
 
     p = hdrio.write_rgb(tmp_path / "r.exr", np.ones((4, 8, 3), np.float32))
-    with pytest.raises(hdrio.ExrError, match="parts"):
+    with pytest.raises(hdrio.ExrError, match="parts: expected Combined, Depth and Object Index"):
         render_job._parts(p)
 
 
@@ -61,7 +61,7 @@ def test_render_parts_refuses_a_non_finite_render(tmp_path):
     parts = {"ViewLayer.Combined": {"RGB": rgb}, "ViewLayer.Depth": {"Z": np.ones((4, 8), np.float32)},
              "ViewLayer.Object Index": {"X": np.zeros((4, 8), np.float32)}}
     p = hdrio.write_exr(tmp_path / "r.exr", {}, parts=parts)
-    with pytest.raises(hdrio.ExrError, match="Combined"):
+    with pytest.raises(hdrio.ExrError, match="Combined: the render has non-finite values"):
         render_job._parts(p)
 
 
@@ -84,15 +84,15 @@ def test_truth_refuses_another_generator_version(tmp_path):
     from cuboidmaps.datasets.synthetic import truth_renders as tr
 
     root = _synth_like(tmp_path, version_delta=-1)
-    with pytest.raises(CuboidmapsError, match="generator.version"):
+    with pytest.raises(CuboidmapsError, match="generator.version: made by generator version"):
         tr.true_envmaps(root, [ITEM], tmp_path / "o", progress=False)
 
 
 @pytest.mark.parametrize("items, kw, field", [
-    ([{"id": "a"}], {}, r"items\[0\]"),
-    ([ITEM, dict(ITEM)], {}, r"items\[1\]\.id"),
-    ([ITEM], {"width": 7}, "width"),
-    ([ITEM], {"samples": 0}, "samples"),
+    ([{"id": "a"}], {}, r"items\[0\]: expected a dict with id, home and point"),
+    ([ITEM, dict(ITEM)], {}, r"items\[1\]\.id: 'a': repeated"),
+    ([ITEM], {"width": 7}, "width: must be an even integer >= 8"),
+    ([ITEM], {"samples": 0}, "samples: must be an integer >= 1"),
 ])
 def test_true_envmaps_refuses_bad_items_and_options(tmp_path, items, kw, field):
     from cuboidmaps.datasets.synthetic import truth_renders as tr
@@ -110,7 +110,7 @@ def test_true_insertions_needs_the_home_of_each_job(tmp_path):
     job = {"id": "q0", "envmap": None, "object": "diffuse-sphere", "point": [0.0, 0.0, 0.3], "radius": 0.3,
            "floor_z": 0.0, "camera": {"position": [0.0, -3.0, 1.0], "yaw": math.pi / 2, "pitch": -0.2, "fov": 0.6},
            "background": None, "width": 32, "height": 24, "samples": 4}
-    with pytest.raises(CuboidmapsError, match=r"jobs\[0\]\.home"):
+    with pytest.raises(CuboidmapsError, match=r"jobs\[0\]\.home: missing"):
         tr.true_insertions(root, [job], tmp_path / "o", progress=False)
     assert not (tmp_path / "o").exists()
 
@@ -120,27 +120,27 @@ def test_bins_refuse_bad_candidates_k_and_shape():
     from cuboidmaps.labeling import bins
 
     x = [1.0, 2.0, 3.0]
-    with pytest.raises(CuboidmapsError, match="values.candidates"):
+    with pytest.raises(CuboidmapsError, match="values.candidates: expected a non-empty set"):
         bins.search_k_bruteforce(x, 1, candidates=[1.0, math.inf])
-    with pytest.raises(CuboidmapsError, match="k"):
+    with pytest.raises(CuboidmapsError, match="k: expected 1 <= k <= 2, got 3"):
         bins.search_k_bruteforce(x, 3, candidates=[1.0, 2.0])
-    with pytest.raises(CuboidmapsError, match="cuboid_dimension"):
+    with pytest.raises(CuboidmapsError, match=r"cuboid_dimension: expected \(n, 3\) rows"):
         bins.search_parameter("cuboid_dimension", np.ones((4, 2)))
 
 
 def test_cuboid_from_classes_needs_an_object():
     from cuboidmaps.labeling.classes_to_cuboid import cuboid_from_classes
 
-    with pytest.raises(CuboidmapsError, match="classes"):
+    with pytest.raises(CuboidmapsError, match="classes: expected an object, got list"):
         cuboid_from_classes(["small"], view_dir=[1.0, 0.0, 0.0], centre=[0.0, 0.0, 1.5])
 
 
 @pytest.mark.parametrize("kw, field", [
-    ({"scalar": "median"}, "scalar"),
-    ({"image": np.ones((4, 8, 3), np.uint8)}, "rgb"),
-    ({"region": np.ones((4, 8), np.uint8)}, "region"),
-    ({"method": "slow"}, "method"),
-    ({"growth": "outward"}, "growth"),
+    ({"scalar": "median"}, "scalar: expected one of"),
+    ({"image": np.ones((4, 8, 3), np.uint8)}, "rgb: expected floating-point HDR values"),
+    ({"region": np.ones((4, 8), np.uint8)}, "region: expected a boolean mask, got dtype uint8"),
+    ({"method": "slow"}, "method: expected one of"),
+    ({"growth": "outward"}, "growth: expected one of"),
 ])
 def test_detect_lights_refuses_bad_arguments(kw, field):
     from cuboidmaps.labeling import lights
@@ -152,8 +152,8 @@ def test_detect_lights_refuses_bad_arguments(kw, field):
 
 # ---------------------------------------------------------------- labeling: splits
 @pytest.mark.parametrize("ids, kw, field", [
-    (["h0", "h1"], {"test_fraction": 1.0}, "test_fraction"),
-    (["h0", "h0"], {}, "homes"),
+    (["h0", "h1"], {"test_fraction": 1.0}, r"test_fraction: must be in \[0, 1\)"),
+    (["h0", "h0"], {}, "homes: home ids must be unique"),
 ])
 def test_make_split_refuses(ids, kw, field):
     from cuboidmaps.labeling import splits
@@ -184,11 +184,11 @@ def test_floor_fusion_and_alignment_need_depth(tiny_home):
 
     _, home = tiny_home
     floor = home.floors[0]
-    with pytest.raises(CuboidmapsError, match="panoramas"):
+    with pytest.raises(CuboidmapsError, match="panoramas: floor .* has no panoramas with depth"):
         fp.fuse_floor([], floor)
     rec = fp.FloorReconstruction(points=np.zeros((0, 3)), wall_points=np.zeros((3, 2)),
                                  floor_points=np.zeros((0, 2)), voxel_m=0.03)
-    with pytest.raises(CuboidmapsError, match=r"floors\[.*\]"):
+    with pytest.raises(CuboidmapsError, match=r"floors\[f0\]: only 3 wall points"):
         fp.align_floorplan(rec, floor)
 
 
@@ -197,7 +197,7 @@ def test_segmentation_needs_a_2d_depth(tiny_home):
 
     _, home = tiny_home
     room = home.floors[0].rooms[0].id
-    with pytest.raises(CuboidmapsError, match="depth"):
+    with pytest.raises(CuboidmapsError, match=r"depth: expected \(H, W\) depth"):
         sg.segment_panorama(home, room, np.ones((4, 8, 1)), np.eye(4))
 
 
@@ -379,7 +379,7 @@ def test_label_stage_reports_a_home_whose_job_failed(tmp_path, capsys):
 def test_old_labels_without_emitters_are_refused_by_the_check():
     from cuboidmaps.labeling import label_check
 
-    with pytest.raises(CuboidmapsError, match="labels"):
+    with pytest.raises(CuboidmapsError, match="labels: labels made before emitter detection"):
         label_check._emitter_face({}, "ceiling", {"source_pano": "k0"}, {}, {}, [], "r0", None, "h/r0/ceiling")
 
 
