@@ -81,6 +81,26 @@ def test_truncated_file_found_by_decoding(tmp_path):
     assert str(p) in str(e.value)
 
 
+def test_a_cut_multi_part_file_is_refused_not_half_read(tmp_path):
+    """Blender writes colour and depth as two parts; cut off in the second part, the binding
+    returns the first part alone (printing only a warning): read_exr must refuse the file."""
+    rgb = _rgb(64, 64, seed=3)
+    z = np.random.default_rng(4).uniform(0.5, 9.0, (64, 64)).astype(np.float32)
+    def header():  # one dict per part: the binding writes the part's name into it
+        return {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
+
+    p = tmp_path / "two.exr"
+    with OpenEXR.File([OpenEXR.Part(header(), {"RGB": rgb}, name="V.Combined"),
+                       OpenEXR.Part(header(), {"Z": z}, name="V.Depth")]) as f:
+        f.write(str(p))
+    assert set(hdrio.read_exr(p)) == {"V.Combined", "V.Depth"}
+    data = p.read_bytes()
+    p.write_bytes(data[: int(len(data) * 0.8)])
+    with pytest.raises(CuboidmapsError, match="only 1 of its 2 parts could be decoded") as e:
+        hdrio.read_exr(p)
+    assert str(p) in str(e.value)
+
+
 def test_corrupt_middle_found(tmp_path):
     p = tmp_path / "c.exr"
     hdrio.write_rgb(p, _rgb(256, 512, seed=2))
