@@ -21,8 +21,9 @@ def make_split(home_ids, *, seed: int = 0, test_fraction: float = 0.1) -> dict:
     With two or more homes the test split has at least one; with one home it is empty."""
     if not 0 <= test_fraction < 1:
         raise CuboidmapsError(None, "test_fraction", f"must be in [0, 1), got {test_fraction}")
+    home_ids = list(home_ids)  # once: an iterator would be used up by the set below
     ids = sorted(set(home_ids))
-    if len(ids) != len(list(home_ids)):
+    if len(ids) != len(home_ids):
         raise CuboidmapsError(None, "homes", "home ids must be unique")
     n_test = int(round(test_fraction * len(ids)))
     if len(ids) >= 2 and test_fraction > 0:

@@ -408,3 +408,10 @@ def test_pair_refuses_labels_without_their_split(labelled, tmp_path, capsys):
     _cli_fails(capsys, ["pair", str(root), "--labels", str(tmp_path / "labels"), "--out", str(tmp_path / "p")], 1,
                "split.json")
     assert not (tmp_path / "p" / "pairs.parquet").exists()
+
+
+def test_make_split_takes_any_iterable_of_home_ids():
+    """A generator of ids was used up by the uniqueness check and falsely refused."""
+    from cuboidmaps.labeling.splits import make_split
+
+    assert make_split(iter(["a", "b", "c"]), seed=0) == make_split(["a", "b", "c"], seed=0)
