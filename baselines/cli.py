@@ -237,10 +237,11 @@ def main_predict(args) -> int:
         table = qs.read_queries(args.queries)
     else:
         table = qs.make_queries(root, pairs, split=args.split, seed=args.seed)
-        qs.write_queries(Path(args.out) / qs.QUERIES_PARQUET, table)
     queries = qs.to_query_objects(table, root, pairs)
-    if not queries:
+    if not queries:  # refused before anything is written into PRED
         raise CuboidmapsError(pairs, "queries", f"no queries in split {args.split!r}")
+    if not args.queries:
+        qs.write_queries(Path(args.out) / qs.QUERIES_PARQUET, table)
     index = predict_queries(name, method, queries, args.out, run_config=run_cfg, dataset=root,
                             progress=not args.json)
     ok = index[index["status"] == "ok"]

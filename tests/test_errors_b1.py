@@ -243,8 +243,7 @@ def test_predict_with_no_queries_in_the_split(tiny_pairs, tmp_path, capsys):
     out = tmp_path / "out"
     run_cli(capsys, ["predict", "--method", "cuboid-gt", root, "--pairs", pairs, "--out", out,
                      "--split", "nosuch"], 1, f"{pairs}: queries: no queries in split 'nosuch'")
-    # the (empty) queries table is written before the refusal; no map nor index
-    assert not (out / bcli.PREDICTIONS_PARQUET).exists() and not (out / bcli.MAPS_DIR).exists()
+    assert not out.exists()  # refused before anything is written
 
 
 def _queries_table(tiny_pairs, tmp_path, change):
