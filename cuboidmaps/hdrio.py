@@ -56,6 +56,9 @@ def read_exr(path: str | os.PathLike) -> dict[str, dict[str, np.ndarray]]:
     try:
         f = OpenEXR.File(str(p))
         parts = list(f.parts)
+        # the binding drops a part whose pixels it cannot read (it only prints a warning): count
+        # the parts the headers declare, so a cut multi-part file (Blender's) is refused, not half read
+        declared = len(OpenEXR.File(str(p), header_only=True).parts)
         out: dict[str, dict[str, np.ndarray]] = {}
         for i, part in enumerate(parts):
             name = part.name() or ""
@@ -72,12 +75,6 @@ def read_exr(path: str | os.PathLike) -> dict[str, dict[str, np.ndarray]]:
         raise ExrError(p, "", f"cannot be decoded: {e}") from None
     if not out:
         raise ExrError(p, "", "no image parts could be decoded (truncated or corrupt file)")
-    # the binding drops a part whose pixels it cannot read (it only prints a warning): count the
-    # parts the headers declare, so a cut multi-part file (Blender's) is refused, not half read
-    try:
-        declared = len(OpenEXR.File(str(p), header_only=True).parts)
-    except Exception as e:
-        raise ExrError(p, "", f"cannot be decoded: {e}") from None
     if len(parts) < declared:
         raise ExrError(p, "", f"only {len(parts)} of its {declared} parts could be decoded (truncated or corrupt file)")
     return out

@@ -350,7 +350,7 @@ def test_read_exr_reports_a_part_without_pixels(tmp_path, monkeypatch):
             return ""
 
     class File:
-        def __init__(self, path):
+        def __init__(self, path, header_only=False):
             self.parts = [Part()]
 
     monkeypatch.setattr(OpenEXR, "File", File)

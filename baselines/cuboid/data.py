@@ -114,9 +114,9 @@ def load_label_space(labels_dir: str | Path) -> LabelSpace:
     if missing:
         raise CuboidmapsError(path, f"parameters.{missing[0]}", "missing: the model needs bins for every parameter")
     k = {n: len(binset[n].values) for n in need}
-    if k["wall_light_size"] != k["ceiling_light_size"]:
-        raise CuboidmapsError(path, "parameters.ceiling_light_size.values",
-                              "wall and ceiling light sizes must have as many classes (one head per face)")
+    # one light-size head serves walls and ceiling; load_bins already refuses a parameter without
+    # exactly k values, so the two counts agree for any bins.json it accepts
+    assert k["wall_light_size"] == k["ceiling_light_size"], k
     j = binset.to_json()
     classes = {"size": k["cuboid_dimension"], "ambient": k["ambient"], "light": 2,
                "strength": k["light_strength"], "light_size": k["wall_light_size"]}

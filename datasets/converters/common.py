@@ -80,8 +80,7 @@ def read_image(path: Path, *, depth16: bool = False) -> np.ndarray:
             raise CuboidmapsError(path, "", f"expected a one-channel 16-bit depth image, got {img.dtype} "
                                             f"with shape {img.shape}")
         return img
-    if img.dtype != np.uint8:
-        raise CuboidmapsError(path, "", f"expected an 8-bit colour image, got {img.dtype}")
+    # IMREAD_COLOR always decodes to 8-bit BGR (a 16-bit PNG or a float TIFF included)
     return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
 
 
