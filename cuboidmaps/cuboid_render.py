@@ -646,8 +646,8 @@ def _value_bounds(cmap: CuboidMap, width: int) -> tuple[np.ndarray, np.ndarray]:
         object.__setattr__(cmap, "_bounds", cache)  # not a field: equality and JSON ignore it
     got = cache.get(width)
     if got is None:
-        vals = np.array([cmap.ambient[f] for f in cv.FACE_NAMES] + [lt.strength for lt in cmap.lights],
-                        dtype=np.float64).reshape(-1, 3)
+        amb = _map_tables(cmap)[0]  # (6, 3), FACE_NAMES order
+        vals = np.concatenate([amb, np.asarray([lt.strength for lt in cmap.lights], np.float64).reshape(-1, 3)])
         got = (np.tile(vals.min(axis=0).astype(np.float32), width),
                np.tile(vals.max(axis=0).astype(np.float32), width))
         cache[width] = got

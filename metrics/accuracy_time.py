@@ -49,7 +49,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from cuboidmaps import blender, hdrio, schema
+from cuboidmaps import blender, durable, hdrio, schema
 
 DATASET_WIDTH = 128
 REFERENCE_SAMPLES = 256
@@ -377,10 +377,9 @@ def _plot(knob: str, rows: list[dict], out: Path) -> Path:
         ax.legend(fontsize=7)
     fig.tight_layout()
     png = out / f"{knob}.png"
-    tmp = out / f".{knob}.tmp.png"
-    fig.savefig(tmp, dpi=90)
+    with durable.atomic_path(png, suffix=".png") as tmp:
+        fig.savefig(tmp, dpi=90)
     plt.close(fig)
-    os.replace(tmp, png)
     return png
 
 
@@ -438,9 +437,7 @@ def run(args) -> dict:
                 f"{ob['size'][0]} x {ob['size'][1]}, reference {ob['reference_samples']} spp. Seconds: synth, the "
                 f"render's CPU seconds (2 threads, wall beside); harness, wall seconds of the render (2 threads); "
                 f"train: CPU seconds on one thread; NI++: CPU s per query.")
-        md = out / "summary.md"
-        md.with_name(".summary.md.tmp").write_text(_markdown(rows, head), encoding="utf-8")
-        os.replace(md.with_name(".summary.md.tmp"), md)
+        md = durable.write_text(out / "summary.md", _markdown(rows, head))
         result = {"quick": quick, "out": str(out), "plots": plots, "summary_md": str(md),
                   "guiding_deterministic": ds["guiding_deterministic"], "synth_scenes": ds["scenes"],
                   "synth_width": ds["width"], "synth_reference_samples": ds["reference_samples"],

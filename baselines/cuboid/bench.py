@@ -30,7 +30,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from cuboidmaps import provenance
+from cuboidmaps import durable, provenance
 from cuboidmaps.errors import UsageError
 from cuboidmaps.schema import read_json, write_json
 
@@ -194,11 +194,8 @@ def _write_sweep(work: Path, rows: list[dict], majority: float, test_pairs: int)
     cols = list(SWEEP_COLUMNS)
     lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
     lines += ["| " + " | ".join(str(r[c]) for c in cols) + " |" for r in rows]
-    md = work / "sweep.md"
-    tmp = md.with_name(".sweep.md.tmp")
-    tmp.write_text(f"Test mean accuracy ({test_pairs} test pairs) against training time; majority class "
-                   f"{majority:.4f}.\n\n" + "\n".join(lines) + "\n", encoding="utf-8")
-    os.replace(tmp, md)
+    md = durable.write_text(work / "sweep.md", f"Test mean accuracy ({test_pairs} test pairs) against training "
+                            f"time; majority class {majority:.4f}.\n\n" + "\n".join(lines) + "\n")
     fig, ax = plt.subplots(figsize=(6, 4))
     for size, marker in zip(sorted({r["input_size"] for r in rows}), "os^"):
         pts = [r for r in rows if r["input_size"] == size]
@@ -216,8 +213,7 @@ def _write_sweep(work: Path, rows: list[dict], majority: float, test_pairs: int)
     ax.legend(fontsize=7)
     fig.tight_layout()
     png = work / "pareto.png"
-    tmpp = work / ".pareto.tmp.png"
-    fig.savefig(tmpp, dpi=100)
+    with durable.atomic_path(png, suffix=".png") as tmp:
+        fig.savefig(tmp, dpi=100)
     plt.close(fig)
-    os.replace(tmpp, png)
     return md, png
