@@ -66,6 +66,24 @@ def run_job(target: str, kwargs: dict, *, timeout: float | None = None, threads:
 
 
 # ---------------------------------------------------------------- helpers for inside a job
+_SCRATCH: list[Path] = []
+
+
+def scratch_file(name: str) -> Path:
+    """A path for a file Blender writes and the job reads back at once (a render's multilayer
+    EXR), in a folder private to this process under the system's temporary folder: never in an
+    output tree, so a job killed mid-render leaves nothing there for a rerun to trip over (the
+    fault suite found `.render-PID.exr` in an evaluation's renders). Removed when the process
+    exits normally."""
+    if not _SCRATCH:
+        import atexit
+        import shutil
+
+        _SCRATCH.append(Path(tempfile.mkdtemp(prefix="cuboidmaps-scratch-")))
+        atexit.register(shutil.rmtree, _SCRATCH[0], True)
+    return _SCRATCH[0] / name
+
+
 def job_threads() -> int:
     return max(1, int(os.environ.get("CUBOIDMAPS_THREADS", "1")))
 

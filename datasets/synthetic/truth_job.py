@@ -7,7 +7,6 @@ fixture pixels undenoised), so a true map at a panorama's centre is that panoram
 from __future__ import annotations
 
 import json
-import os
 import time
 import zlib
 from pathlib import Path
@@ -15,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from cuboidmaps import conventions as cv
-from cuboidmaps import hdrio, insertion, schema
+from cuboidmaps import blender, hdrio, insertion, schema
 
 from . import render_job as rj
 from . import settings as settings_mod
@@ -98,7 +97,7 @@ def render_envmaps(dataset: str, index: int, seed: int, plan_config: dict, hdr_s
     for it in items:
         rj._point_camera(scene, cv.pose_from_position_yaw(it["point"], 0.0))  # world-aligned: yaw 0
         scene.cycles.seed = item_seed(seed, index, it["id"], 3000)
-        rgb, _, _, seconds = rj._render(scene, out / f".render-{os.getpid()}.exr", ids)
+        rgb, _, _, seconds = rj._render(scene, blender.scratch_file("render.exr"), ids)
         sun_t = sun_transmittance(scene, plan, it["point"]) if sun else 0.0
         exr = hdrio.write_rgb(out / f"{it['id']}.exr", add_sun(rgb, plan, sun_t))
         schema.write_json(out / f"{it['id']}.json", {
@@ -144,7 +143,7 @@ def render_insertions(dataset: str, index: int, seed: int, plan_config: dict, hd
             scene.cycles.seed = item_seed(seed, index, view, 4000)
             d = out / job["id"]
             d.mkdir(parents=True, exist_ok=True)
-            scratch = d / f".render-{os.getpid()}.exr"
+            scratch = blender.scratch_file("render.exr")
             obj.hide_render = False
             with_obj, _, index_pass, seconds = rj._render(scene, scratch, ids)
             obj.hide_render = True

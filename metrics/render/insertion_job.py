@@ -13,7 +13,6 @@ comes back to stored units (x hdr_scale), the composite is METHOD.md section 7's
 """
 from __future__ import annotations
 
-import os
 import time
 from pathlib import Path
 
@@ -89,7 +88,7 @@ def render_batch(jobs: list[dict], digests: list[str], out_dir: str) -> dict:
     t0 = time.perf_counter()
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    scratch = out / f".render-{os.getpid()}.exr"
+    scratch = blender.scratch_file("render.exr")
     results, key, sc = [], None, None
     for job, digest in zip(jobs, digests):
         settings = harness_settings(job)
