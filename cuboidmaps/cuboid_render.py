@@ -73,13 +73,12 @@ def render_envmap(cmap: CuboidMap, point, height: int, width: int, *, yaw: float
     out = np.empty((H, 3 * W), dtype=np.float32)  # flat (H, W*3): contiguous loops, no 3-wide inner loops
     corners = _corner_positions(p, half, rot, W)
     _draw_ambient(out, amb, p, half, psi, ux, uy, H, W, corners)
-    if corners is not None:
-        _corner_columns(out, amb, p, half, rot, H, W, corners)
     exact: list = []
+    touched: list = []  # (i0, i1, j0, j1): the pixel blocks lights were added to
     for lt, rgb, drgb in horizontal:
-        _draw_light(out, lt, p, half, rot, ux, uy, H, W, rgb, drgb, exact)
+        _draw_light(out, lt, p, half, rot, ux, uy, H, W, rgb, drgb, exact, touched)
     if walls:
-        _draw_wall_lights(out, walls, p, half, rot, ux, uy, H, W, exact)
+        _draw_wall_lights(out, walls, p, half, rot, ux, uy, H, W, exact, touched)
     if exact:
         _apply_exact(out, exact, W)
     # A box filter of the map's values stays within them. The linearised light footprints can
@@ -87,9 +86,13 @@ def render_envmap(cmap: CuboidMap, point, height: int, width: int, *, yaw: float
     # the point is within a pixel's footprint of that face (a full-face light of strength 0, 1 cm
     # away: -0.076 where the reference gives +0.08, found by tests/test_hard_numbers.py); the
     # projection onto the inputs' range only ever moves such a pixel towards its true value.
+    # Only the lights' blocks can step outside (the ambient is a convex mix of the faces'
+    # values), so only they are projected: a full-map pass costs more than all of them.
     lo, hi = _value_bounds(cmap, W)
-    np.maximum(out, lo, out=out)  # on the flat (H, 3W) rows: a 3-wide broadcast costs 9x more
-    np.minimum(out, hi, out=out)
+    for i0, i1, j0, j1 in touched:
+        blk = out[i0:i1, 3 * j0:3 * j1]  # on the flat (H, 3W) rows: a 3-wide broadcast costs 9x more
+        np.maximum(blk, lo[3 * j0:3 * j1], out=blk)
+        np.minimum(blk, hi[3 * j0:3 * j1], out=blk)
     _check_finite_map(out, "envmap")
     return out.reshape(H, W, 3)
 
@@ -151,39 +154,67 @@ def _interval_cov(e, hw, gx, gy):
 
 
 def _draw_ambient(out, amb, p, half, psi, ux, uy, H, W, corners) -> None:
-    """The six faces' ambient into out (H, 3W) float32: per column a wall colour (corners
-    mixed by azimuth overlap) between the ceiling and floor boundary curves. corners:
-    `_corner_positions` (or None when two wall corners share a column)."""
+    """The six faces' ambient into out (H, 3W) float32: per column a wall colour between the
+    ceiling and floor boundary curves, each boundary box-filtered as a straight edge across the
+    pixel given its slope. corners: `_corner_positions`, or None when two wall corners share a
+    column (the walls are then mixed by azimuth overlap, `_wall_colours`).
+
+    A column holding a wall corner is split at the corner into two parts, each on one wall: the
+    part left of the corner (width xc pixels, wall k) takes the column's place and the part
+    right of it (1 - xc, wall k - 1) is an extra column at the end of the per-column arrays;
+    each part's boundary is a straight line through its middle (a footprint xc or 1 - xc wide),
+    so a corner pixel is exactly the width-weighted sum of its two parts (the boundary's kink at
+    the corner never lies inside a part). Rows between the boundaries take the walls mixed by
+    width, which is exact there."""
     a, b, c = (float(x) for x in half)
     px, py, pz = (float(x) for x in p)
-    # horizontal distance r from p to the walls along each column's azimuth, and dr/dpsi
-    sx = np.where(ux >= 0, a, -a) - px
-    sy = np.where(uy >= 0, b, -b) - py
-    rx = np.divide(sx, ux, out=np.full(W, np.inf), where=ux != 0)
-    ry = np.divide(sy, uy, out=np.full(W, np.inf), where=uy != 0)
-    on_x = rx <= ry
-    r = np.where(on_x, rx, ry)
-    t_x = np.divide(uy, ux, out=np.zeros(W), where=ux != 0)
-    t_y = np.divide(ux, uy, out=np.zeros(W), where=uy != 0)
-    dr = np.where(on_x, r * t_x, -r * t_y)
+    dpsi = 2 * np.pi / W
     if corners is None:
         wall = _wall_colours(a, b, px, py, psi, W, amb).astype(np.float32).reshape(-1)  # (3W,)
+        width = None
     else:
-        # a column without a corner lies on one wall (the one its centre sees); a column with
-        # one is that corner's two walls mixed by the parts of its width left and right of it
-        face = np.where(on_x, np.where(ux >= 0, _FACE_XMAX, _FACE_XMIN), np.where(uy >= 0, _FACE_YMAX, _FACE_YMIN))
-        wall3 = amb.astype(np.float32)[face]
-        for k, (col, xc) in enumerate(zip(*corners)):
-            wall3[col] = xc * amb[_WALL_IDX[k]] + (1.0 - xc) * amb[_WALL_IDX[k - 1]]
-        wall = wall3.reshape(-1)
+        cols, xcs = corners
+        xc = np.array(xcs)
+        # the two parts' middle azimuths (psi decreases by dpsi per pixel to the right)
+        psi_c = psi[cols]
+        psi = np.concatenate([psi, psi_c - 0.5 * xc * dpsi])
+        psi[cols] = psi_c + (0.5 - 0.5 * xc) * dpsi
+        ux, uy = np.cos(psi), np.sin(psi)
+        width = np.ones(W + 4)
+        width[cols] = xc
+        width[W:] = 1.0 - xc
+    # horizontal distance r from p to the walls along each (part) column's azimuth, and dr/dpsi
+    sx = np.where(ux >= 0, a, -a) - px
+    sy = np.where(uy >= 0, b, -b) - py
+    n = ux.size
+    rx = np.divide(sx, ux, out=np.full(n, np.inf), where=ux != 0)
+    ry = np.divide(sy, uy, out=np.full(n, np.inf), where=uy != 0)
+    on_x = rx <= ry
+    r = np.where(on_x, rx, ry)
+    t_x = np.divide(uy, ux, out=np.zeros(n), where=ux != 0)
+    t_y = np.divide(ux, uy, out=np.zeros(n), where=uy != 0)
+    dr = np.where(on_x, r * t_x, -r * t_y)
     amb32 = amb.astype(np.float32)
-    ceil3 = amb32[1:2].repeat(W, 0).reshape(-1)  # (3W,): C-level repeat, not np.tile's Python
-    floor3 = amb32[0:1].repeat(W, 0).reshape(-1)
+    if corners is not None:
+        # each (part) column's wall is the one its middle sees; between the boundaries a corner
+        # column is its two walls mixed by the parts' widths
+        face = np.where(on_x, np.where(ux >= 0, _FACE_XMAX, _FACE_XMIN), np.where(uy >= 0, _FACE_YMAX, _FACE_YMIN))
+        wall_part = amb32[face].reshape(-1)  # (3 (W + 4),)
+        wall3 = amb32[face[:W]]
+        wall3[cols] = xc[:, None] * amb[face[cols]] + (1.0 - xc[:, None]) * amb[face[W:]]
+        wall = wall3.reshape(-1)
+    else:
+        wall_part = wall
+    m = n * 3
+    ceil3 = amb32[1:2].repeat(n, 0).reshape(-1)  # (3n,): C-level repeat, not np.tile's Python
+    floor3 = amb32[0:1].repeat(n, 0).reshape(-1)
     yrow = _rows(H)[4]
-    # both boundaries at once, (2, W): ceiling (row 0) and floor (row 1)
+    # both boundaries at once, (2, n): ceiling (row 0) and floor (row 1)
     dz = np.array([[c - pz], [-c - pz]])
     yb = H * (0.5 - np.arctan2(dz, r) / np.pi)  # row coordinate of the boundary per column
     slope = np.abs((2.0 * H / W) * dz * dr / (r * r + dz * dz))  # |d row / d column|
+    if width is not None:
+        slope *= width  # a part's footprint along the boundary: its width x the slope
     A = np.maximum(slope, 1.0)
     mn = np.minimum(slope, 1.0)
     half_w = 0.5 * (A + mn)  # the footprint's half extent across the curve
@@ -195,50 +226,51 @@ def _draw_ambient(out, amb, p, half, psi, ux, uy, H, W, corners) -> None:
              for i in (0, 1)]
     c_lo, c_hi = bands[0][5:]
     f_lo, f_hi = bands[1][5:]
+    d_ceil, d_floor = ceil3 - wall_part, floor3 - wall_part
+    if width is not None:
+        # a corner column's value: its two parts' values weighted by their widths
+        lanes = (3 * np.asarray(cols)[:, None] + np.arange(3)).reshape(-1)  # (12,)
+        w_left = xc.repeat(3).astype(np.float32)
 
     def cover(band, i0, i1, sign):
         yb, ia, k, c1, ik = band[:5]
         u = (yb[None, :] - yrow[i0:i1, None]) if sign > 0 else (yrow[i0:i1, None] - yb[None, :])
         u *= ia
-        return np.repeat(_cdf(u, k, c1, ik), 3, axis=1)
+        return _tile3(_cdf(u, k, c1, ik))
+
+    def put(i0, i1, blk):
+        """out[i0:i1] = blk (i1 - i0, 3n), the extra part columns folded into their corners."""
+        if width is None:
+            return
+        out[i0:i1] = blk[:, :3 * W]
+        right = blk[:, 3 * W:]
+        # right + (left - right) x xc: exactly the value where both parts agree
+        out[i0:i1, lanes] = (blk[:, lanes] - right) * w_left + right
 
     # rows [0, c_lo) are all ceiling, [c_hi, f_lo) walls only, [f_hi, H) all floor
     top, bottom = min(c_lo, f_lo), max(c_hi, f_hi)
-    out[:top] = ceil3
-    out[bottom:] = floor3
-    d_ceil, d_floor = ceil3 - wall, floor3 - wall
+    out[:top] = ceil3[:3 * W]
+    out[bottom:] = floor3[:3 * W]
+    scratch = (lambda i0, i1: out[i0:i1]) if width is None else (lambda i0, i1: np.empty((i1 - i0, m), np.float32))
     if c_hi <= f_lo:
         if c_hi > top:
-            np.multiply(cover(bands[0], top, c_hi, 1), d_ceil, out=out[top:c_hi])
-            out[top:c_hi] += wall
+            blk = scratch(top, c_hi)
+            np.multiply(cover(bands[0], top, c_hi, 1), d_ceil, out=blk)
+            blk += wall_part
+            put(top, c_hi, blk)
         out[max(c_hi, top):min(f_lo, bottom)] = wall
         lo = max(f_lo, top)
         if bottom > lo:
-            np.multiply(cover(bands[1], lo, bottom, -1), d_floor, out=out[lo:bottom])
-            out[lo:bottom] += wall
+            blk = scratch(lo, bottom)
+            np.multiply(cover(bands[1], lo, bottom, -1), d_floor, out=blk)
+            blk += wall_part
+            put(lo, bottom, blk)
     elif bottom > top:
-        blk = out[top:bottom]
+        blk = scratch(top, bottom)
         np.multiply(cover(bands[0], top, bottom, 1), d_ceil, out=blk)
         blk += cover(bands[1], top, bottom, -1) * d_floor
-        blk += wall
-
-
-#: Walls of _WALLS_CCW: outward normal azimuth (local) and which half extent / point coordinate
-#: give the distance from the point to the wall's plane.
-_WALL_NORMAL_AZ = np.array([0.0, 0.5 * np.pi, np.pi, 1.5 * np.pi])
-
-
-def _ramp_integral(alpha, beta, xa, xb):
-    """Integral over x in [xa, xb] of clip(alpha + beta x, 0, 1) (float64 arrays broadcasting):
-    the area of a pixel row above a straight boundary over a range of the pixel's width."""
-    flat = np.abs(beta) < 1e-9
-    b = np.where(flat, 1.0, beta)
-    z = np.stack([alpha + b * xb, alpha + b * xa])
-    zc = np.minimum(np.maximum(z, 0.0), 1.0)
-    prim = 0.5 * zc * zc + np.maximum(z - 1.0, 0.0)  # an antiderivative of clip(z, 0, 1)
-    slanted = (prim[0] - prim[1]) / b
-    level = np.minimum(np.maximum(alpha + beta * 0.5 * (xa + xb), 0.0), 1.0) * (xb - xa)
-    return np.where(flat, level, slanted)
+        blk += wall_part
+        put(top, bottom, blk)
 
 
 def _corner_positions(p, half, rot, W):
@@ -257,67 +289,6 @@ def _corner_positions(p, half, rot, W):
     if len(set(cols)) < 4:
         return None
     return cols, xcs
-
-
-def _corner_columns(out, amb, p, half, rot, H, W, corners) -> None:
-    """Redraw the pixels of the four wall-corner columns that a ceiling or floor boundary
-    crosses, exactly (out (H, 3W) float32; corners from `_corner_positions`): each column is
-    split at the corner's azimuth into the two walls' parts; in each part the boundary is a
-    straight line (value and slope at the part's middle) and a pixel takes ceiling (floor) x its
-    area above (below) the line + the part's wall x the rest. `_draw_ambient` draws one boundary
-    per column, wrong by up to the kink's area where the line bends at the corner; the rows
-    between the two boundaries it draws right (the walls mixed by width)."""
-    a, b, c = (float(x) for x in half)
-    px, py, pz = (float(x) for x in p)
-    dist = (a - px, b - py, a + px, b + py)  # from p to each wall of _WALLS_CCW
-    dpsi = 2 * math.pi / W
-    cols, xcs = corners
-    # parts: corner k's column left of the corner (larger azimuth: wall k) and right (wall k-1)
-    parts = [(k, k, 0.0, xcs[k]) for k in range(4)] + [(k, (k - 1) % 4, xcs[k], 1.0) for k in range(4)]
-    lines = {0: [], 1: []}  # per boundary (ceiling, floor): (row at x = 0, slope) per part
-    for k, wall, xa, xb in parts:
-        xm = 0.5 * (xa + xb)
-        ang = (0.5 - cols[k] / W) * 2 * math.pi + rot - xm * dpsi - _WALL_NORMAL_AZ[wall]
-        r = dist[wall] / math.cos(ang)
-        dr = r * math.tan(ang)
-        for side, dz in ((0, c - pz), (1, -c - pz)):
-            yb = H * (0.5 - math.atan2(dz, r) / math.pi)
-            slope = -(2.0 * H / W) * dz * dr / (r * r + dz * dz)  # d row / d x
-            lines[side].append((yb - slope * xm, slope))
-    xa = np.array([q[2] for q in parts])
-    xb = np.array([q[3] for q in parts])
-    wall_rgb = amb[_WALL_IDX][[q[1] for q in parts]]  # (8, 3)
-    y0 = np.array([[q[0] for q in lines[0]], [q[0] for q in lines[1]]])  # (2, 8)
-    slope = np.array([[q[1] for q in lines[0]], [q[1] for q in lines[1]]])
-    ranges = []
-    for side in (0, 1):
-        ends = (y0[side] + slope[side] * xa, y0[side] + slope[side] * xb)
-        ranges.append((_clip_row(math.floor(float(min(ends[0].min(), ends[1].min()))) - 1, H),
-                       _clip_row(math.ceil(float(max(ends[0].max(), ends[1].max()))) + 1, H)))
-    (c0, c1), (f0, f1) = ranges
-    # the rows a boundary crosses (ceiling band, floor band; one run where they meet): both
-    # areas are computed for every such row (the other boundary's is exactly 0 there)
-    rows = np.arange(c0, f1) if c1 >= f0 else np.concatenate([np.arange(c0, c1), np.arange(f0, f1)])
-    if not rows.size:
-        return
-    ri = rows.astype(np.float64)[None, :, None]
-    # the area of row i above y(x) = y0 + slope x is the integral of clip(y(x) - i) over the
-    # part (ceiling); below it, of clip(i + 1 - y(x)) (floor)
-    alpha = _SIGNS * (y0[:, None, :] - ri) + _FLOOR_ONE
-    area = _ramp_integral(alpha, _SIGNS * slope[:, None, :], xa, xb)  # (2, rows, 8)
-    part = (area[0][..., None] * amb[1] + area[1][..., None] * amb[0]
-            + ((xb - xa) - area[0] - area[1])[..., None] * wall_rgb)  # (rows, 8, 3)
-    val = (part[:, :4] + part[:, 4:]).astype(np.float32)  # (rows, 4, 3)
-    view = out.reshape(H, W, 3)
-    if c1 >= f0 or f1 <= f0 or c1 <= c0:  # one contiguous run of rows
-        view[rows[0]:rows[-1] + 1, cols] = val
-    else:
-        view[rows[:, None], np.asarray(cols)[None, :]] = val
-
-
-#: Ceiling (+1) and floor (-1) rows of `_corner_columns`' areas, and the floor's offset of 1.
-_SIGNS = np.array([1.0, -1.0])[:, None, None]
-_FLOOR_ONE = np.array([0.0, 1.0])[:, None, None]
 
 
 def _clip_row(i: int, H: int) -> int:
@@ -429,7 +400,7 @@ def _column_slices(j0: int, j1: int, W: int) -> list:
     return [(s0, W), (0, s0 + j1 - j0 - W)]
 
 
-def _draw_light(out, lt: Light, p, half, rot, ux, uy, H, W, rgb, drgb, exact: list) -> None:
+def _draw_light(out, lt: Light, p, half, rot, ux, uy, H, W, rgb, drgb, exact: list, touched: list) -> None:
     """Add one ceiling or floor light rectangle (wall lights: `_draw_wall_lights`, all at once)
     to `out` (H, 3W) float32 in place: out += coverage x (strength -
     ambient of its face), where the coverage is the fraction of the pixel's rays that leave the
@@ -489,6 +460,7 @@ def _draw_light(out, lt: Light, p, half, rot, ux, uy, H, W, rgb, drgb, exact: li
                 out[cap[0]:cap[1], 3 * j0:3 * j1] = rgb[None, :].repeat(j1 - j0, 0).reshape(-1)
             if e1 <= e0:
                 continue
+            touched.append((i0 + e0, i0 + e1, j0, j1))
             cx, cy = ux[j0:j1].astype(f32), uy[j0:j1].astype(f32)
             es = np.multiply.outer(rc, cx)
             es += f32(p[0] - cs)
@@ -524,7 +496,7 @@ def _draw_light(out, lt: Light, p, half, rot, ux, uy, H, W, rgb, drgb, exact: li
     raise AssertionError(f"{lt.face}: wall lights are drawn by _draw_wall_lights")
 
 
-def _draw_wall_lights(out, lights, p, half, rot, ux, uy, H, W, exact: list) -> None:
+def _draw_wall_lights(out, lights, p, half, rot, ux, uy, H, W, exact: list, touched: list) -> None:
     """Add every wall light (rectangles that do not overlap, `_face_pieces`) to `out` (H, 3W)
     float32 in one batch: out += coverage x (strength - the wall's ambient), as `_draw_light`
     defines it. The lights' column ranges (`_light_region`) are laid side by side and share
@@ -549,6 +521,7 @@ def _draw_wall_lights(out, lights, p, half, rot, ux, uy, H, W, exact: list) -> N
         r0, r1 = min(r0, i0), max(r1, i1)
         for j0, j1 in slices:
             spans.append((j0, j1))
+            touched.append((i0, i1, j0, j1))
             params.append((n, sgn * float(half[n]) - float(p[n]), lt.center[0], lt.center[1],
                            lt.extent[0] / 2, lt.extent[1] / 2))
             colours.append(drgb)
@@ -604,7 +577,7 @@ def _draw_wall_lights(out, lights, p, half, rot, ux, uy, H, W, exact: list) -> N
             exact.append((r0 + rk, cols[ck], c_t[k] * cov_s[ck], drgb[ck],
                           hs[ck], ht[ck], es[ck], et_e[k].astype(np.float64), g1s, g1t, np.zeros_like(g1s), g2t))
     cov *= cov_s
-    tmp = np.repeat(cov, 3, axis=1)
+    tmp = _tile3(cov)
     tmp *= drgb.reshape(-1)
     c0 = 0
     for (j0, j1), c in zip(spans, counts):
@@ -821,9 +794,19 @@ def _add_light(view, drgb, cov) -> None:
     """view (rows, 3 cols) += cov * drgb in place; cov (rows, cols) in [0, 1], drgb (3,) the
     light's strength minus its face's ambient. The colour is tiled along the row (3 cols,) so
     that every loop runs over contiguous rows: a trailing axis of 3 is 3-5x slower in numpy."""
-    tmp = np.repeat(cov, 3, axis=1)
+    tmp = _tile3(cov)
     tmp *= drgb[None, :].repeat(cov.shape[1], 0).reshape(-1)
     view += tmp
+
+
+def _tile3(a: np.ndarray) -> np.ndarray:
+    """(R, C) float32 -> (R, 3C) float32, each value three times along the row (the flat map
+    layout's channels): three strided copies, several times faster than np.repeat(a, 3, axis=1)."""
+    t = np.empty(a.shape + (3,), np.float32)
+    t[..., 0] = a
+    t[..., 1] = a
+    t[..., 2] = a
+    return t.reshape(a.shape[0], -1)
 
 
 # ---------------------------------------------------------------- reference (slow) rendering
