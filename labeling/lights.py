@@ -38,6 +38,7 @@ negative channel values are clamped to 0. Both are reported (count and first pix
 """
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import asdict, dataclass, field, replace
 
@@ -900,6 +901,11 @@ class EmitterProfile:
       light: a window's panes, a panel's ringing, a lamp and its halo are one region.
     min_share: a region is a light when it holds at least this fraction of the radiant energy
       over the sphere (sum of luminance x pixel solid angle).
+    diffuse_albedo: a region is a light only when its mean radiance exceeds diffuse_albedo x
+      E / pi, E the largest irradiance the rest of the panorama gives any plane at the camera:
+      what a diffuse surface of that albedo lit by the visible light could send back (1: the
+      whitest surface; 0 turns the test off). The same test decides whether a region split at
+      its valleys leaves a base that is an emitter (`_split_at_valley`).
     """
 
     name: str = "energy"
@@ -909,6 +915,7 @@ class EmitterProfile:
     extent_fraction: float = 0.5
     merge_deg: float = 2.0
     min_share: float = 0.001
+    diffuse_albedo: float = 1.0
 
 
 ENERGY_PROFILE = EmitterProfile()
@@ -972,6 +979,7 @@ class EmitterDetection:
     warnings: list[str]
     relative_units: bool = False
     off_surface: list[Emitter] = field(default_factory=list)
+    lit_surface: list[Emitter] = field(default_factory=list)
 
     def label_image(self) -> np.ndarray:
         """(H, W) int32: 0 where no emitter, k + 1 on the pixels of emitters[k]."""
@@ -986,6 +994,7 @@ class EmitterDetection:
                 "threshold": self.threshold, "reference_level": self.reference_level,
                 "total_energy": self.total_energy, "relative_units": self.relative_units,
                 "off_surface": [e.to_json() for e in self.off_surface],
+                "lit_surface": [e.to_json() for e in self.lit_surface],
                 "stray_pixels": self.stray.to_json(), "warnings": list(self.warnings)}
 
 
@@ -1059,7 +1068,8 @@ def _rim_energy(lum: np.ndarray, rows: np.ndarray, cols: np.ndarray, bbox, omega
 
 
 def _measure_region(prep: Prepared, cells: np.ndarray, cell_thr: np.ndarray, cell_max: np.ndarray, c: int,
-                    omega_rows: np.ndarray, total: float, need: float, off_mask: np.ndarray | None, level: float):
+                    omega_rows: np.ndarray, total: float, need: float, off_mask: np.ndarray | None, level: float,
+                    rim_scalar: np.ndarray | None = None):
     """One region of detect_emitters at full resolution: its pixels are those of its cells
     ((gh, gw) bool) at or above their cell's threshold (cell_thr (gh, gw) float32; cell_max: the
     cells' largest values). Works on the
@@ -1125,7 +1135,8 @@ def _measure_region(prep: Prepared, cells: np.ndarray, cell_thr: np.ndarray, cel
     e = Emitter(rows=rows, cols=cols, bbox=bbox, centroid=(cx, cy),
                 direction=tuple(float(v) for v in d), solid_angle_sr=sa, energy=energy, energy_share=energy / total,
                 rgb=tuple(float(v) for v in rgb), luminance=float(np.asarray(rgb) @ LUMINANCE_WEIGHTS), peak=peak,
-                rim_share=_rim_energy(prep.scalar, rows, cols, bbox, omega_rows, level) / energy)
+                rim_share=_rim_energy(prep.scalar if rim_scalar is None else rim_scalar, rows, cols, bbox, omega_rows,
+                                      level) / energy)
     on_off = False
     if off_mask is not None:
         off_sub = off_mask[y0:y1, pcols[0]:pcols[-1] + 1] if cx1 <= gw else off_mask[y0:y1][:, pcols]
@@ -1156,6 +1167,9 @@ def detect_emitters(image, profile: EmitterProfile = ENERGY_PROFILE, *, no_emitt
     own peak; each region that holds a seed cell and may hold min_share of the energy (its cells'
     maxima bound it) is measured at full resolution in its box: its pixels are those of its cells
     at or above their cell's threshold, its energy the sum of luminance x solid angle over them.
+    A region whose peak is contrast x its own median or more is split at its radiance valleys
+    (`_split_at_valley`); a region no brighter than a white diffuse surface lit by the rest of
+    the panorama could be (`_IrradianceBound`) is listed in `EmitterDetection.lit_surface`.
     """
     prep = image if isinstance(image, Prepared) else prepare(image, path=path)
     h, w = prep.shape
@@ -1172,16 +1186,73 @@ def detect_emitters(image, profile: EmitterProfile = ENERGY_PROFILE, *, no_emitt
     if level is None or not total > 0:
         warnings.append("no pixel is brighter than 0: no emitters")
         return empty
+    off_mask = None if no_emitter_mask is None else np.asarray(no_emitter_mask, bool)
+    ctx = _EmitterContext(prep, profile, omega_rows, total, profile.min_share * total, off_mask)
+    tau, found, off_surface = _detect(prep, ctx, level, 0)
+    empty.threshold = tau
+    kept, lit = [], []
+    for e in found:
+        # a lit diffuse surface is not an emitter: its radiance is at most albedo x E / pi, E the
+        # irradiance it gets; E is bounded by the largest irradiance that the rest of the
+        # panorama gives any plane at the camera (the region itself cannot light itself)
+        # (no plane gets more than the sphere's energy: a region brighter than total / pi passes
+        # without the bound being built)
+        if e.luminance > profile.diffuse_albedo * total / math.pi:
+            kept.append(e)
+            continue
+        e_max = ctx.bound().max_irradiance(e.rows, e.cols, lum[e.rows, e.cols])
+        (kept if e.luminance > profile.diffuse_albedo * e_max / math.pi else lit).append(e)
+    order = (lambda e: (-e.energy, e.bbox))
+    empty.emitters = sorted(kept, key=order)
+    empty.off_surface = sorted(off_surface, key=order)
+    empty.lit_surface = sorted(lit, key=order)
+    return empty
+
+
+#: A region split at its valleys is split again at most this many times (a lamp in its halo in a
+#: lit room: three levels; each level needs a contrast of EmitterProfile.contrast).
+MAX_SPLIT_DEPTH = 4
+
+
+@dataclass
+class _EmitterContext:
+    """What every level of one detect_emitters call shares: the panorama, the profile, the
+    rows' solid angles (H,), the sphere's energy, the energy a light needs, the floor mask, and
+    the irradiance bound (built on first use)."""
+
+    prep: Prepared
+    profile: EmitterProfile
+    omega_rows: np.ndarray
+    total: float
+    need: float
+    off_mask: np.ndarray | None
+    _bound: "_IrradianceBound | None" = None
+
+    def bound(self) -> "_IrradianceBound":
+        if self._bound is None:
+            self._bound = _IrradianceBound(self.prep.scalar, self.omega_rows)
+        return self._bound
+
+
+def _detect(prep: Prepared, ctx: _EmitterContext, level: float, depth: int):
+    """One level of detect_emitters on `prep` (the panorama, or at depth > 0 one region of it
+    with every other pixel 0) whose reference level is `level`. Returns (tau, emitters, emitters
+    mostly on the floor mask); energies and shares are the whole panorama's (ctx.total)."""
+    profile = ctx.profile
+    h, w = prep.shape
+    lum = prep.scalar
     peak = prep.scalar_max if prep.scalar_max is not None else float(cv2.minMaxLoc(lum)[1])
     tau = max(profile.min_contrast * level, min(profile.contrast * level, profile.cap_of_peak * peak))
-    empty.threshold = tau
     tau32 = np.float32(tau)
     low = np.float32(min(tau, max(profile.min_contrast * level, profile.extent_fraction * tau)))
-    c = max(1, int(round(profile.merge_deg / 2 / 360.0 * w)))
+    # cells of at least half merge_deg (rounded up: rounded to nearest, a 512-wide panorama got
+    # 0.7-degree cells and closed gaps a third narrower than at 1024, splitting a window's pane
+    # from the rest of it at 512 and not at 1024)
+    c = max(1, math.ceil(profile.merge_deg / 2 / 360.0 * w - 1e-9))
     cmax = _cell_max(lum, c)
     seed = cmax >= tau32
     if not seed.any():
-        return empty
+        return tau, [], []
     labels, n = _cell_components(seed, cmax >= low)
     # the extent is relative to each light's own peak (the half-maximum for 0.5): a cell keeps
     # the pixels >= extent_fraction x the peak of the region it joined, and the regions are
@@ -1199,20 +1270,107 @@ def detect_emitters(image, profile: EmitterProfile = ENERGY_PROFILE, *, no_emitt
     # regions that cannot reach min_share are not measured
     gh, gw = cmax.shape
     cell_rows = np.minimum(np.arange(gh + 1) * c, h)
-    cell_omega = np.add.reduceat(omega_rows, cell_rows[:-1])   # (gh,) sr of one column of a cell row
+    cell_omega = np.add.reduceat(ctx.omega_rows, cell_rows[:-1])   # (gh,) sr of one column of a cell row
     col_w = np.diff(np.minimum(np.arange(gw + 1) * c, w)).astype(np.float64)
     bound = np.bincount(labels.ravel(), weights=(np.where(extent, cmax, 0) * cell_omega[:, None] * col_w).ravel(),
                         minlength=n)
-    need = profile.min_share * total
-    off_mask = None if no_emitter_mask is None else np.asarray(no_emitter_mask, bool)
-    rgb_img = prep.rgb
+    measured = []   # [Emitter, mostly on the floor mask, the lowest threshold of its cells]
+    for k in np.flatnonzero(seeded & (bound >= ctx.need)):
+        r = _measure_region(prep, labels == k, cell_thr, cmax, c, ctx.omega_rows, ctx.total, ctx.need, ctx.off_mask,
+                            level, rim_scalar=ctx.prep.scalar)
+        if r is not None:
+            measured.append((r[0], r[1], float(cell_thr[labels == k].min())))
     found, off_surface = [], []
-    for k in np.flatnonzero(seeded & (bound >= need)):
-        e = _measure_region(prep, labels == k, cell_thr, cmax, c, omega_rows, total, need, off_mask, level)
-        if e is not None:
-            (off_surface if e[1] else found).append(e[0])
-    found.sort(key=lambda e: (-e.energy, e.bbox))
-    off_surface.sort(key=lambda e: (-e.energy, e.bbox))
-    empty.emitters = found
-    empty.off_surface = off_surface
-    return empty
+    for e, on_off, t_min in measured:
+        # every pixel of the region is at or above its cell's threshold, so its median is too:
+        # a region whose peak is below contrast x its lowest threshold cannot split
+        parts = None if e.peak < profile.contrast * t_min else _split_at_valley(prep, ctx, e, depth)
+        if parts is None:
+            (off_surface if on_off else found).append(e)
+        else:
+            found += parts[0]
+            off_surface += parts[1]
+    return tau, found, off_surface
+
+
+def _split_at_valley(prep: Prepared, ctx: _EmitterContext, e: Emitter, depth: int):
+    """Split a region that holds lights far brighter than its own base (peak >= contrast x the
+    median of its pixels: a globe lamp on the lit floor it touches, a spot and the lit backdrop
+    under it, two fixtures joined by the wall they light) by detecting again inside it with its
+    median as the reference level. The split is kept only when what it leaves, the base, is not
+    an emitter itself: its mean radiance is at most what a white diffuse surface lit by the rest
+    of the panorama (every pixel outside the region) could send (`_IrradianceBound`). A window's
+    sky around the sun, a downlight's bright halo pass that test and stay one light with what
+    they surround. Returns None (keep the region whole) or (emitters, emitters on the floor
+    mask) of the parts."""
+    h, w = prep.shape
+    vals = prep.scalar[e.rows, e.cols]
+    base_level = float(np.median(vals))
+    if depth >= MAX_SPLIT_DEPTH or not e.peak >= ctx.profile.contrast * base_level or not base_level > 0:
+        return None
+    sub_scalar = np.zeros((h, w), np.float32)
+    sub_scalar[e.rows, e.cols] = vals
+    sub = Prepared(rgb=prep.rgb, scalar=sub_scalar, valid=None, stray=StrayReport(), scalar_mode=prep.scalar_mode,
+                   path=prep.path, row_sums=np.bincount(e.rows, weights=vals, minlength=h).astype(np.float64),
+                   scalar_max=e.peak, _reference_level=base_level, _reference_done=True)
+    _, found, off = _detect(sub, ctx, base_level, depth + 1)
+    parts = found + off
+    if not parts:
+        return None
+    flat = e.rows.astype(np.int64) * w + e.cols
+    in_part = np.isin(flat, np.concatenate([p.rows.astype(np.int64) * w + p.cols for p in parts]), assume_unique=True)
+    base = ~in_part
+    if not base.any():
+        return found, off
+    om = ctx.omega_rows[e.rows[base]]
+    base_radiance = float(vals[base].astype(np.float64) @ om / om.sum())
+    e_max = ctx.bound().max_irradiance(e.rows, e.cols, vals)
+    if base_radiance > ctx.profile.diffuse_albedo * e_max / math.pi:
+        return None
+    return found, off
+
+
+#: Coarse grid (rows, columns) of directions for the irradiance bound: 5.6 degrees, as fine as
+#: a cosine lobe needs; and how many plane orientations are tried (Fibonacci sphere: about 13
+#: degrees apart, a cosine within 3 % of its best).
+IRRADIANCE_GRID = (32, 64)
+IRRADIANCE_NORMALS = 256
+
+
+@functools.lru_cache(maxsize=4)
+def _cosine_kernel(gh: int, gw: int) -> np.ndarray:
+    """(IRRADIANCE_NORMALS, gh * gw) float64: max(0, n . d) for Fibonacci-sphere normals n and
+    the directions d of the centres of a gh x gw equirect grid (cuboidmaps.conventions)."""
+    ys, xs = np.mgrid[0:gh, 0:gw]
+    d = cv.pixel_to_direction(xs.ravel() + 0.5, ys.ravel() + 0.5, gh, gw)
+    i = np.arange(IRRADIANCE_NORMALS) + 0.5
+    z = 1.0 - 2.0 * i / IRRADIANCE_NORMALS
+    r = np.sqrt(1.0 - z * z)
+    phi = math.pi * (1.0 + math.sqrt(5.0)) * i
+    n = np.stack([r * np.cos(phi), r * np.sin(phi), z], axis=1)
+    return np.clip(n @ np.asarray(d, np.float64).T, 0.0, None)
+
+
+class _IrradianceBound:
+    """The largest irradiance (HDR units x sr: sum of luminance x solid angle x cos) that the
+    panorama, less one region, gives a plane at the camera, over every plane orientation. A
+    diffuse surface of albedo a under irradiance E has radiance a E / pi, so a region no brighter
+    than that could be a surface lit by the rest of the panorama (the studio's grey floor under
+    its lamps, 0.14 against a bound of 1.4), not an emitter. The panorama's energy is summed on
+    a coarse grid (IRRADIANCE_GRID, by area); the region's own is taken out pixel by pixel."""
+
+    def __init__(self, lum: np.ndarray, omega_rows: np.ndarray):
+        h, w = lum.shape
+        self.shape = (h, w)
+        self.gh, self.gw = min(h, IRRADIANCE_GRID[0]), min(w, IRRADIANCE_GRID[1])
+        mean = cv2.resize(lum, (self.gw, self.gh), interpolation=cv2.INTER_AREA).astype(np.float64)
+        self.energy = (mean * cv.solid_angles(self.gh, self.gw)[:, None]).ravel()   # (gh * gw,)
+        self.kernel = _cosine_kernel(self.gh, self.gw)
+        self.omega_rows = omega_rows
+
+    def max_irradiance(self, rows: np.ndarray, cols: np.ndarray, vals: np.ndarray) -> float:
+        """Without the pixels (rows, cols) (n,) of luminances vals (n,)."""
+        h, w = self.shape
+        cell = (rows.astype(np.int64) * self.gh // h) * self.gw + cols.astype(np.int64) * self.gw // w
+        own = np.bincount(cell, weights=vals.astype(np.float64) * self.omega_rows[rows], minlength=self.energy.size)
+        return float((self.kernel @ np.clip(self.energy - own, 0.0, None)).max())
