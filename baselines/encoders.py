@@ -297,7 +297,8 @@ class CropMethod(Method):
                 raise UsageError(None, "--option", f"{cls.name}: {k} expects a {type(out[k]).__name__}, got {v!r}")
             out[k] = float(v) if isinstance(out[k], float) else v
         if isinstance(epochs, bool) or not isinstance(epochs, int) or epochs < 1:
-            raise UsageError(None, "--epochs", f"expected an integer >= 1, got {epochs!r}")
+            # the CLI refuses a bad --epochs itself: what reaches here came as --option epochs
+            raise UsageError(None, "--option epochs", f"expected an integer >= 1, got {epochs!r}")
         if isinstance(seed, bool) or not isinstance(seed, int):
             raise UsageError(None, "--seed", f"expected an integer, got {seed!r}")
         return out, epochs, seed

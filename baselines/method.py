@@ -177,7 +177,8 @@ class Method:
 
     @classmethod
     def load(cls, run_dir: Path) -> "Method":
-        raise UsageError(None, "RUN", f"{cls.name} has no run folder to load")
+        raise UsageError(run_dir, "RUN", f"{cls.name} has no run folder to load (it does not train): predict "
+                                         f"with `cuboidmaps predict --method {cls.name} DATASET --out PRED`")
 
     def predict(self, query: Query) -> np.ndarray:  # pragma: no cover - interface
         """(H, W, 3) float32, linear radiance >= 0, world-aligned equirect at query.point."""

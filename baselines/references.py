@@ -41,6 +41,16 @@ def _refuse_options(name: str, options: Mapping[str, Any], known: tuple[str, ...
         raise UsageError(None, "--option", f"{name}: unknown option(s) {', '.join(unknown)}{hint}")
 
 
+def _int_option(options: Mapping[str, Any], name: str, default: int, least: int | None) -> int:
+    """options[name] (default `default`) as an int; UsageError naming `--option NAME` for a
+    non-integer (true, 1.5, "abc") or one below `least`: refused before anything is written."""
+    v = options.get(name, default)
+    if isinstance(v, bool) or not isinstance(v, int) or (least is not None and v < least):
+        raise UsageError(None, f"--option {name}", f"expected an integer{f' >= {least}' if least is not None else ''}, "
+                                                   f"got {v!r}")
+    return v
+
+
 class SourcePanorama(Method):
     name = "source-panorama"
     info = MethodInfo(inputs=("panorama", "pose"), trains=False, output=OUTPUT, kind="reference",
@@ -185,7 +195,8 @@ class ConstantAmbient(Method):
         _refuse_options(cls.name, {k: v for k, v in options.items() if k not in ("labels", "weights")},
                         cls.options_known)
         dataset, pairs_dir, run_dir = Path(dataset), Path(pairs_dir), Path(run_dir)
-        epochs, seed = int(options.get("epochs", 1)), int(options.get("seed", 0))
+        epochs, seed = _int_option(options, "epochs", 1, 1), _int_option(options, "seed", 0, None)
+        threads = _int_option(options, "threads", training.DEFAULT_THREADS, 1)
         queries = training_queries(dataset, pairs_dir)
         if not queries:
             raise CuboidmapsError(Path(pairs_dir) / "pairs.parquet", "split", "no training pairs")
@@ -197,7 +208,7 @@ class ConstantAmbient(Method):
                 means[t] = map_mean(np.maximum(pano, 0.0))
         targets = torch.tensor(np.stack([means[q.extra["target"]] for q in queries]), dtype=torch.float64)
         config = {"method": cls.name, "dataset": provenance.dataset_identity(dataset),
-                  "train_queries": len(queries), "threads": int(options.get("threads", training.DEFAULT_THREADS)),
+                  "train_queries": len(queries), "threads": threads,
                   "paths": {"dataset": str(dataset), "pairs": str(pairs_dir)}}
 
         def build(cfg):

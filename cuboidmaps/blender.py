@@ -16,7 +16,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-from . import blender_job
+from . import blender_job, errors_catalogue
 from . import conventions as cv
 from .errors import CuboidmapsError
 
@@ -36,6 +36,11 @@ def run_job(target: str, kwargs: dict, *, timeout: float | None = None, threads:
         args_p.write_text(json.dumps({"target": target, "kwargs": kwargs}), encoding="utf-8")
         env = dict(os.environ, CUBOIDMAPS_THREADS=str(threads), PYTHONHASHSEED="0",
                    CUBOIDMAPS_PARENT_PID=str(os.getpid()))
+        # the errors catalogue's recorder (the test session) counts the child's raises too
+        sites_p = Path(tmp) / "errors-raised.json"
+        env.pop(errors_catalogue.CHILD_SITES_ENV, None)
+        if errors_catalogue.recording():
+            env[errors_catalogue.CHILD_SITES_ENV] = str(sites_p)
         cmd = [sys.executable, "-m", "cuboidmaps.blender_job", str(args_p), str(res_p)]
         log = open(log_path, "ab") if log_path else subprocess.PIPE
         try:
@@ -46,6 +51,8 @@ def run_job(target: str, kwargs: dict, *, timeout: float | None = None, threads:
         finally:
             if log_path:
                 log.close()
+            if sites_p.is_file():
+                errors_catalogue.add_raised(json.loads(sites_p.read_text(encoding="utf-8")))
         out = proc.stdout.decode("utf-8", "replace") if proc.stdout else ""
         if proc.returncode == blender_job.FAILED and res_p.exists():
             err = json.loads(res_p.read_text(encoding="utf-8")).get(blender_job.ERROR_KEY, {})

@@ -6,6 +6,9 @@ the result; any other exception exits non-zero with its traceback on stderr (the
 reports the tail).
 On Linux the child asks the kernel to kill it when the process that started it dies, so a
 driver killed with SIGKILL leaves no orphan render running.
+While the parent records raise sites (the errors catalogue's recorder: the environment names a
+file in errors_catalogue.CHILD_SITES_ENV), the child records its own and writes them there when
+it exits, so an error raised only inside a Blender job counts as covered too.
 """
 import importlib
 import json
@@ -43,8 +46,39 @@ def _fail(result_path: str, message: str, kind: str) -> int:
     return FAILED
 
 
+def _record_errors():
+    """While the parent records raise sites (the test session's errors catalogue: it names a
+    file in CHILD_SITES_ENV), record this process's; returns (recorder, file) or None."""
+    from cuboidmaps import errors_catalogue
+
+    sites_path = os.environ.get(errors_catalogue.CHILD_SITES_ENV)
+    if not sites_path:
+        return None
+    rec = errors_catalogue.Recorder()
+    rec.install()
+    return rec, sites_path
+
+
+def _write_sites(recording) -> None:
+    """The raise sites recorded in this process, for the parent to count (atomically)."""
+    rec, sites_path = recording
+    tmp = sites_path + ".tmp"
+    with open(tmp, "w", encoding="utf-8") as fh:
+        json.dump(sorted(rec.raised), fh)
+    os.replace(tmp, sites_path)
+
+
 def main(argv) -> int:
     _die_with_parent()
+    recording = _record_errors()
+    try:
+        return _run(argv)
+    finally:
+        if recording is not None:
+            _write_sites(recording)
+
+
+def _run(argv) -> int:
     args_path, result_path = argv[1], argv[2]
     with open(args_path, encoding="utf-8") as fh:
         spec = json.load(fh)

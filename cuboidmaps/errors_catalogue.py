@@ -8,8 +8,19 @@ which of them the tests raise.
 A raise site is a call `CuboidmapsError(path, field, message)` (any subclass, bare or as
 `errors.X(...)`) or `X.from_problems(problems)` in the packages' source. Its key
 `module:function#n` (n: the site's order inside that function) survives edits elsewhere in the
-file, so the committed catalogue changes only where errors change. The catalogue reads source
-text only (`ast`): it imports no stage.
+file and in other functions, so the committed catalogue changes only where errors change. It
+does not survive a raise added, removed or moved inside the same function: the sites after it
+in that function are renumbered (`f#2` becomes `f#3`). That is on purpose: the key stays short
+and readable, and the change cannot slip through, since `--check` fails and names every key
+whose error changed, and a test that names a shifted key fails on its message. After such an
+edit, regenerate the doc and update the tests' keys of that one function. The catalogue reads
+source text only (`ast`): it imports no stage.
+
+The recorder also counts errors raised in child processes: `cuboidmaps.blender.run_job` asks
+its child (`cuboidmaps.blender_job`) to record while a Recorder is installed in the parent (the
+child installs one when CHILD_SITES_ENV names a file, and writes the sites it raised there at
+exit), then hands them to the parent's recorders (`add_raised`). Ray tasks run their jobs in
+Ray's worker processes, where nothing records: the tests use the serial and local executors.
 """
 from __future__ import annotations
 
@@ -26,6 +37,9 @@ ROOT = Path(__file__).resolve().parent.parent
 DOC = ROOT / "docs" / "errors.md"
 BASE_ERRORS = ("CuboidmapsError",)
 EXIT_CODE = {"UsageError": 2}  # every other class exits 1 (cuboidmaps.cli)
+#: Set by `cuboidmaps.blender.run_job` for its child: the file where the child writes the raise
+#: sites it recorded (JSON [[file, line], ...]).
+CHILD_SITES_ENV = "CUBOIDMAPS_ERRORS_SITES"
 
 
 @dataclass(frozen=True)
@@ -219,9 +233,12 @@ def render_markdown(sites: list[Site]) -> str:
         "prints each problem as one line `cuboidmaps COMMAND: error: PATH: FIELD: MESSAGE` (empty parts",
         "left out) and exits 2 for a `UsageError`, 1 for any other (`cuboidmaps/cli.py`); no traceback,",
         "no partial output. `{...}` in a message is filled in at run time. A site's key is",
-        "`module:function#n`, n its order in the function; the test session's recorder",
-        "(tests/conftest.py) prints how many sites the tests raised and writes the list of those they",
-        "did not to `.pytest_cache/v/cuboidmaps/errors_uncovered`.",
+        "`module:function#n`, n its order in the function: a raise added, removed or moved inside a",
+        "function renumbers the sites after it in that function (and only there); `--check` then",
+        "fails and names the keys whose error changed. The test session's recorder",
+        "(tests/conftest.py) prints how many sites the tests raised (errors raised inside Blender",
+        "child processes included) and writes the list of those they did not to",
+        "`.pytest_cache/v/cuboidmaps/errors_uncovered`.",
         "",
         f"{len(sites)} raise sites in {len({s.file for s in sites})} modules; "
         f"{sum(s.exit_code == 2 for s in sites)} are usage errors (exit 2).",
@@ -240,9 +257,27 @@ def render_markdown(sites: list[Site]) -> str:
 
 
 # ---------------------------------------------------------------- recording raised sites
+_INSTALLED: list["Recorder"] = []  # the recorders installed in this process, outermost first
+
+
+def recording() -> bool:
+    """Whether a Recorder is installed in this process (run_job then asks its child to record)."""
+    return bool(_INSTALLED)
+
+
+def add_raised(sites) -> None:
+    """Give every installed recorder raise sites recorded elsewhere (a child process's):
+    an iterable of (file, line)."""
+    sites = {(str(f), int(n)) for f, n in sites}
+    for rec in list(_INSTALLED):
+        with rec._lock:
+            rec.raised |= sites
+
+
 class Recorder:
     """Records the raise site of every CuboidmapsError constructed while installed: the
-    constructing frame's (file, line), mapped to catalogue keys by the call's line range."""
+    constructing frame's (file, line), mapped to catalogue keys by the call's line range; and
+    the sites that child processes report through `add_raised`."""
 
     def __init__(self, sites: list[Site] | None = None, root: Path = ROOT):
         self.sites = sites  # read from the source when first needed
@@ -270,12 +305,15 @@ class Recorder:
             original(self, *args, **kwargs)
 
         CuboidmapsError.__init__ = recording_init
+        _INSTALLED.append(self)
 
     def uninstall(self) -> None:
         if self._original is not None:
             from .errors import CuboidmapsError
             CuboidmapsError.__init__ = self._original
             self._original = None
+            if self in _INSTALLED:
+                _INSTALLED.remove(self)
 
     def raised_keys(self) -> set[str]:
         """Catalogue keys of the sites raised so far."""
@@ -292,6 +330,28 @@ class Recorder:
         return keys
 
 
+def _rows(text: str) -> dict[str, str]:
+    """'file:key' -> the rest of its table row, for every site row of a rendered catalogue."""
+    rows, file = {}, ""
+    for line in text.splitlines():
+        if line.startswith("## `"):
+            file = line[4:].rstrip("`")
+        elif line.startswith("| `"):
+            key, rest = line[3:].split("` |", 1)
+            rows[f"{file}:{key}"] = rest.strip(" |")
+    return rows
+
+
+def key_changes(old_text: str, new_text: str) -> list[str]:
+    """The sites whose key is new, gone, or now names another error (a raise added above it in
+    its function renumbers it), between two renderings of the catalogue: one line each."""
+    old, new = _rows(old_text), _rows(new_text)
+    out = [f"{k}: new: {new[k]}" for k in new if k not in old]
+    out += [f"{k}: gone (was: {old[k]})" for k in old if k not in new]
+    out += [f"{k}: now {new[k]} (was: {old[k]})" for k in new if k in old and old[k] != new[k]]
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m cuboidmaps.errors_catalogue", description=__doc__.split("\n\n")[0])
     p.add_argument("--check", action="store_true", help="exit 1 if docs/errors.md differs from the source")
@@ -300,8 +360,11 @@ def main(argv: list[str] | None = None) -> int:
     text = render_markdown(collect_sites())
     out = Path(args.out)
     if args.check:
-        if not out.is_file() or out.read_text(encoding="utf-8") != text:
+        old = out.read_text(encoding="utf-8") if out.is_file() else ""
+        if old != text:
             print(f"{out}: out of date; run python -m cuboidmaps.errors_catalogue", file=sys.stderr)
+            for line in key_changes(old, text):
+                print(f"  {line}", file=sys.stderr)
             return 1
         return 0
     tmp = out.with_name(f".{out.name}.tmp")

@@ -18,7 +18,6 @@ in the message.
 """
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -250,21 +249,28 @@ def _bad_opening(field: str):
 def load_plan(home_dir) -> tuple[Home, list[Problem]]:
     """home.json as labelling and pairing read it: (home, problems). A passageway or window the
     parser refuses is dropped (reported, one problem each) and the rest of the home is kept; any
-    other problem raises CuboidmapsError as schema.load_home does."""
+    other problem (unreadable JSON, a bad room, panorama or id) raises CuboidmapsError with every
+    problem found. The file is read once: this is the one place that refuses a plan."""
     path = Path(home_dir) / schema.HOME_JSON
-    try:
-        return schema.load_home(home_dir), []
-    except CuboidmapsError as e:
-        bad = {_bad_opening(p.field) for p in e.problems}
-        if None in bad:
-            raise
-        problems = e.problems
-    raw = json.loads(path.read_text())
-    for fi, kind, j in sorted(bad, reverse=True):
-        del raw["floors"][fi][kind][j]
-    home, again = schema.parse_home(raw, str(path))
-    if again:
-        raise CuboidmapsError.from_problems(problems + again)
-    dropped = [Problem(p.path, p.field, f"{p.message}; this opening is left out, the rest of the home is labelled")
-               for p in problems]
-    return home, dropped
+    raw, problems = schema.read_json(path)
+    if not problems:
+        home, problems = schema.parse_home(raw, str(path))
+        if not problems:
+            return home, []
+        bad = {_bad_opening(p.field) for p in problems}
+        if None not in bad:
+            for fi, kind, j in sorted(bad, reverse=True):
+                del raw["floors"][fi][kind][j]
+            # an opening is checked against the rooms, never a room against the openings, so the
+            # plan without the refused ones parses clean; a problem here would still be reported
+            home, again = schema.parse_home(raw, str(path))
+            if not again:
+                return home, _dropped(problems)
+            problems = problems + again
+    raise CuboidmapsError.from_problems(problems)
+
+
+def _dropped(problems: list[Problem]) -> list[Problem]:
+    """The refused openings' problems as load_plan reports them: left out, the rest labelled."""
+    return [Problem(p.path, p.field, f"{p.message}; this opening is left out, the rest of the home is labelled")
+            for p in problems]

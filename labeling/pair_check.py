@@ -80,22 +80,33 @@ def crop_shows(mask: np.ndarray, ids: set, yaw: float, pitch: float, fov: float,
     return int(np.isin(mask[i, j], list(ids)).sum())
 
 
-def check_pairs(dataset: Path, pairs: pd.DataFrame) -> dict:
-    dataset = Path(dataset)
-    th = schema.load_dataset_meta(dataset).thresholds
-    found = set()
-    if len(pairs):
-        found = set(zip(pairs["home"], pairs["source"], pairs["passageway"], pairs["dest_room"]))
-    sees, true_dest, truths = {}, {}, {}
+def read_truths(dataset: Path) -> dict[str, dict]:
+    """{home: its truth.json} for every home; CuboidmapsError naming the first home without a
+    readable one (`cuboidmaps pair --check` calls this before pairing anything)."""
+    truths = {}
     for hdir in schema.home_dirs(dataset):
         t, probs = schema.read_json(hdir / TRUTH_JSON)
         if probs:
             raise CuboidmapsError(hdir / TRUTH_JSON, "", "--check needs the synthetic truth (truth.json) of every home")
         truths[hdir.name] = t
+    return truths
+
+
+def check_pairs(dataset: Path, pairs: pd.DataFrame, truths: dict[str, dict] | None = None) -> dict:
+    """The pairs scored against the synthetic truth; `truths` as read_truths gives them (read
+    here when None)."""
+    dataset = Path(dataset)
+    th = schema.load_dataset_meta(dataset).thresholds
+    found = set()
+    if len(pairs):
+        found = set(zip(pairs["home"], pairs["source"], pairs["passageway"], pairs["dest_room"]))
+    sees, true_dest = {}, {}
+    truths = read_truths(dataset) if truths is None else truths
+    for home, t in truths.items():
         for e in t["sees"]:
-            sees[(hdir.name, e["panorama"], e["passageway"], e["space"])] = float(e["visible_fraction"])
+            sees[(home, e["panorama"], e["passageway"], e["space"])] = float(e["visible_fraction"])
         for e in t.get("pairs", []):
-            true_dest.setdefault((hdir.name, e["source"], e["passageway"]), set()).add(e["destination"])
+            true_dest.setdefault((home, e["source"], e["passageway"]), set()).add(e["destination"])
     out = score_pairs(found, sees)
     # Easy / Hard on the pairs that see (a wrong pair has no true difficulty)
     pred, true = [], []

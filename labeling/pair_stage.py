@@ -195,13 +195,21 @@ def pair_dataset(dataset: str | Path, labels: str | Path | None = None, out: str
     if not (labels / label_stage.LABELS_PARQUET).is_file():
         raise UsageError(labels, "labels", "no labels.parquet here: run `cuboidmaps label DATASET` first "
                                            "(pairs need the labels' split and the destination rooms' labels)")
-    out = Path(out) if out is not None else root / DEFAULT_OUT
-    out.mkdir(parents=True, exist_ok=True)
-    durable.remove_temporaries(out)  # what a killed run left
+    # every input refused before the output folder is made (no partial output)
     split, probs = schema.read_json(labels / splits.SPLIT_JSON)
     if probs:
         raise CuboidmapsError.from_problems(probs)
+    if not isinstance(split, dict) or not all(isinstance(split.get(k), list) for k in ("train", "test")):
+        raise CuboidmapsError(labels / splits.SPLIT_JSON, "", "expected an object with the lists of home ids "
+                                                            "\"train\" and \"test\" (written by `cuboidmaps label`)")
     which = splits.split_of(split)
+    if check:
+        from . import pair_check
+
+        truths = pair_check.read_truths(root)  # --check refuses a dataset without truth before pairing
+    out = Path(out) if out is not None else root / DEFAULT_OUT
+    out.mkdir(parents=True, exist_ok=True)
+    durable.remove_temporaries(out)  # what a killed run left
     table = pd.read_parquet(labels / label_stage.LABELS_PARQUET)
     # the destination's labels row of each (home, room, viewpoint), looked up once per pair
     dest_labels = {(r["home"], r["room"], r["viewpoint"]): r for r in table.to_dict("records")}
@@ -249,9 +257,7 @@ def pair_dataset(dataset: str | Path, labels: str | Path | None = None, out: str
               "test": int((df["split"] == "test").sum()) if len(df) else 0,
               "problems": [p.to_json() for p in problems]}
     if check:
-        from . import pair_check
-
-        report.update(pair_check.check_pairs(root, df))
+        report.update(pair_check.check_pairs(root, df, truths))
     schema.write_json(out / "report.json", report)
     return report
 

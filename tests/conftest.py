@@ -43,6 +43,19 @@ def pytest_configure(config):
     config._cuboidmaps_errors_keys = set()
 
 
+@pytest.fixture
+def recorder():
+    """A Recorder installed for one test (nested inside the session's, which keeps recording):
+    `recorder.raised_keys()` are the catalogue keys of the errors raised during the test, in
+    this process and in the Blender children it started."""
+    from cuboidmaps.errors_catalogue import Recorder
+
+    rec = Recorder()
+    rec.install()
+    yield rec
+    rec.uninstall()
+
+
 def pytest_sessionfinish(session):
     config = session.config
     recorder = getattr(config, "_cuboidmaps_errors", None)

@@ -245,8 +245,9 @@ def test_structured3d_broken_annotation_skips_the_scene(breaks, tmp_path, capsys
     out = tmp_path / "ds"
     rc, err = convert(capsys, "structured3d", scene, out)
     assert rc == 1
-    path = f"{scene.name}/home.json" if breaks is _duplicate_room else _ann(scene)
-    assert str(path) in err and field in err and message in err and f"home {scene.name} skipped" in err, err
+    # write_home#1 names the home.json it refused to write, under --out as given
+    path = out / "homes" / scene.name / "home.json" if breaks is _duplicate_room else _ann(scene)
+    assert f"{path}: " in err and field in err and message in err and f"home {scene.name} skipped" in err, err
     assert not (out / "homes" / scene.name).exists()
 
 
@@ -526,8 +527,10 @@ def test_matterport_hdr_without_imagecodecs_is_named(tmp_path, capsys, monkeypat
     monkeypatch.setitem(sys.modules, "imagecodecs", None)  # import imagecodecs -> ImportError
     rc, err = convert(capsys, "matterport3d", h, tmp_path / "ds", "--width", WIDTH, "--hdr")
     assert rc == 1
-    assert "--hdr: needs the imagecodecs package (JPEG XR decoding)" in err
-    assert not (tmp_path / "ds" / "homes" / mpfx.HOUSE).exists()
+    # refused once for the run, before any work (not once per panorama), and nothing written
+    assert [ln for ln in err.splitlines() if ln.strip()] == \
+        ["cuboidmaps convert: error: --hdr: needs the imagecodecs package (JPEG XR decoding)"]
+    assert not (tmp_path / "ds").exists()
 
 
 def test_zind_non_numeric_camera_height_of_a_primary_panorama_is_named(tmp_path, capsys):

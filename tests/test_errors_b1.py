@@ -316,7 +316,6 @@ def _orphan_checkpoint(run):
     (_broken_config, [], "config.json"),
     (_list_config, [], "config.json: expected a JSON object"),
     (_orphan_checkpoint, [], "config.json: run folder has checkpoints but no config.json"),
-    (None, ["epochs=0"], "epochs: expected an integer >= 1, got 0"),
 ])
 def test_train_refuses_a_bad_run_folder_or_epochs(tiny_pairs, tmp_path, capsys, prepare, options, needle):
     root, pairs = tiny_pairs

@@ -262,7 +262,7 @@ def test_train_refuses_no_training_pairs(tiny_pairs, tmp_path, capsys, method, n
 
 
 @pytest.mark.parametrize("method,option,field,needle", [
-    ("local-sh", "epochs=0", "--epochs", "expected an integer >= 1"),               # CropMethod.options#3
+    ("local-sh", "epochs=0", "--option epochs", "expected an integer >= 1"),        # CropMethod.options#3
     ("ni++", "batch_size=0", "--option batch_size", "expected an integer >= 1"),  # ni check_options#2
     ("ni++", "hole_weight=-1", "--option hole_weight", "expected a positive number"),  # ni check_options#3
     ("ni++", "channels=[4,0]", "--option channels", "expected a list of positive integers"),  # #4

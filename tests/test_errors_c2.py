@@ -274,7 +274,10 @@ def test_simulate_refuses_a_bad_manifest(study, tmp_path, capsys, edit, needle):
 
 
 @pytest.mark.parametrize("extra, field", [(["--raters", "0"], "--raters"),
-                                          (["--raters", "2", "--noise", "-1"], "options")])
+                                          (["--raters", "2", "--noise", "-1"], "--noise: must be a number >= 0, got -1.0"),
+                                          (["--raters", "2", "--tie", "nan"], "--tie: must be a number >= 0 (JOD), got nan"),
+                                          (["--raters", "2", "--lapse", "1.5"], "--lapse: must be a probability in [0, 1]"),
+                                          (["--raters", "2", "--careless", "3"], "--careless: must be a count in 0..2")])
 def test_simulate_refuses_bad_options(study, tmp_path, capsys, extra, field):
     d, _ = study
     _cli_fails(capsys, ["study", "simulate", str(d), "--prefer", "a>b>c", *extra, "--out", str(tmp_path / "r")],

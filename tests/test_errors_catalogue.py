@@ -64,15 +64,6 @@ def test_check_mode_names_an_out_of_date_doc(tmp_path, capsys):
     assert "out of date" in capsys.readouterr().err
 
 
-@pytest.fixture
-def recorder():
-    """A Recorder installed for one test (nested inside the session's, which keeps recording)."""
-    rec = ec.Recorder()
-    rec.install()
-    yield rec
-    rec.uninstall()
-
-
 def test_recorder_maps_a_raise_to_its_key(recorder):
     assert main(["bench", "no-such-bench"]) == 2
     assert recorder.raised_keys() == {"cuboidmaps.bench:main#1"}

@@ -61,8 +61,14 @@ def simulate_responses(manifest: dict, quality: dict[str, float], n_raters: int,
     raters (the last ones) answer at random. Rater k draws from numpy's default_rng([seed, k])."""
     if n_raters < 1:
         raise UsageError(None, "--raters", f"must be >= 1, got {n_raters}")
-    if noise < 0 or tie < 0 or not 0 <= lapse <= 1 or not 0 <= careless <= n_raters:
-        raise UsageError(None, "options", "need noise >= 0, tie >= 0, 0 <= lapse <= 1, 0 <= careless <= raters")
+    # each test is written so that NaN fails it (every comparison with NaN is False)
+    for flag, value, ok, expected in (("--noise", noise, noise >= 0, "a number >= 0"),
+                                      ("--tie", tie, tie >= 0, "a number >= 0 (JOD)"),
+                                      ("--lapse", lapse, 0 <= lapse <= 1, "a probability in [0, 1]"),
+                                      ("--careless", careless, 0 <= careless <= n_raters,
+                                       f"a count in 0..{n_raters} (--raters)")):
+        if not ok:
+            raise UsageError(None, flag, f"must be {expected}, got {value}")
     by_id = {q["id"]: q for q in manifest["questions"]}
     scale = noise / math.log(3.0)
     out = []

@@ -28,7 +28,7 @@ import torch
 from cuboidmaps import durable, provenance
 from cuboidmaps.cuboidmap import CuboidMap, render_envmap
 from cuboidmaps.labeling.classes_to_cuboid import Bins, cuboid_from_classes
-from cuboidmaps.errors import CuboidmapsError, UsageError
+from cuboidmaps.errors import CuboidmapsError, Problem, UsageError
 from cuboidmaps.labeling import bins as lbins
 from cuboidmaps.schema import write_json
 
@@ -305,6 +305,12 @@ def load_predictor(run_dir: Path, cfg: dict, head_epochs: list[int] | None = Non
     return HeadPredictor(models, heads, np.asarray(constants), cfg.get("input_stats"))
 
 
+def _inside(problems: list[Problem], key: str) -> list[Problem]:
+    """Problems of a value parsed on its own, moved to where it sits in its file: field
+    `key.<field>` (the path stays the file's)."""
+    return [Problem(p.path, f"{key}.{p.field}" if p.field else key, p.message) for p in problems]
+
+
 def run_history(run_dir: Path) -> list[dict]:
     """The history of the run's last checkpoint (every epoch's figures); CuboidmapsError when
     there is none."""
@@ -474,9 +480,9 @@ class CuboidMethod(Method):
         for key in ("classes", "bins", "options"):
             if not isinstance(cfg.get(key), dict):
                 raise CuboidmapsError(path, key, "missing: not a cuboid model run")
-        binset, probs = lbins.parse_bins(cfg["bins"], f"{path}: bins")
+        binset, probs = lbins.parse_bins(cfg["bins"], str(path))
         if probs:
-            raise CuboidmapsError.from_problems(probs)
+            raise CuboidmapsError.from_problems(_inside(probs, "bins"))
         return cls(load_predictor(run_dir, cfg), cfg, Bins.from_json(binset.to_json(), str(path)), run_dir)
 
     def pair_prediction(self, query: Query) -> np.ndarray:

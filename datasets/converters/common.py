@@ -352,10 +352,12 @@ def write_home(out: Path, home: dict, panoramas: dict) -> None:
     home that validate would refuse); panoramas: {id: (rgb (H, W, 3) float32, depth (H, W)
     float32 metres, camera_to_world (4, 4))}. Written under homes/.<id>.tmp, then renamed."""
     hid = home["home_id"]
-    _, probs = schema.parse_home(home, f"{hid}/{schema.HOME_JSON}")
+    final = out / schema.HOMES_DIR / hid
+    # named by the file it would be (under --out as the user typed it, like every other path the
+    # converters report), though it is never written
+    _, probs = schema.parse_home(home, str(final / schema.HOME_JSON))
     if probs:
         raise CuboidmapsError.from_problems(probs)
-    final = out / schema.HOMES_DIR / hid
     tmp = out / schema.HOMES_DIR / f".{hid}.{os.getpid()}.tmp"
     if tmp.exists():
         shutil.rmtree(tmp)

@@ -52,6 +52,8 @@ def convert(src, out, *, width: int = 1024, hdr: bool = False, progress: bool = 
         raise UsageError(None, "--width", f"must be an even number >= 4, got {width}")
     src, out = Path(src), Path(out)
     houses = find_houses(src)
+    if hdr:
+        _jpegxr_decoder()  # a missing codec is refused once, before anything is written
     colour_note = ("rgb: the raw HDR images (JPEG XR, linear, unknown absolute scale) resampled through "
                    "their cameras' distortion" if hdr else
                    "rgb: Matterport's tone-mapped 8-bit images decoded as sRGB to linear [0, 1] (LDR)")
@@ -361,14 +363,20 @@ def _views(hdir: Path, name: str, cams: list):
     return views
 
 
+def _jpegxr_decoder():
+    """imagecodecs.jpegxr_decode (bytes -> array); CuboidmapsError when imagecodecs is missing."""
+    try:
+        import imagecodecs
+    except ImportError:  # a declared dependency (requirements.lock.in), but an install may lack it
+        raise CuboidmapsError(None, "--hdr", "needs the imagecodecs package (JPEG XR decoding)") from None
+    return imagecodecs.jpegxr_decode
+
+
 def _hdr_views(hdir: Path, name: str, cams: list):
     """The raw HDR images of a panorama, one per scan line's camera / yaw: (rgb float32 linear,
     intrinsics (11,), camera_to_world (4, 4)). Pose and intrinsics file names are tried with
     and without the underscore before the indices (`_pose_0_1` / `_pose0_1`)."""
-    try:
-        import imagecodecs
-    except ImportError:  # pragma: no cover - a declared dependency (requirements.lock.in)
-        raise CuboidmapsError(None, "--hdr", "needs the imagecodecs package (JPEG XR decoding)") from None
+    decode = _jpegxr_decoder()
     out = []
     for _, depth_name, _, _ in cams:
         cam, yaw = depth_name.rsplit("_d", 1)[1].split(".")[0].split("_")
@@ -376,7 +384,7 @@ def _hdr_views(hdir: Path, name: str, cams: list):
         if not path.is_file():
             raise CuboidmapsError(path, "", "file not found (the raw HDR image)")
         try:
-            img = np.asarray(imagecodecs.jpegxr_decode(path.read_bytes()), dtype=np.float32)
+            img = np.asarray(decode(path.read_bytes()), dtype=np.float32)
         except Exception as e:  # the codec raises its own error types on damage
             raise CuboidmapsError(path, "", f"cannot be decoded as JPEG XR ({e})") from None
         if img.ndim != 3 or img.shape[2] < 3 or not np.isfinite(img).all():
