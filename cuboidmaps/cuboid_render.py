@@ -64,7 +64,9 @@ def render_envmap(cmap: CuboidMap, point, height: int, width: int, *, yaw: float
     P = _check_point(point)
     half = cmap.half
     lim = half - _effective_margin(half, margin)
-    p = np.minimum(np.maximum(cmap.to_local(P), -lim), lim)  # (np.clip's Python layers cost more here)
+    # the drawing code reads the point and the half extents as Python floats: lists index faster
+    p = np.minimum(np.maximum(cmap.to_local(P), -lim), lim).tolist()  # (np.clip's Python layers cost more here)
+    half = half.tolist()
     H, W = int(height), int(width)
     rot = float(yaw) - cmap.yaw  # local azimuth = panorama azimuth + rot
     psi = _columns(W) + rot
@@ -166,8 +168,8 @@ def _draw_ambient(out, amb, p, half, psi, ux, uy, H, W, corners) -> None:
     so a corner pixel is exactly the width-weighted sum of its two parts (the boundary's kink at
     the corner never lies inside a part). Rows between the boundaries take the walls mixed by
     width, which is exact there."""
-    a, b, c = (float(x) for x in half)
-    px, py, pz = (float(x) for x in p)
+    a, b, c = half
+    px, py, pz = p
     dpsi = 2 * np.pi / W
     if corners is None:
         wall = _wall_colours(a, b, px, py, psi, W, amb).astype(np.float32).reshape(-1)  # (3W,)
@@ -184,16 +186,23 @@ def _draw_ambient(out, amb, p, half, psi, ux, uy, H, W, corners) -> None:
         width[cols] = xc
         width[W:] = 1.0 - xc
     # horizontal distance r from p to the walls along each (part) column's azimuth, and dr/dpsi
-    sx = np.where(ux >= 0, a, -a) - px
-    sy = np.where(uy >= 0, b, -b) - py
+    # (|ux|, |uy| floored: where one is 0 the other is 1, so that wall is the nearer one)
     n = ux.size
-    rx = np.divide(sx, ux, out=np.full(n, np.inf), where=ux != 0)
-    ry = np.divide(sy, uy, out=np.full(n, np.inf), where=uy != 0)
+    aux, auy = np.abs(ux), np.abs(uy)
+    rx = np.copysign(a, ux)
+    rx -= px
+    np.abs(rx, out=rx)
+    rx /= np.maximum(aux, 1e-300)
+    ry = np.copysign(b, uy)
+    ry -= py
+    np.abs(ry, out=ry)
+    ry /= np.maximum(auy, 1e-300)
     on_x = rx <= ry
     r = np.where(on_x, rx, ry)
-    t_x = np.divide(uy, ux, out=np.zeros(n), where=ux != 0)
-    t_y = np.divide(ux, uy, out=np.zeros(n), where=uy != 0)
-    dr = np.where(on_x, r * t_x, -r * t_y)
+    # on an x wall r = sx / ux and |dr/dpsi| = r |uy / ux|; on a y wall r |ux / uy|
+    dr = np.where(on_x, auy, aux)
+    dr /= np.where(on_x, aux, auy)
+    dr *= r
     amb32 = amb.astype(np.float32)
     if corners is not None:
         # each (part) column's wall is the one its middle sees; between the boundaries a corner
@@ -470,11 +479,12 @@ def _draw_light(out, lt: Light, p, half, rot, ux, uy, H, W, rgb, drgb, exact: li
             cov = ((aes <= hs - hf) & (aet <= ht - hf)).astype(f32)  # wholly inside: 1
             near = (aes < hs + hf) & (aet < ht + hf)
             near &= cov == 0                                          # neither 1 nor surely 0
-            ri, cj = np.nonzero(near)
-            if ri.size:
+            flat_near = np.flatnonzero(near)  # flat indices: 2-D nonzero / indexing cost several times more
+            if flat_near.size:
+                ri, cj = np.divmod(flat_near, j1 - j0)
                 a_, b_ = ra[e0 + ri].astype(f32), rb[e0 + ri].astype(f32)
                 ax, ay = np.abs(cx[cj]), np.abs(cy[cj])
-                es_e, et_e = es[ri, cj], et[ri, cj]
+                es_e, et_e = es.reshape(-1)[flat_near], et.reshape(-1)[flat_near]
                 # both axes in one call (a call's fixed cost is most of its time here)
                 m = ri.size
                 hw = np.empty(2 * m, f32)
@@ -484,7 +494,7 @@ def _draw_light(out, lt: Light, p, half, rot, ux, uy, H, W, rgb, drgb, exact: li
                 c_s, c_t = c_st[:m], c_st[m:]
                 both = _both_fractional(c_s, c_t)
                 c_s *= c_t
-                cov[ri, cj] = c_s
+                cov.reshape(-1)[flat_near] = c_s
                 if both is not None:  # footprints over edges of both axes: the exact area there
                     (k,) = both
                     rk, ck = ri[k], j0 + cj[k]
@@ -560,11 +570,12 @@ def _draw_wall_lights(out, lights, p, half, rot, ux, uy, H, W, exact: list, touc
     cov = (aet <= ht32 - hf).astype(f32)                 # wholly inside along t: 1
     near = aet < ht32 + hf
     near &= cov == 0
-    ri, cj = np.nonzero(near)
-    if ri.size:
-        et_e = et[ri, cj]
+    flat_near = np.flatnonzero(near)  # flat indices: 2-D nonzero / indexing cost several times more
+    if flat_near.size:
+        ri, cj = np.divmod(flat_near, near.shape[1])
+        et_e = et.reshape(-1)[flat_near]
         c_t = _interval_cov(et_e.copy(), ht32[cj], row_x[ri] * gxc[cj], row_y[ri] * gyc[cj])
-        cov[ri, cj] = c_t
+        cov.reshape(-1)[flat_near] = c_t
         both = _both_fractional(c_t, part_s[cj], b_is_mask=True)
         if both is not None:
             # signed derivatives of (s, t) along the column and the row (module docstring of
@@ -715,20 +726,27 @@ _PY = np.array([-0.5, -0.5, 0.5, 0.5])
 def _clip_below(u, w, lim):
     """Clip polygons (rows of u, w: (M, n) vertex coordinates) to u <= lim (M, 1): (M, 2n) each.
     Every edge emits its start (projected onto the side if outside) and its crossing (or its
-    end projected, where it has none): collinear detours add no area."""
+    end projected, where it has none): collinear detours add no area. An edge from the side
+    itself outwards counts as not crossing (its end projected lies on the side too)."""
     nxt = _NEXT[u.shape[1]]
-    u2, w2 = u[:, nxt], w[:, nxt]
+    w2 = w[:, nxt]
     d = u - lim
     d2 = d[:, nxt]
-    cross = (d > 0) != (d2 > 0)
-    f = np.divide(d, d - d2, out=np.zeros(d.shape), where=cross)
+    cross = d * d2 < 0.0
+    # the fraction along the edge where it meets u = lim; 1 (its end) where it does not
+    f = np.divide(d, d - d2, out=np.ones(d.shape), where=cross)
     nu = np.empty((u.shape[0], 2 * u.shape[1]))
     nw = np.empty_like(nu)
     np.minimum(u, lim, out=nu[:, 0::2])
     nw[:, 0::2] = w
-    nu[:, 1::2] = np.where(cross, u + f * (u2 - u), np.minimum(u2, lim))
-    nw[:, 1::2] = w + f * (w2 - w)  # f = 0 without a crossing: the end's w
-    nw[:, 1::2] += np.where(cross, 0.0, w2 - w)
+    # the second point: on the side when the edge starts outside (entering or staying out)
+    # or crosses, else the end (inside): lim where d > 0, else min(u2, lim)
+    np.minimum(nu[:, 0::2][:, nxt], lim, out=nu[:, 1::2])  # = min(u2, lim)
+    np.copyto(nu[:, 1::2], lim, where=d > 0.0)
+    w2 -= w
+    w2 *= f
+    w2 += w
+    nw[:, 1::2] = w2
     return nu, nw
 
 
