@@ -44,7 +44,8 @@ def box_panorama(room_min, room_max, camera_to_world, height: int, width: int, *
 
     openings: [(exit_face, lo (3,), hi (3,), beyond)] — where a ray leaves through `exit_face`
     (0..5 as geometry.ray_box) at a point inside the box lo..hi, it goes on: `beyond` is None
-    (outdoors: depth inf, sky colour 2000) or (box_min, box_max) of the room behind.
+    (outdoors: depth inf, sky colour 2000) or (box_min, box_max) of the room behind, or
+    (box_min, box_max, lights) with that room's lights (as `lights`), which the opening shows.
     lights: [(exit_face, lo (3,), hi (3,), rgb (3,))] — rectangles on the box's faces that show
     `rgb` (an emitter flush with the face: depth unchanged).
     """
@@ -63,9 +64,14 @@ def box_panorama(room_min, room_max, camera_to_world, height: int, width: int, *
             depth[through] = np.inf
             rgb[through] = 2000.0
         else:
-            _, t2, _, _ = geometry.ray_box(o, d, beyond[0], beyond[1])
+            _, t2, _, face2 = geometry.ray_box(o, d, beyond[0], beyond[1])
             depth[through] = t2[through]
             rgb[through] *= 0.5
+            p2 = o + d * t2[..., None]
+            for exit2, lo2, hi2, value in (beyond[2] if len(beyond) > 2 else ()):
+                on = through & (face2 == exit2) & np.all((p2 >= np.asarray(lo2) - 1e-9)
+                                                         & (p2 <= np.asarray(hi2) + 1e-9), axis=-1)
+                rgb[on] = np.asarray(value, dtype=np.float32)
     return rgb, depth.astype(np.float32)
 
 
@@ -80,12 +86,15 @@ TINY_OPENINGS = {
            (2, (1, 0, 0.9), (2.5, 0, 2.0), None)],
     "r1": [(0, (4, 1.0, 0.0), (4, 1.9, 2.1), ((0, 0, 0), (4, 3, 2.6)))],
 }
+#: The room behind the door of each room of the tiny home (TINY_OPENINGS), whose lights it shows.
+TINY_BEYOND = {"r0": "r1", "r1": "r0"}
 
 
 def make_tiny_dataset(root: str | Path, *, height: int = 32, width: int = 64, homes: int = 1,
                       with_lights: bool = True) -> Path:
     """Write a valid tiny dataset (dataset.json, homes/h000k/...) under `root`; returns root.
-    With `with_lights`, r0 has a ceiling panel and r1 a wall lamp (TINY_LIGHTS)."""
+    With `with_lights`, r0 has a ceiling panel and r1 a wall lamp (TINY_LIGHTS), each seen through
+    the door from the other room too."""
     root = Path(root)
     schema.write_json(root / schema.DATASET_JSON, dataset_meta_json())
     for h in range(homes):
@@ -100,7 +109,10 @@ def make_tiny_dataset(root: str | Path, *, height: int = 32, width: int = 64, ho
             poly = np.asarray(room["polygon"], dtype=float)
             lo = [poly[:, 0].min(), poly[:, 1].min(), room["floor_z"]]
             hi = [poly[:, 0].max(), poly[:, 1].max(), room["ceiling_z"]]
-            rgb, depth = box_panorama(lo, hi, pose, height, width, openings=TINY_OPENINGS[ref["room"]],
+            openings = [(f, a, b, beyond if beyond is None or not with_lights
+                         else (*beyond, TINY_LIGHTS[TINY_BEYOND[ref["room"]]]))
+                        for f, a, b, beyond in TINY_OPENINGS[ref["room"]]]
+            rgb, depth = box_panorama(lo, hi, pose, height, width, openings=openings,
                                       lights=TINY_LIGHTS[ref["room"]] if with_lights else ())
             pd = hd / schema.PANOS_DIR / ref["id"]
             hdrio.write_rgb(pd / schema.RGB_EXR, rgb)
