@@ -12,11 +12,15 @@ labels.parquet, split.json): finds every pair (pairs.py), cuts each pair's model
     homes/H/pairs.json     the home's rows and problems with the digest of what they came from:
                            a rerun skips a home whose digest (inputs, labels, crop size) holds
     report.json            counts, problems and, with --check, the scores against the truth
-Easy when a light of the destination room (from its labels: each light's box on its face) is
-visible in the input: a point of the light, seen from the source camera, falls inside the crop,
-faces the camera, and the source depth there reaches it within a tolerance thinner than a wall
-(not hidden). Hard otherwise. The crops' white point is `crop_white` (what labelling used as
-the light threshold, whatever the profile).
+Easy when a light of the destination room is visible in the input (thesis §4: "a light source
+is visible in the input image"), by the light's own pixels: either a labelled light (each light's
+and emitter's box on its face, sampled every 5 cm over the whole box) has points inside the crop
+that face the camera, that the source depth reaches within a tolerance thinner than a wall, and
+whose source pixel is at least twice its face's ambient level (is_easy); or, for lights the
+labels do not hold, a pixel of the crop at or above labelling's light threshold lies, by its
+depth, on the destination room's walls or ceiling, away from its windows, in a bright region
+that does not reach the floor (unlabelled_light_visible). Hard otherwise. The crops' white point
+is `crop_white` (what labelling used as the light threshold, whatever the profile).
 """
 from __future__ import annotations
 
@@ -24,16 +28,21 @@ import errno
 import json
 import math
 import sys
+from dataclasses import dataclass
 from pathlib import Path
+from typing import NamedTuple
 
 import cv2
 import numpy as np
 import pandas as pd
+from matplotlib.path import Path as MplPath
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
 from tqdm import tqdm
 
 from cuboidmaps import durable
 from cuboidmaps import conventions as cv
-from cuboidmaps import hdrio, schema
+from cuboidmaps import geometry, hdrio, schema
 from cuboidmaps.errors import CuboidmapsError, Problem, UsageError
 
 from . import cuboids as cb
@@ -41,6 +50,7 @@ from . import label as lb
 from . import label_stage
 from . import model_inputs as mi
 from . import splits
+from .lights import LUMINANCE_WEIGHTS
 from .pairs import PanoView, find_pairs
 
 DEFAULT_OUT = Path("derived") / "pairs"
@@ -80,18 +90,38 @@ def _near_window(box, rects) -> bool:
     return any(box[0] < r[2] + m and box[2] > r[0] - m and box[1] < r[3] + m and box[3] > r[1] - m for r in rects)
 
 
-def light_points(room_labels: dict, per_light: int = 9, emitters: bool = True, windows: dict | None = None
-                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(points (N, 3), normals (N, 3), areas (N,)): world points on the room's labelled lights (a
-    3x3 grid on each light's box, a hair in front of its face), the unit normal each light faces
-    along (into the room: a light shines from its face's inner side only) and the face area in
-    m^2 each point stands for. The lights: each lit face's fused lights (label.fuse_face_lights)
-    and, with `emitters`, the emitters detected on its walls and ceiling (lights.detect_emitters:
-    the small spots and lamps the thesis's 1.5 % rule leaves out of the label, which a crop
-    still shows as lights). `windows` ({face: rects}, window_rects): boxes near a window are
-    daylight and left out."""
+#: Sample spacing (metres, at most) over a light's box: a grid of cells covering the whole box,
+#: one point at each cell's centre, so a crop that shows only the edge of a large panel still
+#: holds some of its points (a 3x3 grid at 20-80 % of the box left a panel's outer fifth
+#: unsampled: issue 14's true Easy pairs whose crop showed 50 to 300 pixels of a panel).
+LIGHT_SAMPLE_SPACING_M = 0.05
+
+
+class LightSamples(NamedTuple):
+    """Points on a room's labelled lights (light_points): points (N, 3) world metres, normals
+    (N, 3) unit (the way each light faces), areas (N,) m^2 of face each point stands for, and
+    ambient (N,): the ambient level of the point's face (labels' ambient scalar, HDR units; 0
+    where the labels have none)."""
+
+    points: np.ndarray
+    normals: np.ndarray
+    areas: np.ndarray
+    ambient: np.ndarray
+
+
+def light_points(room_labels: dict, spacing_m: float = LIGHT_SAMPLE_SPACING_M, emitters: bool = True,
+                 windows: dict | None = None) -> LightSamples:
+    """World points on the room's labelled lights: on each light's box, the centres of a grid of
+    cells at most `spacing_m` on a side covering the whole box, a hair in front of its face, with
+    the unit normal each light faces along (into the room: a light shines from its face's inner
+    side only), the face area each point stands for (the cells of a box sum to its area) and its
+    face's ambient level. The lights: each lit face's fused lights (label.fuse_face_lights) and,
+    with `emitters`, the emitters detected on its walls and ceiling (lights.detect_emitters: the
+    small spots and lamps the thesis's 1.5 % rule leaves out of the label, which a crop still
+    shows as lights). `windows` ({face: rects}, window_rects): boxes near a window are daylight
+    and left out."""
     cuboid = cb.RoomCuboid.from_json(room_labels["cuboid"])
-    pts, nrm, areas = [], [], []
+    pts, nrm, areas, amb = [], [], [], []
     for face, fv in sorted(room_labels["faces"].items()):
         li = fv.get("light") or {}
         boxes = list(li.get("boxes_m", [])) if li.get("present") else []
@@ -104,16 +134,20 @@ def light_points(room_labels: dict, per_light: int = 9, emitters: bool = True, w
         origin, u, v, _, _ = cuboid.face_frame(face)
         # a wall's u x v points into the room; the ceiling faces down and the floor up
         inward = {"ceiling": np.array([0.0, 0.0, -1.0]), "floor": np.array([0.0, 0.0, 1.0])}.get(face, np.cross(u, v))
-        n_side = int(round(math.sqrt(per_light)))
-        g = np.linspace(0.2, 0.8, n_side)
+        level = float((fv.get("ambient") or {}).get("scalar") or 0.0)
         for u0, v0, u1, v1 in boxes:
-            for a in g:
-                for b in g:
-                    pts.append(origin + u * (u0 + a * (u1 - u0)) + v * (v0 + b * (v1 - v0)) + 0.01 * inward)
-                    nrm.append(inward)
-                    areas.append((u1 - u0) * (v1 - v0) / n_side ** 2)
-    return (np.asarray(pts, dtype=np.float64).reshape(-1, 3), np.asarray(nrm, dtype=np.float64).reshape(-1, 3),
-            np.asarray(areas, dtype=np.float64))
+            nu = max(1, math.ceil((u1 - u0) / spacing_m))
+            nv = max(1, math.ceil((v1 - v0) / spacing_m))
+            gu = u0 + (np.arange(nu) + 0.5) / nu * (u1 - u0)
+            gv = v0 + (np.arange(nv) + 0.5) / nv * (v1 - v0)
+            uu, vv = np.meshgrid(gu, gv, indexing="ij")
+            pts.append(origin + np.outer(uu.ravel(), u) + np.outer(vv.ravel(), v) + 0.01 * inward)
+            nrm.append(np.tile(inward, (nu * nv, 1)))
+            areas.append(np.full(nu * nv, (u1 - u0) * (v1 - v0) / (nu * nv)))
+            amb.append(np.full(nu * nv, level))
+    if not pts:
+        return LightSamples(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0), np.zeros(0))
+    return LightSamples(np.concatenate(pts), np.concatenate(nrm), np.concatenate(areas), np.concatenate(amb))
 
 
 #: Easy/Hard's depth tolerance: a light point counts as reached when the source depth there is at
@@ -123,16 +157,29 @@ EASY_TOL_ABS_M = 0.02
 EASY_TOL_REL = 0.005
 
 
+#: A labelled light's point counts as shown only where the source pixel it falls in is at least
+#: this many times its face's ambient level (labels' ambient scalar): a pixel the fixture covers,
+#: at least in part, not the face around it. A label box is wider than its fixture (the rim
+#: pixels the detection grows into, half a pixel added on each side), so its border reaches
+#: into crops that show no light at all (issue 14: three such true Hard pairs called Easy). The
+#: light's own pixels, however dim a small spot's partly covered pixels are (4000 to 13000 over
+#: a ceiling at 1000 to 3000 in the demo set), stand far above that; its glow on the face does not.
+EASY_PIXEL_OVER_AMBIENT = 2.0
+
+
 def is_easy(points: np.ndarray, src: PanoView, yaw: float, pitch: float, fov: float,
-            normals: np.ndarray | None = None, areas: np.ndarray | None = None) -> bool:
-    """Is a light visible in the crop? Its points (N, 3) count where they are in the crop's field
-    of view, face the source camera (their light's normal (N, 3) towards it: a lamp on the far
-    side of the door wall shines away from the viewer) and are not hidden (the source depth of
-    their pixel reaches them within EASY_TOL_ABS_M + EASY_TOL_REL x distance; invalid depth
-    never does). Without `areas` one such point is enough; with them (m^2 per point), the
-    visible points' solid angle (area x cos / distance^2) must reach one source pixel's: a
-    ceiling spot a tenth of a pixel across, seen through a door, is a glow in the crop, not a
-    light."""
+            normals: np.ndarray | None = None, areas: np.ndarray | None = None, *,
+            rgb: np.ndarray | None = None, ambient: np.ndarray | None = None) -> bool:
+    """Is a labelled light visible in the crop? Its points (N, 3) count where they are in the
+    crop's field of view, face the source camera (their light's normal (N, 3) towards it: a lamp
+    on the far side of the door wall shines away from the viewer), are not hidden (the source
+    depth of their pixel reaches them within EASY_TOL_ABS_M + EASY_TOL_REL x distance; invalid
+    depth never does) and, given the source panorama's `rgb` (H, W, 3) and each point's face
+    `ambient` level (N,), show light there: the pixel's luminance is at least
+    EASY_PIXEL_OVER_AMBIENT x the ambient (a point whose face has no ambient level, 0, is not
+    gated). Without `areas` one such point is enough; with them (m^2 per point), the visible
+    points' solid angle (area x cos / distance^2) must reach one source pixel's: a ceiling spot
+    a tenth of a pixel across, seen through a door, is a glow in the crop, not a light."""
     if len(points) == 0:
         return False
     pose = src.pose
@@ -154,10 +201,14 @@ def is_easy(points: np.ndarray, src: PanoView, yaw: float, pitch: float, fov: fl
     x, y = cv.direction_to_pixel(rel[inside], h, w)
     # the depth of the pixel the point falls in (not its neighbours': next to a door's lintel a
     # neighbour sees through while the point itself is hidden)
-    dep = src.depth[np.clip(np.floor(y).astype(np.int64), 0, h - 1), np.floor(x).astype(np.int64) % w]
+    rows, cols = np.clip(np.floor(y).astype(np.int64), 0, h - 1), np.floor(x).astype(np.int64) % w
+    dep = src.depth[rows, cols]
     valid = dep > 0  # NaN, 0 or negative: no measurement
     di = dist[inside]
     seen = valid & (np.where(valid, dep, 0.0) >= di - EASY_TOL_ABS_M - EASY_TOL_REL * di)
+    if rgb is not None and ambient is not None:
+        lum = _luminance(rgb[rows, cols])
+        seen &= lum >= EASY_PIXEL_OVER_AMBIENT * np.asarray(ambient, dtype=np.float64)[inside]
     if areas is None or normals is None:
         return bool(seen.any())
     cos = np.abs(np.sum(to_cam[inside] * normals[inside], axis=1)) / di
@@ -165,6 +216,111 @@ def is_easy(points: np.ndarray, src: PanoView, yaw: float, pitch: float, fov: fl
     lat = np.arcsin(np.clip(d[inside][:, 2], -1.0, 1.0))
     pixel = float(np.min((2 * math.pi / w) * (math.pi / h) * np.cos(lat))) if seen.any() else math.inf
     return solid >= pixel
+
+
+def _luminance(rgb: np.ndarray) -> np.ndarray:
+    """Luminance (...,) of linear RGB (..., 3), in its float dtype (an 8K panorama's float32 stays
+    float32), as explicit products and sums: a matrix product's BLAS path can change the last
+    bit, and so the side of the threshold a pixel at it falls on."""
+    rgb = np.asarray(rgb)
+    return rgb[..., 0] * LUMINANCE_WEIGHTS[0] + rgb[..., 1] * LUMINANCE_WEIGHTS[1] + rgb[..., 2] * LUMINANCE_WEIGHTS[2]
+
+
+#: A light pixel's surface point is moved this far back along its ray, towards the camera, before
+#: the room test: a point on a wall's face then lies on the side of the wall the camera sees
+#: (the destination room's side only when the camera sees that room's face of it, through the
+#: passageway: the facing test of a pixel) and a ceiling point below the measured ceiling.
+PIXEL_PULL_M = 0.05
+
+
+@dataclass(frozen=True)
+class BrightPixels:
+    """A source panorama's light pixels (bright_pixels): shape (H, W); flat (N,) int64 indices
+    (row x W + column) of the pixels at or above the light threshold with a finite positive
+    depth; depth (N,) metres; surface (N, 3) world metres where each one's ray meets the
+    surface; ray (N, 3) the world unit direction of each; region (N,) int: its 8-connected
+    region of light pixels (regions touching across the panorama's seam are one)."""
+
+    shape: tuple[int, int]
+    flat: np.ndarray
+    depth: np.ndarray
+    surface: np.ndarray
+    ray: np.ndarray
+    region: np.ndarray
+
+
+def bright_pixels(rgb: np.ndarray, depth: np.ndarray, pose: np.ndarray, light_min: float) -> BrightPixels:
+    """The light pixels of a panorama: rgb (H, W, 3) linear HDR, depth (H, W) metres, pose (4, 4)
+    camera_to_world, light_min: the light threshold labelling used for this panorama (HDR units;
+    labels.json "panoramas"[P]["light_min"])."""
+    h, w = depth.shape
+    with np.errstate(invalid="ignore"):
+        bright = (_luminance(rgb) >= light_min) & np.isfinite(depth) & (depth > 0)
+    n, labels = cv2.connectedComponents(bright.astype(np.uint8), connectivity=8)
+    labels = _join_across_seam(labels, n)
+    rows, cols = np.nonzero(bright)
+    ray = cv.rotate(cv.pixel_to_direction(cols + 0.5, rows + 0.5, h, w), pose[:3, :3])
+    dist = depth[rows, cols].astype(np.float64)
+    surface = pose[:3, 3] + ray * dist[:, None]
+    return BrightPixels((h, w), rows.astype(np.int64) * w + cols, dist, surface, ray, labels[rows, cols])
+
+
+def _join_across_seam(labels: np.ndarray, n: int) -> np.ndarray:
+    """Component labels (H, W) of n components (0: background) with those that touch across the
+    seam (column W-1 next to column 0, 8-connected) given one label (scipy's connected
+    components of the graph of those touches)."""
+    h = labels.shape[0]
+    right, left = labels[:, -1], labels[:, 0]
+    pairs = [np.stack([right[max(0, -dr):h - max(0, dr)], left[max(0, dr):h - max(0, -dr)]])
+             for dr in (-1, 0, 1)]  # right[r] touches left[r + dr]
+    x, y = np.concatenate(pairs, axis=1)
+    both = (x > 0) & (y > 0)
+    graph = coo_matrix((np.ones(int(both.sum())), (x[both], y[both])), shape=(n, n))
+    _, joined = connected_components(graph, directed=False)
+    return joined.astype(labels.dtype)[labels]
+
+
+def crop_pixels(yaw: float, pitch: float, fov: float, size: int, h: int, w: int) -> np.ndarray:
+    """Flat indices (row x W + column, int64, unique) of the (H, W) panorama pixels a size x size
+    crop's pixel centres fall in (nearest pixel)."""
+    x, y = geometry.perspective_pixel_map(yaw, pitch, fov, size, size, h, w)
+    cols = np.floor(x).astype(np.int64) % w
+    rows = np.clip(np.floor(y).astype(np.int64), 0, h - 1)
+    return np.unique(rows * w + cols)
+
+
+def unlabelled_light_visible(bright: BrightPixels, crop: np.ndarray, room: schema.Room, cuboid: cb.RoomCuboid,
+                             windows=()) -> bool:
+    """Does the crop (crop_pixels) show a light pixel of the destination room, whether or not its
+    labels hold that light? (A fixture no panorama of its own room labelled, such as the spots
+    at the far end of a long room, is still a light in the crop.) A light pixel (bright_pixels)
+    counts when its surface point, moved PIXEL_PULL_M back along its ray, lies inside the room's
+    polygon, not above its measured ceiling (cuboid, from the labels) by more than that, not
+    within WINDOW_MARGIN_M of one of its `windows` (schema.Window: daylight, the sun on a sill),
+    and its region of light pixels does not reach the floor (within WALL_FOOT_M of it: the sun or
+    a reflection on the floor, spilling up a wall). One pixel is enough (one source pixel's solid
+    angle, as is_easy's box test asks)."""
+    if not len(bright.flat):
+        return False
+    pulled = bright.surface - PIXEL_PULL_M * bright.ray
+    z = bright.surface[:, 2]
+    ceiling = cuboid.floor_z + cuboid.height
+    ok = MplPath(room.vertices).contains_points(pulled[:, :2]) & (pulled[:, 2] <= ceiling + PIXEL_PULL_M)
+    # a pixel reaches half its footprint below its centre (face-on: distance x pi / H per pixel
+    # row), as label boxes are widened by half a pixel before their WALL_FOOT_M test
+    low = z - 0.5 * bright.depth * (math.pi / bright.shape[0])
+    foot = np.unique(bright.region[ok & (low <= cuboid.floor_z + WALL_FOOT_M)])
+    ok &= ~np.isin(bright.region, foot)
+    m = WINDOW_MARGIN_M
+    for win in windows:
+        a, b = np.asarray(win.segment[0], dtype=np.float64), np.asarray(win.segment[1], dtype=np.float64)
+        length = float(np.linalg.norm(b - a))
+        along = (b - a) / length
+        rel = bright.surface[:, :2] - a
+        s = rel @ along
+        off = np.abs(rel[:, 0] * along[1] - rel[:, 1] * along[0])  # from the wall's centre line
+        ok &= ~((s > -m) & (s < length + m) & (off < m + win.thickness) & (z > win.sill_z - m) & (z < win.head_z + m))
+    return bool(np.any(ok & np.isin(bright.flat, crop)))
 
 
 def crop_white(home_labels: list[dict], fallback: float) -> float:
@@ -264,7 +420,7 @@ def pair_dataset(dataset: str | Path, labels: str | Path | None = None, out: str
 
 PAIRS_JSON = "pairs.json"
 #: Bump when pairing changes what it writes, so finished homes are redone.
-PAIRS_CODE_VERSION = "pairs-9"
+PAIRS_CODE_VERSION = "pairs-10"
 
 
 def _home_digest(root: Path, home_id: str, labels_json: Path, fov_deg: float, size: int, white: float) -> str:
@@ -295,7 +451,7 @@ def _pair_home(hdir: Path, hl_path: Path, out: Path, fov_deg: float, size: int, 
         problems.extend(dropped)
     except CuboidmapsError as e:
         return rows, list(e.problems)
-    views, rgbs = [], {}
+    views, rgbs, brights = [], {}, {}
     for ref in home.panoramas:
         pd_ = hdir / schema.PANOS_DIR / ref.id
         try:
@@ -316,13 +472,13 @@ def _pair_home(hdir: Path, hl_path: Path, out: Path, fov_deg: float, size: int, 
             continue
         if pr_.source not in rgbs:
             rgbs.clear()  # pairs come sorted by source: one panorama in memory at a time
+            brights.clear()
             rgbs[pr_.source] = hdrio.read_rgb(hdir / schema.PANOS_DIR / pr_.source / schema.RGB_EXR,
                                               allow_nonfinite=True)
-        m = mi.make_model_input(rgbs[pr_.source], src.depth, src.pose, passes[pr_.passageway], pr_.centre_dir,
+        rgb = rgbs[pr_.source]
+        m = mi.make_model_input(rgb, src.depth, src.pose, passes[pr_.passageway], pr_.centre_dir,
                                 fov=math.radians(fov_deg), size=size, white=white)
-        pts, nrm, areas = light_points(dest_labels, windows=window_rects(
-            home, pr_.dest_room, cb.RoomCuboid.from_json(dest_labels["cuboid"], pr_.dest_room)))
-        easy = is_easy(pts, src, m.yaw, m.pitch, m.fov, nrm, areas)
+        easy = _pair_is_easy(home, hl, dest_labels, pr_, src, rgb, m, size, white, brights)
         name = f"{pr_.source}__{pr_.passageway}__{pr_.dest_room}"
         cdir = out / "crops" / home.id
         cdir.mkdir(parents=True, exist_ok=True)
@@ -337,6 +493,28 @@ def _pair_home(hdir: Path, hl_path: Path, out: Path, fov_deg: float, size: int, 
                      "anchor_source": m.anchor_source, "difficulty": "easy" if easy else "hard",
                      "crop_ldr": f"crops/{home.id}/{name}.png", "crop_hdr": f"crops/{home.id}/{name}.exr"})
     return rows, problems
+
+
+def _pair_is_easy(home: schema.Home, hl: dict, dest_labels: dict, pair, src: PanoView, rgb: np.ndarray,
+                  m: mi.ModelInput, size: int, white: float, brights: dict) -> bool:
+    """Easy / Hard of one pair (module doc): a labelled light of the destination shown in the
+    crop (is_easy, its points gated by the source pixels), else any light pixel of the
+    destination room in it (unlabelled_light_visible). brights: {source id: BrightPixels}, the
+    source's light pixels, computed on the first pair that needs them."""
+    cuboid = cb.RoomCuboid.from_json(dest_labels["cuboid"], pair.dest_room)
+    lights = light_points(dest_labels, windows=window_rects(home, pair.dest_room, cuboid))
+    if is_easy(lights.points, src, m.yaw, m.pitch, m.fov, lights.normals, lights.areas, rgb=rgb,
+               ambient=lights.ambient):
+        return True
+    if pair.source not in brights:
+        # the light threshold labelling used on this panorama (the relative profile's differs
+        # per panorama); the crops' white point when labels.json has none
+        light_min = ((hl.get("panoramas") or {}).get(pair.source) or {}).get("light_min") or white
+        brights[pair.source] = bright_pixels(rgb, src.depth, src.pose, float(light_min))
+    h, w = src.depth.shape
+    windows = [x for f in home.floors for x in f.windows if x.room == pair.dest_room]
+    return unlabelled_light_visible(brights[pair.source], crop_pixels(m.yaw, m.pitch, m.fov, size, h, w),
+                                    home.rooms()[pair.dest_room], cuboid, windows)
 
 
 def _contact_sheet(path: Path, items, cols: int = 8, cell: int = 160) -> None:

@@ -229,8 +229,8 @@ def test_daylight_and_floor_spill_are_not_fixtures():
         "wall_ymin": {"light": {"present": True, "boxes_m": [[1.6, 1.0, 2.9, 1.9]]},  # the window's sky
                       "emitters": [{"box_m": [0.2, 0.0, 0.6, 0.4]}]},  # sun spilling up from the floor
         "ceiling": {"light": {"present": True, "boxes_m": [[1.5, 1.1, 2.5, 1.9]]}, "emitters": []}}}
-    pts, nrm, areas = ps.light_points(labels, windows=win)
-    assert len(pts) == 9 and np.allclose(pts[:, 2], 2.59)  # only the ceiling panel
+    pts, nrm, areas, _ = ps.light_points(labels, windows=win)
+    assert len(pts) == 20 * 16 and np.allclose(pts[:, 2], 2.59)  # only the ceiling panel, 5 cm cells
     assert np.isclose(areas.sum(), 0.8)
 
 

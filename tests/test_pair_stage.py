@@ -28,6 +28,7 @@ def test_pairs_table(paired):
     # destination r1 seen from r0 through the door on x = 4: looking along +x, far wall x = 7
     assert r["dest_room"] == "r1" and r["label_back_face"] == "wall_xmax"
     assert r["label_back_light"]  # r1's lamp is on its far wall
+    assert set(df["difficulty"]) == {"easy"}  # each room's light is in view through the door
     assert (root / "derived/pairs" / r["crop_ldr"]).exists() and (root / "derived/pairs" / r["crop_hdr"]).exists()
     assert (root / "derived/pairs/contact_sheet.png").exists()
     assert df.groupby("home")["split"].nunique().max() == 1
@@ -36,8 +37,12 @@ def test_pairs_table(paired):
 def test_easy_needs_a_visible_light(paired):
     root, _, _ = paired
     hl = json.loads((root / "derived/labels/homes/h0000/labels.json").read_text())
-    pts, nrm, areas = light_points(hl["rooms"]["r1"], emitters=False)
-    assert len(pts) == 9 and np.allclose(pts[:, 0], 7 - 0.01) and np.allclose(nrm, [-1, 0, 0])
+    pts, nrm, areas, _ = light_points(hl["rooms"]["r1"], emitters=False)
+    (u0, v0, u1, v1), = hl["rooms"]["r1"]["faces"]["wall_xmax"]["light"]["boxes_m"]
+    assert np.allclose(pts[:, 0], 7 - 0.01) and np.allclose(nrm, [-1, 0, 0])
+    # cells of at most 5 cm cover the whole box: their areas sum to it
+    assert len(pts) == np.ceil((u1 - u0) / 0.05) * np.ceil((v1 - v0) / 0.05)
+    assert np.isclose(areas.sum(), (u1 - u0) * (v1 - v0))
     depth = np.full((64, 128), 100.0, np.float32)
     pose = np.eye(4)
     pose[:3, 3] = [2.0, 1.5, 1.5]
