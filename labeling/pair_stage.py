@@ -295,32 +295,38 @@ def unlabelled_light_visible(bright: BrightPixels, crop: np.ndarray, room: schem
     labels hold that light? (A fixture no panorama of its own room labelled, such as the spots
     at the far end of a long room, is still a light in the crop.) A light pixel (bright_pixels)
     counts when its surface point, moved PIXEL_PULL_M back along its ray, lies inside the room's
-    polygon, not above its measured ceiling (cuboid, from the labels) by more than that, not
+    polygon, between its measured floor and ceiling (cuboid, from the labels; that much slack), not
     within WINDOW_MARGIN_M of one of its `windows` (schema.Window: daylight, the sun on a sill),
     and its region of light pixels does not reach the floor (within WALL_FOOT_M of it: the sun or
     a reflection on the floor, spilling up a wall). One pixel is enough (one source pixel's solid
     angle, as is_easy's box test asks)."""
-    if not len(bright.flat):
+    in_crop = np.isin(bright.flat, crop)
+    if not in_crop.any():
         return False
-    pulled = bright.surface - PIXEL_PULL_M * bright.ray
-    z = bright.surface[:, 2]
+    # only the regions the crop touches matter (an 8K panorama holds many light pixels)
+    keep = np.isin(bright.region, np.unique(bright.region[in_crop]))
+    in_crop, region, depth = in_crop[keep], bright.region[keep], bright.depth[keep]
+    surface, pulled = bright.surface[keep], bright.surface[keep] - PIXEL_PULL_M * bright.ray[keep]
+    z = surface[:, 2]
     ceiling = cuboid.floor_z + cuboid.height
-    ok = MplPath(room.vertices).contains_points(pulled[:, :2]) & (pulled[:, 2] <= ceiling + PIXEL_PULL_M)
+    ok = (MplPath(room.vertices).contains_points(pulled[:, :2]) & (pulled[:, 2] <= ceiling + PIXEL_PULL_M)
+          & (pulled[:, 2] >= cuboid.floor_z - PIXEL_PULL_M))  # not a room of another floor
     # a pixel reaches half its footprint below its centre (face-on: distance x pi / H per pixel
     # row), as label boxes are widened by half a pixel before their WALL_FOOT_M test
-    low = z - 0.5 * bright.depth * (math.pi / bright.shape[0])
-    foot = np.unique(bright.region[ok & (low <= cuboid.floor_z + WALL_FOOT_M)])
-    ok &= ~np.isin(bright.region, foot)
+    low = z - 0.5 * depth * (math.pi / bright.shape[0])
+    ok &= ~np.isin(region, np.unique(region[ok & (low <= cuboid.floor_z + WALL_FOOT_M)]))
     m = WINDOW_MARGIN_M
     for win in windows:
         a, b = np.asarray(win.segment[0], dtype=np.float64), np.asarray(win.segment[1], dtype=np.float64)
         length = float(np.linalg.norm(b - a))
+        if length == 0.0:
+            continue
         along = (b - a) / length
-        rel = bright.surface[:, :2] - a
+        rel = surface[:, :2] - a
         s = rel @ along
         off = np.abs(rel[:, 0] * along[1] - rel[:, 1] * along[0])  # from the wall's centre line
         ok &= ~((s > -m) & (s < length + m) & (off < m + win.thickness) & (z > win.sill_z - m) & (z < win.head_z + m))
-    return bool(np.any(ok & np.isin(bright.flat, crop)))
+    return bool(np.any(ok & in_crop))
 
 
 def crop_white(home_labels: list[dict], fallback: float) -> float:
@@ -420,7 +426,7 @@ def pair_dataset(dataset: str | Path, labels: str | Path | None = None, out: str
 
 PAIRS_JSON = "pairs.json"
 #: Bump when pairing changes what it writes, so finished homes are redone.
-PAIRS_CODE_VERSION = "pairs-10"
+PAIRS_CODE_VERSION = "pairs-11"
 
 
 def _home_digest(root: Path, home_id: str, labels_json: Path, fov_deg: float, size: int, white: float) -> str:

@@ -82,15 +82,16 @@ DOOR = (1, (4, 1.0, 0.0), (4, 1.9, 2.1))
 WINDOW = schema.Window("w0", "r1", ((7.0, 0.2), (7.0, 0.9)), 1.0, 2.0, 0.1)
 
 
-def _through_door(beyond_lights=(), own_lights=()):
-    """(visible?) of r1's light pixels in a 90 degree crop on the door from r0, r1 unlabelled."""
+def _through_door(beyond_lights=(), own_lights=(), dest_lo=R1_LO, dest_hi=R1_HI):
+    """(visible?) of r1's light pixels in a 90 degree crop on the door from r0, r1 unlabelled;
+    dest_lo, dest_hi: the destination room the test is asked about."""
     pose = cv.pose_from_position_yaw((2.0, 1.5, 1.2), 0.0)
     rgb, depth = box_panorama(R0_LO, R0_HI, pose, 128, 256, lights=own_lights,
                               openings=[(*DOOR, (R1_LO, R1_HI, list(beyond_lights)))])
     bright = ps.bright_pixels(rgb, depth, pose, 15000.0)
     yaw, pitch = _looking_at(pose, (4.0, 1.45, 1.05))
     crop = ps.crop_pixels(yaw, pitch, np.radians(90), 64, 128, 256)
-    r1 = _room("r1", R1_LO, R1_HI)
+    r1 = _room("r1", dest_lo, dest_hi)
     return ps.unlabelled_light_visible(bright, crop, r1, cb.plan_cuboid(r1), [WINDOW])
 
 
@@ -99,6 +100,9 @@ def test_an_unlabelled_light_seen_through_the_door_is_easy():
     assert _through_door([(CEILING, (6.0, 1.3, 2.6), (6.3, 1.6, 2.6), (20000.0,) * 3)])
     assert not _through_door([])  # nothing bright: Hard
     assert not _through_door([(CEILING, (6.0, 1.3, 2.6), (6.3, 1.6, 2.6), (9000.0,) * 3)])  # below light_min
+    # the room on the floor above, of the same plan, is not the one the door shows
+    assert not _through_door([(CEILING, (6.0, 1.3, 2.6), (6.3, 1.6, 2.6), (20000.0,) * 3)],
+                             dest_lo=(4, 0, 2.8), dest_hi=(7, 3, 5.4))
 
 
 def test_sun_daylight_and_the_source_rooms_own_lamp_are_not_the_destinations_lights():
