@@ -35,6 +35,16 @@ class ExrError(CuboidmapsError):
 
 
 # ---------------------------------------------------------------- reading
+def set_decode_threads(n: int) -> int:
+    """Decode EXRs with `n` threads (OpenEXR's global pool; 0: on the calling thread only, the
+    library's default). One 8K ZIP panorama decodes in about half the time on 2 threads. Returns
+    the previous count."""
+    old = OpenEXR.global_thread_count()
+    if n != old:
+        OpenEXR.set_global_thread_count(int(n))
+    return old
+
+
 def read_exr(path: str | os.PathLike) -> dict[str, dict[str, np.ndarray]]:
     """Decode every part and channel of an EXR file.
 
@@ -143,8 +153,10 @@ def read_depth(path: str | os.PathLike, *, allow_nonfinite: bool = False) -> np.
         arr = arr[..., 0]
     if arr.ndim != 2:
         raise ExrError(path, cname, f"expected (H, W) depth, got shape {arr.shape}")
-    d = np.array(arr, dtype=np.float32)
-    d[d >= BLENDER_BACKGROUND_DEPTH * 0.999] = np.inf
+    # the decoded array is this call's own: edited in place, not copied (an 8K depth is 128 MB)
+    d = arr if arr.dtype == np.float32 and arr.flags.writeable and arr.flags.c_contiguous \
+        else np.array(arr, dtype=np.float32)
+    np.copyto(d, np.float32(np.inf), where=d >= BLENDER_BACKGROUND_DEPTH * 0.999)
     if not allow_nonfinite and np.isnan(d).any():
         nan = np.isnan(d)
         i, j = np.unravel_index(int(np.argmax(nan)), nan.shape)

@@ -28,6 +28,8 @@ values and classes side by side, faces named front / back / left / right from th
 from __future__ import annotations
 
 import math
+import os
+from contextlib import contextmanager
 from dataclasses import replace
 from pathlib import Path
 from types import SimpleNamespace
@@ -291,9 +293,29 @@ def _looks_like_float_ldr(prep, th) -> bool:
     return bool(vals.size and float(vals.max()) <= 1.0 < th.light_min)
 
 
+def _with_label_resources(fn):
+    """label_home's threads (label_threads(): a room's panoramas side by side, and EXR decoding)
+    and glibc's freed memory kept (_freed_memory_kept) around the call; both put back after."""
+    import functools
+
+    @functools.wraps(fn)
+    def run(*args, **kwargs):
+        threads = label_threads()
+        before = hdrio.set_decode_threads(threads if threads > 1 else 0)
+        try:
+            with _freed_memory_kept():
+                return fn(*args, **kwargs)
+        finally:
+            hdrio.set_decode_threads(before)
+    return run
+
+
+@_with_label_resources
 def label_home(dataset: str, home_id: str, out: str, write_masks: bool = True) -> dict:
     """Label one home (module doc, steps 1-4); writes out/homes/<home>/labels.json and the
-    masks; returns that JSON. Problems are recorded in it, never raised for bad data."""
+    masks; returns that JSON. Problems are recorded in it, never raised for bad data. A room's
+    panoramas run on label_threads() threads; the result does not depend on their number."""
+    threads = label_threads()
     root = Path(dataset)
     hdir = root / schema.HOMES_DIR / home_id
     odir = Path(out) / "homes" / home_id
@@ -342,12 +364,61 @@ def label_home(dataset: str, home_id: str, out: str, write_masks: bool = True) -
         for room in floor.rooms:
             rviews = [v for v in views.values() if v[0].room == room.id and v[0].id not in unreadable]
             rooms_out[room.id] = _label_room(fhome, room, rviews, th, meta, odir, write_masks, problems, pano_info,
-                                             cache)
+                                             cache, threads)
     result = {"format_version": LABELS_FORMAT_VERSION, "home": home_id, "rooms": rooms_out,
               "alignment": alignments, "panoramas": dict(sorted(pano_info.items())),
               "problems": [p.to_json() for p in problems]}
     schema.write_json(odir / HOME_LABELS, result)
     return result
+
+
+#: glibc's mallopt parameters (malloc.h) and the defaults they are put back to.
+_M_TRIM_THRESHOLD, _M_MMAP_MAX, _M_ARENA_MAX = -1, -4, -8
+_DEFAULT_TRIM_THRESHOLD, _DEFAULT_MMAP_MAX, _DEFAULT_ARENA_MAX = 128 * 1024, 65536, 0
+
+
+@contextmanager
+def _freed_memory_kept():
+    """While labelling a home, memory the process frees stays in it for the next array (glibc:
+    no mmap for big blocks, no trimming, the panorama threads on the main heap), and goes back
+    to the system after.
+
+    Why: an 8K panorama's arrays (0.03-0.4 GB each) are freed and allocated again per panorama
+    and step; glibc serves each one with a fresh mmap, whose pages the kernel zeroes on first
+    touch, and on the shared VM that zeroing took a third of labelling's CPU (sys time, 4.6 of
+    14 s for the bench home; `perf`: clear_page_erms). Kept, they are reused: no fault, no
+    zeroing. The peak stays the peak (ru_maxrss 1.39 -> 1.44 GB on one thread). A no-op where
+    the C library is not glibc."""
+    libc = _glibc()
+    if libc is None:
+        yield
+        return
+    libc.mallopt(_M_MMAP_MAX, 0)
+    libc.mallopt(_M_TRIM_THRESHOLD, 2**31 - 1)
+    libc.mallopt(_M_ARENA_MAX, 1)  # threads started from now on share the main heap
+    try:
+        yield
+    finally:
+        libc.mallopt(_M_MMAP_MAX, _DEFAULT_MMAP_MAX)
+        libc.mallopt(_M_TRIM_THRESHOLD, _DEFAULT_TRIM_THRESHOLD)
+        libc.mallopt(_M_ARENA_MAX, _DEFAULT_ARENA_MAX)
+        libc.malloc_trim(0)
+
+
+def _glibc():
+    """The process's C library when it is glibc (mallopt, malloc_trim), else None."""
+    import ctypes
+    import platform
+
+    if platform.system() != "Linux" or platform.libc_ver()[0] != "glibc":
+        return None
+    try:
+        libc = ctypes.CDLL("libc.so.6")
+        libc.mallopt.argtypes = (ctypes.c_int, ctypes.c_int)
+        libc.malloc_trim.argtypes = (ctypes.c_size_t,)
+        return libc
+    except (OSError, AttributeError):
+        return None
 
 
 class _DepthCache:
@@ -405,59 +476,105 @@ def _room_depths(rviews, problems, cache: _DepthCache) -> list[tuple]:
     return out
 
 
-def _label_room(home, room, rviews, th, meta, odir, write_masks, problems, pano_info, cache) -> dict:
+def label_threads() -> int:
+    """Threads label_home gives a room's panoramas: CUBOIDMAPS_THREADS where a job runner set it
+    (the executor's children: one per job, several jobs side by side), else the cores this
+    process may run on (its CPU affinity: `taskset -c 0` gives 1)."""
+    env = os.environ.get("CUBOIDMAPS_THREADS")
+    if env:
+        return max(1, int(env))
+    return max(1, len(os.sched_getaffinity(0)))
+
+
+def _map_in_order(fn, n: int, threads: int):
+    """fn(0) .. fn(n - 1), results in that order, on up to `threads` threads (numpy, OpenCV and
+    OpenEXR's decoding release the GIL over whole arrays, so a second panorama's work runs on the
+    second core); serial for one thread or one item."""
+    if threads <= 1 or n <= 1:
+        return [fn(i) for i in range(n)]
+    from concurrent.futures import ThreadPoolExecutor
+
+    with ThreadPoolExecutor(max_workers=min(threads, n), thread_name_prefix="label-pano") as pool:
+        return list(pool.map(fn, range(n)))
+
+
+def _label_pano(home, room, cuboid, heights, ref, pd, pose, depth, th, odir, write_masks) -> dict | None:
+    """One panorama of a room (module doc, steps 2 and 4): its problems, and unless its RGB does
+    not read, pano_info's entry and per face (pano id, pixels, Detection, pose, emitters on the
+    face). Touches nothing shared: panoramas of a room run side by side (_map_in_order)."""
+    problems: list[Problem] = []
+    where = f"homes/{home.id}/panos/{ref.id}/rgb.exr"
+    try:
+        rgb = hdrio.read_rgb(pd / schema.RGB_EXR, allow_nonfinite=True)
+        if rgb.shape[:2] != depth.shape:
+            raise CuboidmapsError(pd / schema.DEPTH_EXR, "size", f"depth {depth.shape} differs from rgb {rgb.shape[:2]}")
+    except CuboidmapsError as e:
+        problems.extend(e.problems)
+        return {"problems": problems, "used": False}
+    seg = sg.segment_panorama(home, room.id, depth, pose, heights=heights)
+    n_invalid = depth_invalid(depth)
+    del depth
+    seg_mask, legend = seg.mask, seg.legend
+    del seg  # its model distance (4 bytes a pixel) is not a label
+    masks = face_masks(sg.Segmentation(seg_mask, legend, None), room, cuboid)
+    prep = lt.prepare(rgb, path=where)
+    pth = th
+    if _looks_like_float_ldr(prep, th):
+        pth = lt.RELATIVE_THRESHOLDS
+        problems.append(Problem(where, "RGB", f"every value is at most 1 while the profile's light_min is "
+                                              f"{th.light_min:g}: display-referred (LDR) input, not HDR; "
+                                              f"labelled with the relative profile (set dataset.json "
+                                              f"thresholds to it to silence this)"))
+    dets = lt.detect_faces(prep, masks, pth)
+    emitters = lt.detect_emitters(prep, no_emitter_mask=masks["floor"])  # no emitter on the floor
+    for msg in panorama_warnings(prep):
+        problems.append(Problem(where, "RGB", msg))
+    del prep
+    used = next((d.thresholds for d in dets.values() if d.thresholds is not None), None)
+    info = {"room": room.id, "profile": pth.name,
+            "light_min": None if used is None else round(float(used.light_min), 6),
+            "invalid_depth_pixels": n_invalid}
+    per_face = {}
+    for f in FACES:
+        n = int(np.count_nonzero(masks[f]))
+        on_face = face_emitters(emitters, masks[f], cuboid, f, pose, th) if n else []
+        per_face[f] = (ref.id, n, dets[f], pose, on_face)
+    del masks
+    if write_masks:
+        pdir = odir / "panos" / ref.id
+        pdir.mkdir(parents=True, exist_ok=True)
+        _write_png(pdir / "mask.png", seg_mask.view(np.uint16), level=1)  # values >= 0: the same bytes
+        names = cb.edge_faces(room, cuboid)
+        schema.write_json(pdir / "legend.json", {"legend": legend, "faces": {
+            name: [e["index"] for e in legend if e["kind"] == "wall" and names[e["edge"]] == name]
+            for name in cb.WALL_FACES}})
+        _write_png(pdir / "overlay.png", _overlay(rgb, seg_mask, used.light_min if used else th.light_min))
+    return {"problems": problems, "used": True, "info": info, "per_face": per_face}
+
+
+def _label_room(home, room, rviews, th, meta, odir, write_masks, problems, pano_info, cache, threads) -> dict:
     depths = _room_depths(rviews, problems, cache)
     cuboid = cb.room_cuboid(room, [(v[3], v[2]) for v in depths]) if depths else cb.plan_cuboid(room)
     heights = (cuboid.floor_z, cuboid.floor_z + cuboid.height)  # measured where depth saw them
     per_face = {f: [] for f in FACES}  # [(pano id, pixels, Detection, pose, emitters on the face)]
     used_panos = []
-    while depths:
-        ref, pd, pose, depth = depths.pop(0)  # each panorama's pixels are dropped after it
-        where = f"homes/{home.id}/panos/{ref.id}/rgb.exr"
-        try:
-            rgb = hdrio.read_rgb(pd / schema.RGB_EXR, allow_nonfinite=True)
-            if rgb.shape[:2] != depth.shape:
-                raise CuboidmapsError(pd / schema.DEPTH_EXR, "size", f"depth {depth.shape} differs from rgb {rgb.shape[:2]}")
-        except CuboidmapsError as e:
-            problems.extend(e.problems)
+    slots = depths
+    del depths
+
+    def one(i):
+        ref, pd, pose, depth = slots[i]
+        slots[i] = None  # each panorama's pixels are dropped once it is labelled
+        return _label_pano(home, room, cuboid, heights, ref, pd, pose, depth, th, odir, write_masks)
+
+    # results in panorama order whatever the threads: the same labels and problems, byte for byte
+    for (ref, *_), got in zip(list(slots), _map_in_order(one, len(slots), threads)):
+        problems.extend(got["problems"])
+        if not got["used"]:
             continue
         used_panos.append(ref.id)
-        seg = sg.segment_panorama(home, room.id, depth, pose, heights=heights)
-        n_invalid = depth_invalid(depth)
-        del depth
-        masks = face_masks(seg, room, cuboid)
-        prep = lt.prepare(rgb, path=where)
-        pth = th
-        if _looks_like_float_ldr(prep, th):
-            pth = lt.RELATIVE_THRESHOLDS
-            problems.append(Problem(where, "RGB", f"every value is at most 1 while the profile's light_min is "
-                                                  f"{th.light_min:g}: display-referred (LDR) input, not HDR; "
-                                                  f"labelled with the relative profile (set dataset.json "
-                                                  f"thresholds to it to silence this)"))
-        dets = lt.detect_faces(prep, masks, pth)
-        emitters = lt.detect_emitters(prep, no_emitter_mask=masks["floor"])  # no emitter on the floor
-        for msg in panorama_warnings(prep):
-            problems.append(Problem(where, "RGB", msg))
-        del prep
-        used = next((d.thresholds for d in dets.values() if d.thresholds is not None), None)
-        pano_info[ref.id] = {"room": room.id, "profile": pth.name,
-                             "light_min": None if used is None else round(float(used.light_min), 6),
-                             "invalid_depth_pixels": n_invalid}
+        pano_info[ref.id] = got["info"]
         for f in FACES:
-            n = int(np.count_nonzero(masks[f]))
-            on_face = face_emitters(emitters, masks[f], cuboid, f, pose, th) if n else []
-            per_face[f].append((ref.id, n, dets[f], pose, on_face))
-        del masks
-        if write_masks:
-            pdir = odir / "panos" / ref.id
-            pdir.mkdir(parents=True, exist_ok=True)
-            _write_png(pdir / "mask.png", seg.mask.astype(np.uint16), level=1)
-            names = cb.edge_faces(room, cuboid)
-            schema.write_json(pdir / "legend.json", {"legend": seg.legend, "faces": {
-                name: [e["index"] for e in seg.legend if e["kind"] == "wall" and names[e["edge"]] == name]
-                for name in cb.WALL_FACES}})
-            _write_png(pdir / "overlay.png", _overlay(rgb, seg.mask, used.light_min if used else th.light_min))
-        del rgb, seg
+            per_face[f].append(got["per_face"][f])
     faces = {}
     for f in FACES:
         entries = [e for e in per_face[f] if e[1] > 0]

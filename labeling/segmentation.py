@@ -153,6 +153,11 @@ class _ConvexBands:
         return t_best, surface
 
 
+#: Pixels per row band on the upright path: its dozen passes over a band stay in the cache
+#: (an 8K band of 32 rows is 1 MB a float32 array) and reuse the same buffers.
+UPRIGHT_BAND_PIXELS = 1 << 18
+
+
 class _UprightBands:
     """Exit distances from inside a convex room seen by an upright camera (its pose maps up to
     up: every real panorama rig, and pose_from_position_yaw), in separable form.
@@ -251,6 +256,15 @@ def _openings_on_wall(home: Home, room: Room, heights=None):
     return out
 
 
+def _add_counts(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Two bincounts added, the shorter padded with zeros."""
+    if len(a) < len(b):
+        a, b = b, a
+    a = a.copy()
+    a[:len(b)] += b
+    return a
+
+
 def segment_panorama(home: Home, room_id: str, depth: np.ndarray, camera_to_world, *,
                      tol_abs: float = 0.05, tol_rel: float = 0.02, heights=None) -> Segmentation:
     """Segment one panorama taken inside room `room_id` of `home`.
@@ -283,11 +297,11 @@ def segment_panorama(home: Home, room_id: str, depth: np.ndarray, camera_to_worl
     if _is_convex(v):
         if abs(pose[2, 2] - 1.0) < 1e-9:
             upright = _UprightBands(room, pose, h, w)
-            band = max(1, (1 << 23) // w)  # the separable path holds little per pixel
+            band = max(1, UPRIGHT_BAND_PIXELS // w)
         else:
             convex = _ConvexBands(room, pose, h, w)
     xs = np.arange(w) + 0.5
-    bufs = None
+    bufs = counts = None
     for r0 in range(0, h, band):
         r1 = min(h, r0 + band)
         n = r1 - r0
@@ -357,7 +371,9 @@ def segment_panorama(home: Home, room_id: str, depth: np.ndarray, camera_to_worl
             mask[r0:r1] = mb
         if t is not bufs[0]:
             model[r0:r1] = t
-    counts = np.bincount(mask.ravel().astype(np.intp), minlength=1)
+        # the values used, counted per band (a whole 8K mask as intp would be 256 MB)
+        bc = np.bincount(mask[r0:r1].ravel(), minlength=1)
+        counts = bc if counts is None else _add_counts(counts, bc)
     legend = {FLOOR: {"index": FLOOR, "kind": "floor", "room": room_id},
               CEILING: {"index": CEILING, "kind": "ceiling", "room": room_id},
               OCCLUDED: {"index": OCCLUDED, "kind": "occluded", "room": room_id},
