@@ -9,6 +9,9 @@ itself never does (a test labels a copy with every truth file removed and gets i
   is on: labelling keeps a fixture as part of its face), "opening" for whatever is seen through a
   passageway or window (the true passageway or window pane, another space's surfaces, the sky),
   "occluder" for furniture; the label side's "mismatch" matches nothing. Mean over panoramas.
+- A true light that the face-index mask misses (smaller than a pixel: the id pass takes each
+  pixel's first sample) but whose centre is in view (depth.exr) counts as shown with 1 pixel:
+  matchable, never owed (`_lights_in_view_unmasked`).
 - light_precision / light_recall: detected lights (each light's box on its face, in world
   coordinates) against the true lights and bright windows (sky luminance above light_min) on the
   same face of the same room; a match is a box IoU >= 0.25 in the face's plane, one to one,
@@ -155,6 +158,42 @@ def _sunlit(point: np.ndarray, truth: dict, room: str) -> bool:
         if np.all((q >= lo) & (q <= hi)):
             return True
     return False
+
+
+#: A true light whose id the mask misses is in view when the depth at its centre's pixel is at
+#: least its distance less this (metres; the fixture sits on the face the ray ends on).
+IN_VIEW_DEPTH_M = 0.05
+
+
+def _lights_in_view_unmasked(truth: dict, legend: list, room: str, pdir: Path, tmask: np.ndarray) -> list[int]:
+    """Legend ids of the room's true lights that the face-index mask shows with no pixel but whose
+    centre is in view: a ceiling spot smaller than a pixel, which the id pass (first sample per
+    pixel) can miss while the render shows it. The ray to its centre (pose.json) must reach it:
+    depth.exr at that pixel or one of its 8 neighbours at least its distance less
+    IN_VIEW_DEPTH_M. Matchable (a detection of it is
+    no false positive), never owed (under 4 pixels)."""
+    ids = {e["light"]: e["id"] for e in legend if e["kind"] == "light" and e.get("space") == room}
+    todo = [li for li in truth["lights"] if li["space"] == room and li["id"] in ids
+            and not np.any(tmask == ids[li["id"]])]
+    if not todo:
+        return []
+    from cuboidmaps import conventions as cv
+
+    pose = schema.load_pose(pdir)
+    depth = hdrio.read_depth(pdir / schema.DEPTH_EXR, allow_nonfinite=True)
+    h, w = depth.shape
+    out = []
+    for li in todo:
+        rel = np.asarray(li["corners"], dtype=np.float64).mean(axis=0) - pose[:3, 3]
+        dist = float(np.linalg.norm(rel))
+        x, y = cv.direction_to_pixel(pose[:3, :3].T @ rel, h, w)
+        # the pixel and its 8 neighbours: a fixture on a face seen at a grazing angle lies between
+        # pixel centres whose depths differ by a quarter metre
+        r, c = min(int(y), h - 1), int(x)
+        z = depth[max(r - 1, 0):r + 2][:, [(c - 1) % w, c % w, (c + 1) % w]]
+        if np.any(np.isfinite(z) & (z >= dist - IN_VIEW_DEPTH_M)):
+            out.append(ids[li["id"]])
+    return out
 
 
 def _matches(det: np.ndarray, trues: list[np.ndarray]) -> list[int]:
@@ -359,6 +398,8 @@ def check_dataset(dataset: Path, out: Path, results: dict) -> dict:
                             a[1] += int(v.size)
                     if e["kind"] in ("light", "window"):
                         seen_lights.setdefault(pid, {})[e["id"]] = n
+                for i in _lights_in_view_unmasked(truth, legend, room_id, pdir, tmask):
+                    seen_lights.setdefault(pid, {})[i] = 1
                     if e["kind"] in ("space_face", "light", "window"):
                         key = (pid, e["face"])
                         face_pixels[key] = face_pixels.get(key, 0) + n

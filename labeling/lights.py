@@ -1253,7 +1253,8 @@ def _detect(prep: Prepared, ctx: _EmitterContext, level: float, depth: int):
     seed = cmax >= tau32
     if not seed.any():
         return tau, [], []
-    labels, n = _cell_components(seed, cmax >= low)
+    first, n = _cell_components(seed, cmax >= low)
+    labels = first
     # the extent is relative to each light's own peak (the half-maximum for 0.5): a cell keeps
     # the pixels >= extent_fraction x the peak of the region it joined, and the regions are
     # formed again, so the glow between two spots does not make them one light
@@ -1279,9 +1280,10 @@ def _detect(prep: Prepared, ctx: _EmitterContext, level: float, depth: int):
         r = _measure_region(prep, labels == k, cell_thr, cmax, c, ctx.omega_rows, ctx.total, ctx.need, ctx.off_mask,
                             level, rim_scalar=ctx.prep.scalar)
         if r is not None:
-            measured.append((r[0], r[1], float(cell_thr[labels == k].min())))
+            measured.append((r[0], r[1], float(cell_thr[labels == k].min()), int(first[labels == k][0])))
+    measured = _bridge_coverage_gaps(prep, ctx, measured, float(low), level)
     found, off_surface = [], []
-    for e, on_off, t_min in measured:
+    for e, on_off, t_min, _ in measured:
         # every pixel of the region is at or above its cell's threshold, so its median is too:
         # a region whose peak is below contrast x its lowest threshold cannot split
         parts = None if e.peak < profile.contrast * t_min else _split_at_valley(prep, ctx, e, depth)
@@ -1291,6 +1293,106 @@ def _detect(prep: Prepared, ctx: _EmitterContext, level: float, depth: int):
             found += parts[0]
             off_surface += parts[1]
     return tau, found, off_surface
+
+
+def _bridge_coverage_gaps(prep: Prepared, ctx: _EmitterContext, measured: list, low: float, level: float) -> list:
+    """Join two regions cut apart by the half maximum where the cut is only partial pixel
+    coverage: a strip a pixel thick seen at a slant crosses from one pixel row to the next, and
+    where it does each of the two pixels holds part of it (here 7000 + 7700 of a 16000 strip),
+    both below half its peak, though the strip never dims. The regions must come from one
+    region of the first pass (joined at the extent level), be one plateau (each peak at least
+    extent_fraction x the other's), and be joined by a path of pixels at or above the threshold
+    or in pairs of 4-neighbours that are both below it and above the first pass's extent level
+    `low`, and sum to (1 + extent_fraction) / 2 = 0.75 of the lower peak or more (a genuine
+    valley, the glow between two spots at 15-30 % of their peak, sums to less). The bridge's pixels
+    join the light. measured: [(Emitter, on the floor mask, threshold, first-pass region)].
+    Regions across the seam are left as they are."""
+    h, w = prep.shape
+    frac = ctx.profile.extent_fraction
+    out = list(measured)
+    joined = True
+    while joined:
+        joined = False
+        for i in range(len(out)):
+            for j in range(i + 1, len(out)):
+                a, b = out[i], out[j]
+                if a[3] != b[3] or a[1] != b[1] or a[0].bbox[2] > w or b[0].bbox[2] > w:
+                    continue
+                if min(a[0].peak, b[0].peak) < frac * max(a[0].peak, b[0].peak):
+                    continue
+                e = _coverage_bridge(prep, ctx, a[0], b[0], min(a[2], b[2]), low, level)
+                if e is not None:
+                    out[i] = (e, a[1], min(a[2], b[2]), a[3])
+                    del out[j]
+                    joined = True
+                    break
+            if joined:
+                break
+    return out
+
+
+def _coverage_bridge(prep: Prepared, ctx: _EmitterContext, a: Emitter, b: Emitter, t: float, low: float,
+                     level: float):
+    """The Emitter of a, b and the pixels that bridge them (see _bridge_coverage_gaps), or None
+    when no such path joins them inside their common box (one pixel of margin)."""
+    h, w = prep.shape
+    x0 = max(min(a.bbox[0], b.bbox[0]) - 1, 0)
+    y0 = max(min(a.bbox[1], b.bbox[1]) - 1, 0)
+    x1 = min(max(a.bbox[2], b.bbox[2]) + 1, w)
+    y1 = min(max(a.bbox[3], b.bbox[3]) + 1, h)
+    sub = prep.scalar[y0:y1, x0:x1]
+    t32 = np.float32(t)
+    # the two parts of one thin emitter add up to nearly its radiance: at least halfway from its
+    # half maximum to its peak (0.75 of the lower peak), each part above the extent level `low`
+    t_pair = np.float32(max(t, (1.0 + ctx.profile.extent_fraction) / 2.0 * min(a.peak, b.peak)))
+    below = (sub < t32) & (sub >= np.float32(low))
+    pair = np.zeros_like(below)
+    for axis in (0, 1):   # 4-neighbours: the next row, the next column
+        lo = [slice(None), slice(None)]
+        hi = [slice(None), slice(None)]
+        lo[axis], hi[axis] = slice(0, -1), slice(1, None)
+        both = below[tuple(lo)] & below[tuple(hi)] & (sub[tuple(lo)] + sub[tuple(hi)] >= t_pair)
+        pair[tuple(lo)] |= both
+        pair[tuple(hi)] |= both
+    path = ((sub >= t32) | pair).astype(np.uint8)
+    _, comp = cv2.connectedComponents(path, connectivity=8)
+    ca = np.unique(comp[a.rows - y0, a.cols - x0])
+    cb = np.unique(comp[b.rows - y0, b.cols - x0])
+    common = np.intersect1d(ca[ca > 0], cb[cb > 0])
+    if common.size == 0:
+        return None
+    bridge = pair & np.isin(comp, common)
+    br, bc = np.nonzero(bridge)
+    flat = np.unique(np.concatenate([a.rows.astype(np.int64) * w + a.cols, b.rows.astype(np.int64) * w + b.cols,
+                                     (br + y0).astype(np.int64) * w + bc + x0]))
+    return _emitter_of_pixels(prep, (flat // w).astype(np.int32), (flat % w).astype(np.int32), ctx, level)
+
+
+def _emitter_of_pixels(prep: Prepared, rows: np.ndarray, cols: np.ndarray, ctx: _EmitterContext,
+                       level: float) -> Emitter:
+    """An Emitter of the given pixels (n,) int32, row-major and distinct, measured as
+    _measure_region measures a region: energy = sum of luminance x solid angle, energy-weighted
+    centroid (columns unwrapped from the box's start), solid-angle-weighted RGB, peak, rim."""
+    h, w = prep.shape
+    vals = prep.scalar[rows, cols].astype(np.float64)
+    om = ctx.omega_rows[rows]
+    ev = vals * om
+    energy = float(ev.sum())
+    occ = np.zeros(w, dtype=bool)
+    occ[cols] = True
+    x0, x1 = _circular_span(occ)
+    ucols = cols.astype(np.int64) - x0
+    ucols[ucols < 0] += w
+    cx = (x0 + float(ucols @ ev) / energy + 0.5) % w
+    cy = float(rows @ ev) / energy + 0.5
+    d = cv.pixel_to_direction(np.array([cx]), np.array([cy]), h, w)[0]
+    sa = float(om.sum())
+    rgb = (om @ prep.rgb[rows, cols].astype(np.float64)) / sa
+    bbox = (x0, int(rows[0]), x1, int(rows[-1]) + 1)
+    return Emitter(rows=rows, cols=cols, bbox=bbox, centroid=(cx, cy), direction=tuple(float(v) for v in d),
+                   solid_angle_sr=sa, energy=energy, energy_share=energy / ctx.total, rgb=tuple(float(v) for v in rgb),
+                   luminance=float(np.asarray(rgb) @ LUMINANCE_WEIGHTS), peak=float(vals.max()),
+                   rim_share=_rim_energy(ctx.prep.scalar, rows, cols, bbox, ctx.omega_rows, level) / energy)
 
 
 def _split_at_valley(prep: Prepared, ctx: _EmitterContext, e: Emitter, depth: int):

@@ -92,3 +92,64 @@ def test_real_capture_lights_one_to_one(name, width):
         # wider than a lamp and the lamps hold 94 % of the energy
         assert max(e.solid_angle_sr for e in d.emitters) < 0.05
         assert sum(e.energy_share for e in d.emitters) > 0.9
+
+
+def _thin_strip(split_cols: int) -> np.ndarray:
+    """256 x 128, ambient 1500 (tau 15000): a strip one pixel thick at 20000 along row 40 for 10
+    columns, then `split_cols` columns where it crosses to row 41 (each of the two pixels holds
+    45 % of it), then 10 columns along row 41."""
+    img = np.full((128, 256), 1500.0, np.float32)
+    img[40, 100:110] = 20000.0
+    part = 0.45 * 20000.0 + 0.55 * 1500.0
+    img[40:42, 110:110 + split_cols] = part
+    img[41, 110 + split_cols:120 + split_cols] = 20000.0
+    return np.repeat(img[..., None], 3, axis=2)
+
+
+def test_a_thin_strip_crossing_pixel_rows_is_one_light():
+    # where the strip crosses rows each pixel holds 45 % of it, under half the peak: the half
+    # maximum cut it in two (home0007/r4's ceiling strip l25 in the demo set). The two pixels
+    # add up to 90 % of the peak, a coverage split and not a valley: one light, bridge included
+    d = L.detect_emitters(_thin_strip(5))
+    (e,) = d.emitters
+    assert e.pixels == 10 + 2 * 5 + 10 and e.bbox == (100, 40, 125, 42)
+
+
+def test_a_glow_between_two_lights_is_not_a_coverage_bridge():
+    # the same two fragments with a 5-column glow at 30 % of the peak between them (above the
+    # extent level, so the first pass joins them): two glow pixels sum to 60 % of the peak, a
+    # valley and not the 75 % a coverage split keeps: two lights
+    img = _thin_strip(5)
+    img[40:42, 110:115] = 1500.0
+    img[40, 110:115] = 0.3 * 20000.0
+    assert len(L.detect_emitters(img).emitters) == 2
+
+
+@pytest.mark.parametrize("occluder_m, in_view", [(None, True), (2.0, False)])
+def test_scorer_counts_a_subpixel_light_in_view(tmp_path, occluder_m, in_view):
+    # a ceiling spot that the face-index mask misses (0 pixels: the id pass takes one sample per
+    # pixel) but that the render shows: demo home0007/r0 ceiling l0, detected and scored a false
+    # positive. In view when the depth at its centre's pixel reaches it; not behind an occluder
+    from cuboidmaps import conventions as cv
+    from cuboidmaps import hdrio, schema
+    from cuboidmaps.labeling import label_check as lc
+
+    h, w = 32, 64
+    pose = np.eye(4)
+    pose[:3, 3] = (0.0, 0.0, 1.5)
+    schema.write_json(tmp_path / schema.POSE_JSON, {"camera_to_world": pose.tolist()})
+    centre = np.array([2.0, 1.0, 3.0])
+    rel = centre - pose[:3, 3]
+    depth = np.full((h, w), float(np.linalg.norm(rel)) + 0.01, np.float32)   # the ceiling just behind it
+    if occluder_m is not None:
+        x, y = cv.direction_to_pixel(rel, h, w)
+        depth[max(int(y) - 2, 0):int(y) + 3, int(x) - 2:int(x) + 3] = occluder_m
+    hdrio.write_depth(tmp_path / schema.DEPTH_EXR, depth)
+    corners = [list(centre + d) for d in ((-0.05, -0.05, 0), (0.05, -0.05, 0), (0.05, 0.05, 0), (-0.05, 0.05, 0))]
+    truth = {"lights": [{"id": "l0", "space": "r0", "face": "ceiling", "corners": corners},
+                        {"id": "l1", "space": "r0", "face": "ceiling", "corners": corners}]}
+    legend = [{"id": 7, "kind": "light", "light": "l0", "space": "r0"},
+              {"id": 8, "kind": "light", "light": "l1", "space": "r0"}]
+    tmask = np.zeros((h, w), np.int64)
+    tmask[0, 0] = 8   # l1 has a pixel in the mask: counted as usual, not here
+    assert lc._lights_in_view_unmasked(truth, legend, "r0", tmp_path, tmask) == ([7] if in_view else [])
