@@ -128,6 +128,9 @@ def main(args) -> int:
               "on this pixel grid)")
     else:
         print("no emitters")
+    for e in em.lit_surface:
+        print(f"not an emitter: bbox {list(e.bbox)}, {100 * e.energy_share:.2f} % of the energy, luminance "
+              f"{e.luminance:.4g}: no brighter than a white surface lit by the rest of the panorama")
     print("labelling rule:")
     h, w = det.shape
     t = det.thresholds

@@ -89,7 +89,7 @@ def match(det: L.EmitterDetection, name: str) -> tuple[dict[str, list[int]], lis
     return inside, outside
 
 
-def figure(folder: Path, out: Path, width: int = 1024) -> None:
+def figure(folder: Path, out: Path, width: int = 1024, shown: int = 768) -> None:
     """Both captures one above the other, tonemapped (white at the 99th percentile of luminance),
     annotated boxes in green, detected emitters' boxes in red with a red centroid dot."""
     from .model_inputs import tone_map
@@ -99,18 +99,21 @@ def figure(folder: Path, out: Path, width: int = 1024) -> None:
         rgb = load(folder, name, width)
         det = L.detect_emitters(rgb)
         white = float(np.percentile(rgb @ np.asarray(L.LUMINANCE_WEIGHTS, np.float32), 99))
-        img = np.ascontiguousarray(tone_map(rgb, white)[..., ::-1])
-        s = width / 1024.0
+        # detected at `width`, drawn on a `shown`-wide picture (a smaller file for the docs)
+        img = cv2.resize(np.ascontiguousarray(tone_map(rgb, white)[..., ::-1]), (shown, shown // 2),
+                         interpolation=cv2.INTER_AREA)
+        s, k = shown / 1024.0, shown / width
         for x0, y0, x1, y1 in ANNOTATIONS[name].values():
             cv2.rectangle(img, (int(x0 * s), int(y0 * s)), (int(x1 * s) - 1, int(y1 * s) - 1), (0, 200, 0), 1)
         for e in det.emitters:
             x0, y0, x1, y1 = e.bbox
-            cv2.rectangle(img, (x0 - 1, y0 - 1), (min(x1, width), y1), (0, 0, 255), 1)
-            cv2.circle(img, (int(e.centroid[0]), int(e.centroid[1])), 2, (0, 0, 255), -1)
+            cv2.rectangle(img, (int((x0 - 1) * k), int((y0 - 1) * k)), (int(min(x1, width) * k), int(y1 * k)),
+                          (0, 0, 255), 1)
+            cv2.circle(img, (int(e.centroid[0] * k), int(e.centroid[1] * k)), 2, (0, 0, 255), -1)
         cv2.putText(img, f"{name}: {len(det.emitters)} emitters", (8, 20), cv2.FONT_HERSHEY_SIMPLEX, 0.6,
                     (255, 255, 255), 1, cv2.LINE_AA)
         rows.append(img)
-    durable.write_bytes(out, cv2.imencode(".png", np.vstack(rows))[1].tobytes())
+    durable.write_bytes(out, cv2.imencode(".png", np.vstack(rows), [cv2.IMWRITE_PNG_COMPRESSION, 9])[1].tobytes())
 
 
 if __name__ == "__main__":
