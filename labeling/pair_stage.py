@@ -235,34 +235,37 @@ PIXEL_PULL_M = 0.05
 
 @dataclass(frozen=True)
 class BrightPixels:
-    """A source panorama's light pixels (bright_pixels): shape (H, W); flat (N,) int64 indices
-    (row x W + column) of the pixels at or above the light threshold with a finite positive
-    depth; depth (N,) metres; surface (N, 3) world metres where each one's ray meets the
-    surface; ray (N, 3) the world unit direction of each; region (N,) int: its 8-connected
-    region of light pixels (regions touching across the panorama's seam are one)."""
+    """A source panorama's light pixels (bright_pixels): flat (N,) int64 indices (row x W +
+    column) of the pixels at or above the light threshold with a finite positive depth; region
+    (N,) int: each one's 8-connected region of light pixels (regions touching across the
+    panorama's seam are one); the panorama's depth (H, W) metres and pose (4, 4), to lift the
+    pixels that matter (lift)."""
 
-    shape: tuple[int, int]
     flat: np.ndarray
-    depth: np.ndarray
-    surface: np.ndarray
-    ray: np.ndarray
     region: np.ndarray
+    depth: np.ndarray
+    pose: np.ndarray
+
+    def lift(self, keep: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(distance (K,) metres, surface (K, 3) world metres where the ray meets the surface,
+        ray (K, 3) world unit directions) of the light pixels selected by the bool mask keep (N,)."""
+        h, w = self.depth.shape
+        rows, cols = np.divmod(self.flat[keep], w)
+        ray = cv.rotate(cv.pixel_to_direction(cols + 0.5, rows + 0.5, h, w), self.pose[:3, :3])
+        dist = self.depth[rows, cols].astype(np.float64)
+        return dist, self.pose[:3, 3] + ray * dist[:, None], ray
 
 
 def bright_pixels(rgb: np.ndarray, depth: np.ndarray, pose: np.ndarray, light_min: float) -> BrightPixels:
     """The light pixels of a panorama: rgb (H, W, 3) linear HDR, depth (H, W) metres, pose (4, 4)
     camera_to_world, light_min: the light threshold labelling used for this panorama (HDR units;
     labels.json "panoramas"[P]["light_min"])."""
-    h, w = depth.shape
     with np.errstate(invalid="ignore"):
         bright = (_luminance(rgb) >= light_min) & np.isfinite(depth) & (depth > 0)
     n, labels = cv2.connectedComponents(bright.astype(np.uint8), connectivity=8)
     labels = _join_across_seam(labels, n)
-    rows, cols = np.nonzero(bright)
-    ray = cv.rotate(cv.pixel_to_direction(cols + 0.5, rows + 0.5, h, w), pose[:3, :3])
-    dist = depth[rows, cols].astype(np.float64)
-    surface = pose[:3, 3] + ray * dist[:, None]
-    return BrightPixels((h, w), rows.astype(np.int64) * w + cols, dist, surface, ray, labels[rows, cols])
+    flat = np.flatnonzero(bright)
+    return BrightPixels(flat, labels.ravel()[flat], depth, np.asarray(pose, dtype=np.float64))
 
 
 def _join_across_seam(labels: np.ndarray, n: int) -> np.ndarray:
@@ -305,15 +308,16 @@ def unlabelled_light_visible(bright: BrightPixels, crop: np.ndarray, room: schem
         return False
     # only the regions the crop touches matter (an 8K panorama holds many light pixels)
     keep = np.isin(bright.region, np.unique(bright.region[in_crop]))
-    in_crop, region, depth = in_crop[keep], bright.region[keep], bright.depth[keep]
-    surface, pulled = bright.surface[keep], bright.surface[keep] - PIXEL_PULL_M * bright.ray[keep]
+    in_crop, region = in_crop[keep], bright.region[keep]
+    depth, surface, ray = bright.lift(keep)
+    pulled = surface - PIXEL_PULL_M * ray
     z = surface[:, 2]
     ceiling = cuboid.floor_z + cuboid.height
     ok = (MplPath(room.vertices).contains_points(pulled[:, :2]) & (pulled[:, 2] <= ceiling + PIXEL_PULL_M)
           & (pulled[:, 2] >= cuboid.floor_z - PIXEL_PULL_M))  # not a room of another floor
     # a pixel reaches half its footprint below its centre (face-on: distance x pi / H per pixel
     # row), as label boxes are widened by half a pixel before their WALL_FOOT_M test
-    low = z - 0.5 * depth * (math.pi / bright.shape[0])
+    low = z - 0.5 * depth * (math.pi / bright.depth.shape[0])
     ok &= ~np.isin(region, np.unique(region[ok & (low <= cuboid.floor_z + WALL_FOOT_M)]))
     m = WINDOW_MARGIN_M
     for win in windows:
