@@ -8,6 +8,7 @@ import json
 import math
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from cuboidmaps.datasets.synthetic import settings as ST
@@ -122,15 +123,72 @@ def test_noise_samples_known_answers():
         ST.noise_samples(0.02, 4, 0.0)
 
 
-def test_relative_rms_and_label_error_known_answers():
-    # mean of 110 and 90 is 100, off by 10 from the truth's estimate: 10 %
-    assert math.isclose(ST.relative_rms({"f1": 110.0}, {"f1": 90.0}), 0.1)
-    # per group, the larger: faces 10 %, fixtures 0 %
-    assert math.isclose(ST.relative_rms({"f1": 110.0, "l9": 5.0}, {"f1": 90.0, "l9": 5.0}), 0.1)
-    assert math.isclose(ST.relative_rms({"f1": 103.0, "f2": 96.0}, {"f1": 97.0, "f2": 104.0}),
-                        math.sqrt((0.03 ** 2 + 0.04 ** 2) / 2))
-    assert ST.relative_rms({"f1": 1.0}, {"f2": 1.0}) is None
+def test_label_error_known_answers():
     assert math.isclose(ST.label_error({"f1": 102.0, "l2": 10.0}, {"f1": 100.0, "l2": 10.0}), 0.02)
+    # per group, the larger: faces sqrt((3 % ^2 + 4 % ^2) / 2), fixtures 10 %
+    assert math.isclose(ST.label_error({"f1": 103.0, "f2": 96.0, "l3": 11.0}, {"f1": 100.0, "f2": 100.0, "l3": 10.0}),
+                        0.1)
+    assert math.isclose(ST.label_error({"f1": 103.0, "f2": 96.0}, {"f1": 100.0, "f2": 100.0}),
+                        math.sqrt((0.03 ** 2 + 0.04 ** 2) / 2))
+    assert ST.label_error({"f1": 1.0}, {"f2": 1.0}) is None
+
+
+def test_pilot_noise_known_answers():
+    """The pixel-wise estimate: the pilots' mean's standard error per face, sqrt(sum d^2 / 4) / N
+    relative to the face's mean; pixels over ambient_max and pixels whose face differs between
+    the pilots are left out."""
+    from cuboidmaps import schema
+    from cuboidmaps.datasets.synthetic.render_job import pilot_noise
+
+    cut = schema.THESIS_THRESHOLDS.ambient_max
+    a = np.full((2, 4, 3), 100.0)
+    b = np.full((2, 4, 3), 100.0)
+    a[0, :, :] += [[10.0], [-10.0], [10.0], [-10.0]]  # face 1 (row 0): d = +-10 on 4 pixels
+    b[0, :, :] -= [[10.0], [-10.0], [10.0], [-10.0]]  # so d = a - b = +-20
+    a[1, 0] = b[1, 0] = 2 * cut  # face 2 (row 1): a pixel over the cut, left out
+    a[1, 1:] += [[6.0], [0.0], [-6.0]]
+    idx = np.array([[1, 1, 1, 1], [2, 2, 2, 2]], dtype=np.int32)
+    idx_b = idx.copy()
+    idx_b[1, 3] = 1  # an edge pixel the pilots disagree on: out of both faces
+    r = pilot_noise(a, b, idx, idx_b, np.array([1, 2]), np.array([], dtype=np.int32), min_pixels=2)
+    # face 1: sqrt(4 * 400 / 4) / 4 / 100 = 0.05; face 2: pixels 1..2, d = 6, 0: sqrt(36 / 4) / 2 / 101.5
+    assert math.isclose(r["items"]["f1"], 0.05)
+    assert math.isclose(r["items"]["f2"], 3.0 / 2 / 101.5)
+    assert math.isclose(r["error"], math.sqrt((0.05 ** 2 + (3.0 / 2 / 101.5) ** 2) / 2))
+    # fixtures: every pixel counts, the larger group is returned
+    r2 = pilot_noise(a, b, idx, idx, np.array([2]), np.array([1]), min_pixels=2)
+    assert math.isclose(r2["error"], 0.05) and set(r2["items"]) == {"f2", "l1"}
+    assert pilot_noise(a, a, idx, idx, np.array([7]), np.array([], dtype=np.int32))["error"] is None
+    # the estimate is steady: 2 x 4000 pixels of unit-variance noise on a mean of 100 (true 0.79 %)
+    rng = np.random.default_rng(0)
+    big_a, big_b = 100 + rng.standard_normal((40, 100, 3)), 100 + rng.standard_normal((40, 100, 3))
+    one = np.ones((40, 100), dtype=np.int32)
+    true = math.sqrt(1 / 3 / 2 / 4000) / 100  # a channel mean has variance 1/3; the mean of 2 pilots half
+    est = pilot_noise(big_a, big_b, one, one, np.array([1]), np.array([], dtype=np.int32))["error"]
+    assert abs(est / true - 1) < 0.05
+
+
+def test_noise_target_selects_the_tree_and_a_cheaper_denoiser():
+    """With a noise target: the light tree from LIGHT_TREE_NOISE_TARGET_MIN emitters, off in a
+    space lit only through a passageway; the denoiser at BALANCED / FAST. Without one the
+    settings (and so a dataset's bytes) are as before."""
+    lit = lambda p: {li.space for li in p.lights} | {w.spaces[0] for w in p.windows}  # noqa: E731
+    p, k = _cam_where(lambda p, k, c: c.space not in lit(p))
+    k_lit = next(j for j, c in enumerate(p.cameras) if c.space in lit(p))
+    assert ST.scene_facts(p, k_lit)["emitters"] >= ST.LIGHT_TREE_NOISE_TARGET_MIN
+    plain = ST.select(p, 16, camera=k_lit, resolution=128)
+    target = ST.select(p, 16, camera=k_lit, resolution=128, noise_target=0.02)
+    assert not plain["cycles"]["use_light_tree"] and target["cycles"]["use_light_tree"]
+    assert (plain["cycles"]["denoising_quality"], plain["cycles"]["denoising_prefilter"]) == ("HIGH", "ACCURATE")
+    assert (target["cycles"]["denoising_quality"], target["cycles"]["denoising_prefilter"]) == ("BALANCED", "FAST")
+    assert "BALANCED" in target["reasons"]["denoiser"] and "noise target" in target["reasons"]["light_tree"]
+    passage = ST.select(p, 16, camera=k, resolution=128, noise_target=0.02)
+    assert not passage["cycles"]["use_light_tree"] and "passageway" in passage["reasons"]["light_tree"]
+    few = dataclasses.replace(p, lights=p.lights[:1], windows=())
+    assert not ST.select(few, 16, camera=0, noise_target=0.02)["cycles"]["use_light_tree"]
+    # the reference and the off value of the denoiser row keep the fixed preset's denoiser keys
+    assert ST.reference(256)["cycles"]["denoising_quality"] == "HIGH"
+    assert not ST.select(p, 1024, camera=k_lit, noise_target=0.02)["cycles"]["use_denoising"]
 
 
 def test_pareto_front():
@@ -159,11 +217,9 @@ def test_render_json_records_the_selection_and_noise_target(tmp_path):
         assert "source" in rec["calibration"] and "effects_fraction" in rec["time_saved"]
         n = rec["noise_target"]
         assert n["target"] == 0.05 and rec["cycles"]["samples"] == n["samples"] <= 64
-        if rec["facts"]["lit_only_indirectly"]:  # no pilots there: the most samples allowed
-            assert n["samples"] == 64 and n["pilot_samples"] == 0
-        else:
-            assert n["pilot_resolution"] == [32, 16] and n["samples"] >= ST.MIN_SAMPLES
-            assert n["predicted_error"] <= 0.05 or n["samples"] == 64
+        assert n["pilot_resolution"] == [32, 16] and n["samples"] >= ST.MIN_SAMPLES and n["pilot_samples"] == 4
+        assert n["predicted_error"] <= 0.05 or n["samples"] == 64
+        assert rec["cycles"]["denoising_quality"] == ST.NOISE_TARGET_DENOISER["denoising_quality"]
 
 
 def test_dataset_knobs_change_one_knob_at_a_time():

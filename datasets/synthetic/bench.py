@@ -228,71 +228,104 @@ def fixed_preset(plan, samples: int) -> dict:
     return s
 
 
+#: Seeds of the second render of the fixed preset and of the selection: each side's error is the
+#: RMS over two renders with independent seeds (one render's error over six faces scatters by
+#: about a third from seed to seed).
+SECOND_SEED_OFFSET = 7919
+
+
+def _rms(values) -> float:
+    return float(np.sqrt(np.mean(np.square(values))))
+
+
 def _selected(tmp: Path, quick: bool, samples: int) -> dict:
     """The scene-selected settings against the fixed preset, per panorama of the demo homes.
 
     Per panorama (first SELECTED_CAMERAS cameras of each demo home, seed 0): a full-effects
-    reference (settings.reference at `high` spp, its own seed), the fixed preset
-    (`fixed_preset` at the preset's `samples`) and its labels' error against the reference
-    (settings.label_error); then the selection with that error as its noise target (two pilots choose its samples, capped at
-    2 x the preset's); time fraction = its CPU seconds (the Blender child's, every thread,
-    pilots included) over the fixed render's; wall seconds beside them.
-    The selection's own error against the reference: the selection at `high` spp, undenoised,
-    with the reference's seed, against the reference (raw), less the noise of two such renders
-    (the reference against itself with another seed): sqrt(raw^2 - noise^2), floored at 0."""
-    from .render_job import label_items
+    reference (settings.reference at `high` spp, its own seed); the fixed preset
+    (`fixed_preset` at the preset's `samples`) rendered with two seeds, its error against the
+    reference (settings.label_error, RMS over the two); then the selection with that error as
+    its noise target, twice (the same two panorama seeds; its pilots take seed + 1 and + 2):
+    its pilots choose the samples (pixel-wise estimate, render_job.pilot_noise), capped at 2 x
+    the preset's. Time fraction = the selection's CPU seconds (the Blender child's, every
+    thread, pilots included; mean of the two) over the fixed render's (mean of the two); wall
+    seconds beside them. The selection's bias against the reference: the selection's settings
+    at `high` spp, undenoised, with the reference's seed, against the reference (raw), less
+    the noise of two such renders (the reference against itself with another seed):
+    sqrt(raw^2 - noise^2), floored at 0. The selection's measured noise, to set beside the
+    pilots' prediction: sqrt(error^2 - raw^2), floored at 0 (raw holds the bias and the
+    reference's noise that the error against the reference also holds)."""
+    from .render_job import label_items, panorama_seed
     width, high = (64, 128) if quick else (128, 256)
     homes = 1 if quick else SELECTED_HOMES
-    per_home = SELECTED_CAMERAS
     demo = resolve_config("demo")
     rows = []
     for index in range(homes):
         plan = generate_home(demo.seed, index, demo.plan)
-        for cam in range(min(per_home, len(plan.cameras))):
+        for cam in range(min(SELECTED_CAMERAS, len(plan.cameras))):
             d = tmp / f"selected_{index}_{cam}"
-            sel_hi = settings_mod.select(plan, high, camera=cam, resolution=width)
+            seeds = [panorama_seed(0, index, cam)]
+            seeds.append((seeds[0] + SECOND_SEED_OFFSET) & 0x7FFFFFFF)
+            # the settings a noise target selects (the target's value does not change them)
+            sel_hi = settings_mod.select(plan, high, camera=cam, resolution=width,
+                                         noise_target=settings_mod.NOISE_TARGET)
             sel_hi["cycles"].update(use_denoising=False, use_adaptive_sampling=False)
             fixed = fixed_preset(plan, samples)
             v1 = [{"name": "ref", "settings": settings_mod.reference(high), "seed": 12345},
                   {"name": "ref_seed2", "settings": settings_mod.reference(high), "seed": 54321},
-                  {"name": "selected_hi", "settings": sel_hi, "seed": 12345},
-                  {"name": "fixed", "settings": fixed}]
-            r1 = blender.run_job(JOB, {"index": index, "seed": 0, "plan_config": demo.plan.to_json(), "camera": cam,
-                                       "resolution": width, "variants": v1, "out_dir": str(d)}, threads=2)
-            secs, cpu1 = r1["seconds"], r1["cpu_seconds"]
+                  {"name": "selected_hi", "settings": sel_hi, "seed": 12345}]
+            v1 += [{"name": f"fixed{j}", "settings": fixed, "seed": sd} for j, sd in enumerate(seeds)]
+            job = {"index": index, "seed": 0, "plan_config": demo.plan.to_json(), "camera": cam, "resolution": width,
+                   "out_dir": str(d)}
+            r1 = blender.run_job(JOB, {**job, "variants": v1}, threads=2)
             faces, lights = label_items(plan, cam)
             ref = label_values_of(d, "ref", faces, lights)
-            fixed_err = settings_mod.label_error(label_values_of(d, "fixed", faces, lights), ref)
+            fixed_errs = [settings_mod.label_error(label_values_of(d, f"fixed{j}", faces, lights), ref)
+                          for j in range(len(seeds))]
+            fixed_err = _rms(fixed_errs)
             raw_bias = settings_mod.label_error(label_values_of(d, "selected_hi", faces, lights), ref)
             floor = settings_mod.label_error(label_values_of(d, "ref_seed2", faces, lights), ref)
             # both high-sample renders' noise is in raw_bias (the selection's other light sampling
             # decorrelates them); the reference against itself with another seed measures it
             bias = float(np.sqrt(max(raw_bias ** 2 - floor ** 2, 0.0)))
-            cap = settings_mod.select(plan, 2 * samples, camera=cam, resolution=width)
-            r = blender.run_job(JOB, {"index": index, "seed": 0, "plan_config": demo.plan.to_json(), "camera": cam,
-                                      "resolution": width, "out_dir": str(d), "variants": [
-                                          {"name": "selected", "settings": cap, "noise_target": fixed_err}]},
-                                threads=2)
-            sel_err = settings_mod.label_error(label_values_of(d, "selected", faces, lights), ref)
-            n = r["noise"]["selected"]
+            cap = settings_mod.select(plan, 2 * samples, camera=cam, resolution=width, noise_target=fixed_err)
+            r = blender.run_job(JOB, {**job, "variants": [
+                {"name": f"selected{j}", "settings": cap, "noise_target": fixed_err, "seed": sd}
+                for j, sd in enumerate(seeds)]}, threads=2)
+            sel_errs = [settings_mod.label_error(label_values_of(d, f"selected{j}", faces, lights), ref)
+                        for j in range(len(seeds))]
+            sel_err = _rms(sel_errs)
+            noise = [r["noise"][f"selected{j}"] for j in range(len(seeds))]
+            mean = lambda res, pre: float(np.mean([res[f"{pre}{j}"] for j in range(len(seeds))]))  # noqa: E731
+            fixed_cpu, sel_cpu = mean(r1["cpu_seconds"], "fixed"), mean(r["cpu_seconds"], "selected")
+            fixed_wall, sel_wall = mean(r1["seconds"], "fixed"), mean(r["seconds"], "selected")
+            predicted = [x["predicted_error"] for x in noise if x["predicted_error"] is not None]
             rows.append({"section": "selected", "home": plan.id, "camera": plan.cameras[cam].id,
                          "fixed_error": round(fixed_err, 5), "selected_error": round(sel_err, 5),
-                         "selected_samples": n["samples"], "pilot_error": n["pilot_error"],
-                         "fixed_cpu_s": round(cpu1["fixed"], 3), "selected_cpu_s": round(r["cpu_seconds"]["selected"], 3),
-                         "fixed_seconds": round(secs["fixed"], 3), "selected_seconds": round(r["seconds"]["selected"], 3),
-                         "pilot_seconds": n["pilot_seconds"],
-                         "time_fraction": round(r["cpu_seconds"]["selected"] / cpu1["fixed"], 4),
-                         "wall_time_fraction": round(r["seconds"]["selected"] / secs["fixed"], 4),
+                         "fixed_errors": [round(x, 5) for x in fixed_errs],
+                         "selected_errors": [round(x, 5) for x in sel_errs],
+                         "selected_samples": [x["samples"] for x in noise],
+                         "pilot_error": [x["pilot_error"] for x in noise],
+                         "predicted_noise": round(_rms(predicted), 5) if predicted else None,
+                         "measured_noise": round(float(np.sqrt(max(sel_err ** 2 - raw_bias ** 2, 0.0))), 5),
+                         "light_tree": bool(cap["cycles"]["use_light_tree"]),
+                         "diffuse_bounces": cap["cycles"]["diffuse_bounces"],
+                         "fixed_cpu_s": round(fixed_cpu, 3), "selected_cpu_s": round(sel_cpu, 3),
+                         "fixed_seconds": round(fixed_wall, 3), "selected_seconds": round(sel_wall, 3),
+                         "pilot_seconds": [x["pilot_seconds"] for x in noise],
+                         "time_fraction": round(sel_cpu / fixed_cpu, 4),
+                         "wall_time_fraction": round(sel_wall / fixed_wall, 4),
+                         "error_ratio": round(sel_err / fixed_err, 4),
                          "selected_bias": round(bias, 5), "selected_vs_reference_raw": round(raw_bias, 5),
-                         "reference_noise": round(floor, 5), "reference_seconds": round(secs["ref"], 3)})
+                         "reference_noise": round(floor, 5), "reference_seconds": round(r1["seconds"]["ref"], 3)})
     med = lambda k: round(float(np.median([x[k] for x in rows])), 4)  # noqa: E731
     return {"rows": rows, "selected_time_fraction": med("time_fraction"), "time_fraction_target": 0.6,
             "selected_error_rel": med("selected_bias"), "error_rel_target": 0.01,
             "wall_time_fraction": med("wall_time_fraction"), "selected_vs_reference_raw": med("selected_vs_reference_raw"),
-            "reference_noise": med("reference_noise"),
+            "reference_noise": med("reference_noise"), "median_error_ratio": med("error_ratio"),
             "median_fixed_error": med("fixed_error"), "median_selected_error": med("selected_error"),
             "panoramas": len(rows), "resolution": [width, width // 2], "reference_samples": high,
-            "fixed_samples": samples}
+            "fixed_samples": samples, "renders_per_side": 2}
 
 
 def _tree_hash(root: Path) -> dict:

@@ -261,36 +261,68 @@ def label_values(rgb: np.ndarray, index: np.ndarray, faces: np.ndarray, lights: 
     return out
 
 
+def pilot_noise(rgb_a: np.ndarray, rgb_b: np.ndarray, index_a: np.ndarray, index_b: np.ndarray, faces: np.ndarray,
+                lights: np.ndarray, min_pixels: int = 5) -> dict:
+    """The noise of the labels' values of the mean of two pilots, from their pixel-wise difference.
+
+    `rgb_a`, `rgb_b`: (H, W, 3) stored units, the same view with independent seeds, undenoised;
+    `index_a`, `index_b`: (H, W) int32 legend ids of each (the first sample's: they differ at
+    edges, where the pixel is left out). Per pixel the channel mean's difference d estimates one
+    pilot's variance as d^2 / 2 (one degree of freedom per pixel, thousands per face), so the
+    pilots' mean has pixel variance d^2 / 4 and, pixels being independent when undenoised, a
+    face's mean over its N pixels has variance sum(d^2) / (4 N^2). Faces: the pixels whose pilots'
+    mean is <= ambient_max (the thesis rule); fixtures: all their pixels. Returns {"error": the
+    relative standard error, RMS over the items of each group ("f" faces, "l" fixtures) and the
+    larger group's (what `settings.label_error` measures against a reference), or None without
+    items; "items": {key: relative standard error}} for items with >= min_pixels pixels."""
+    la = rgb_a.mean(axis=2, dtype=np.float64)
+    lb = rgb_b.mean(axis=2, dtype=np.float64)
+    cut = schema.THESIS_THRESHOLDS.ambient_max
+    items: dict[str, float] = {}
+    for prefix, ids in (("f", faces), ("l", lights)):
+        for i in ids:
+            sel = (index_a == i) & (index_b == i)
+            a, b = la[sel], lb[sel]
+            if prefix == "f":
+                keep = (a + b) / 2 <= cut
+                a, b = a[keep], b[keep]
+            n = a.size
+            mean = (a.sum() + b.sum()) / (2 * n) if n else 0.0
+            if n >= min_pixels and mean > 0:
+                items[f"{prefix}{int(i)}"] = float(np.sqrt(((a - b) ** 2).sum() / 4.0) / n / mean)
+    groups: dict[str, list] = {}
+    for k, v in items.items():
+        groups.setdefault(k[0], []).append(v * v)
+    err = max(float(np.sqrt(np.mean(v))) for v in groups.values()) if groups else None
+    return {"error": err, "items": items}
+
+
 def noise_target_samples(scene, plan: HomePlan, k: int, settings: dict, seed: int, scratch: Path,
                          target: float, max_samples: int) -> dict:
     """Two pilot renders of panorama k (settings.pilot_settings at 1 / PILOT_DOWNSCALE of the
-    width and height, seeds seed + 1 and seed + 2), the relative RMS error of their mean over
-    the faces' ambient and fixtures' strengths (settings.relative_rms), and the samples that
-    bring it to `target` at full size (settings.noise_samples, at most `max_samples`).
-    A space lit only through a passageway takes `max_samples` without pilots
-    (settings.PILOTS_SKIP_INDIRECT). Returns {"samples", "pilot_samples" (both pilots),
-    "pilot_resolution", "pilot_error", "predicted_error", "pilot_seconds", "target"}."""
+    width and height, seeds seed + 1 and seed + 2), the relative standard error of their mean
+    over the faces' ambient and fixtures' strengths from their pixel-wise difference
+    (`pilot_noise`), and the samples that bring it to `target` at full size
+    (settings.noise_samples, at most `max_samples`). Returns {"samples", "pilot_samples" (both
+    pilots), "pilot_resolution", "pilot_error", "predicted_error", "pilot_seconds", "target"}."""
     faces, lights = label_items(plan, k)
     w, h = scene.render.resolution_x, scene.render.resolution_y
-    if settings_mod.PILOTS_SKIP_INDIRECT and settings.get("facts", {}).get("lit_only_indirectly"):
-        return {"target": target, "pilot_samples": 0, "pilot_resolution": None, "pilot_error": None,
-                "samples": int(max_samples), "predicted_error": None, "pilot_seconds": 0.0,
-                "reason": settings_mod.PILOTS_SKIP_REASON}
     pilot = settings_mod.pilot_settings(settings)
     settings_mod.apply(scene, pilot)
     d = settings_mod.PILOT_DOWNSCALE
     scene.render.resolution_x, scene.render.resolution_y = max(w // d, 2), max(h // d, 1)
     frac = (scene.render.resolution_x * scene.render.resolution_y) / (w * h)
-    vals, secs = [], 0.0
+    rgbs, idxs, secs = [], [], 0.0
     try:
         for j in (1, 2):
             scene.cycles.seed = (seed + j) & 0x7FFFFFFF
             rgb, _, index, t = _render(scene, scratch / f"pilot-{k}-{j}.exr", lights)
-            vals.append(label_values(rgb, index, faces, lights, min_pixels=max(20 // (d * d), 5)))
+            rgbs.append(rgb)
+            idxs.append(index)
             secs += t
     finally:
         scene.render.resolution_x, scene.render.resolution_y = w, h
-    err = settings_mod.relative_rms(vals[0], vals[1])
+    err = pilot_noise(rgbs[0], rgbs[1], idxs[0], idxs[1], faces, lights, min_pixels=max(20 // (d * d), 5))["error"]
     n_pilot = 2 * pilot["cycles"]["samples"]
     n = settings_mod.noise_samples(err, n_pilot, target, pixel_fraction=frac, hi=max_samples)
     pred = settings_mod.predicted_error(err, n_pilot, n, frac)
@@ -299,9 +331,10 @@ def noise_target_samples(scene, plan: HomePlan, k: int, settings: dict, seed: in
             "predicted_error": None if pred is None else round(pred, 5), "pilot_seconds": round(secs, 4)}
 
 
-def panorama_settings(plan: HomePlan, k: int, resolution: int, samples: int) -> dict:
-    """The selection for panorama k (settings.select with its camera and width)."""
-    return settings_mod.select(plan, samples, camera=k, resolution=resolution)
+def panorama_settings(plan: HomePlan, k: int, resolution: int, samples: int,
+                      noise_target: float | None = None) -> dict:
+    """The selection for panorama k (settings.select with its camera, width and noise target)."""
+    return settings_mod.select(plan, samples, camera=k, resolution=resolution, noise_target=noise_target)
 
 
 def render_panorama(scene, plan: HomePlan, k: int, pano_dir: Path, settings: dict, scratch: Path, *,
@@ -396,7 +429,8 @@ def render_home(dataset: str, index: int, seed: int, plan_config: dict, resoluti
                 build = time.perf_counter() - t0
             staging = tmp / schema.PANOS_DIR / f"{TMP_PREFIX}{cam.id}"
             r = render_panorama(scene, plan, k, staging,
-                                panorama_settings(plan, k, resolution, samples), tmp, noise_target=noise_target)
+                                panorama_settings(plan, k, resolution, samples, noise_target), tmp,
+                                noise_target=noise_target)
             progress.finish_panorama(staging, pdir)
             times.append(round(r["seconds"], 4))
             stats[cam.id] = r["stats"]

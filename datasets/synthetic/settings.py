@@ -30,8 +30,11 @@ The scene facts (`scene_facts`) are properties of the plan and of the camera's s
 - a space with no fixture and no window (lit only through a passageway) -> path guiding, where
   the bench measured that it lowers the error per second (`GUIDING_WHERE_INDIRECT`);
 - samples -> adaptive sampling (>= ADAPTIVE_FROM_SAMPLES) and the denoiser (below
-  DENOISE_BELOW_SAMPLES, with or without a noise target); emitters -> the light tree (only
-  from LIGHT_TREE_MIN_LIGHTS: with a home's 13 it doubled the error and cost more).
+  DENOISE_BELOW_SAMPLES, with or without a noise target; with one at quality BALANCED, for
+  0.15 CPU-s less per 128 x 64 render); emitters -> the light tree (only from
+  LIGHT_TREE_MIN_LIGHTS at fixed samples: with a home's 13 it doubled the error and cost more;
+  with a noise target from LIGHT_TREE_NOISE_TARGET_MIN outside spaces lit only through a
+  passageway, where it lowered the error per CPU-second on the demo homes).
 Kept for every render: no glossy filter (blur_glossy 0: the filter raised the faces' ambient
 error from 2.5 % to 4.2 % on 8 glossy-floor panoramas and saved no time, docs/synthetic.md);
 the indirect clamp at twice the brightest fixture (bit-identical to unclamped on the bench's
@@ -66,11 +69,25 @@ DENOISE_BELOW_SAMPLES = 512
 #: denoised 2.2 %; on one lit room, 16 spp undenoised was closer, 1.2 % against 1.4 %).
 ADAPTIVE_FROM_SAMPLES = 16
 ADAPTIVE_THRESHOLD = 0.01
+#: The denoiser of a render with a noise target: OIDN at quality BALANCED with the FAST prefilter.
+#: HIGH with the ACCURATE prefilter (the fixed preset's) costs about 0.15 CPU-s per 128 x 64 render
+#: whatever the samples (8 spp: 0.57 CPU-s against 0.42, tree on), a sixth of a 16-spp render, and
+#: lowers the faces' ambient error no further (8 spp, 6 demo panoramas x 4 seeds, medians: 4.9 %
+#: against 4.8 %, noise 3.1 % against 3.3 %; FAST quality 5.7 %; bench notes in docs/accuracy_time.md).
+NOISE_TARGET_DENOISER = {"denoising_quality": "BALANCED", "denoising_prefilter": "FAST"}
+FIXED_DENOISER = {"denoising_quality": "HIGH", "denoising_prefilter": "ACCURATE"}
 #: The light tree is for many emitters. On a glossy glazed home with 13 (fixtures, windows' portals,
 #: the sun) it doubled the labels' error and cost 28 % more CPU at 128 x 64 (16 spp: 1.4 % in
 #: 1.04 CPU-s against 0.7 % in 0.81 without; 64 spp: 1.07 % against 0.48 %; bench accuracy-time,
 #: knob light_tree; other widths not measured): the tree from 64 emitters, more than any home here.
 LIGHT_TREE_MIN_LIGHTS = 64
+#: With a noise target the error per CPU-second decides: on the demo homes (19-33 emitters in
+#: 5-9 rooms) the denoised faces' ambient was less noisy per CPU-s with the tree (6 panoramas x
+#: 4 seeds, 128 x 64, medians: 16 spp with the tree 2.3 % noise in 0.78 CPU-s, without 3.4 % in
+#: 0.51 CPU-s), except in a space lit only through a passageway (home0001 pano00: 3.9 % without
+#: against 7.4 % with, at 16 spp), where the tree picks lights behind walls. So with a noise target
+#: the tree is on from LIGHT_TREE_NOISE_TARGET_MIN emitters outside such spaces.
+LIGHT_TREE_NOISE_TARGET_MIN = 16
 #: Path guiding in spaces lit only through a passageway, if it lowered the error per second. It did
 #: not: at 16 spp 9.9 % in 1.14 CPU-s against 4.1 % in 0.92 without, at 64 spp 5.0 % against 2.0 %
 #: (bench accuracy-time, knob path_guiding, 128 x 64; the same in a lit room). Deterministic
@@ -81,12 +98,6 @@ CLAMP_INDIRECT = 2.0 * LIGHT_STRENGTH[1] / HDR_SCALE
 #: The noise target: relative RMS error over the faces' ambient and the lights' strengths.
 NOISE_TARGET = 0.01
 PILOT_SAMPLES = 2
-#: A space lit only through a passageway takes the most samples allowed, without pilots: its
-#: light arrives by rare long paths, and 4 pilot samples underestimate that variance (bench synth,
-#: demo home0001 pano00: the pilots' samples gave 7.0 % against the 3.8 % of the fixed 16 spp).
-PILOTS_SKIP_INDIRECT = True
-PILOTS_SKIP_REASON = ("lit only through a passageway: rare long paths, which 4 pilot samples underestimate; "
-                      "the most samples allowed")
 #: The pilots render at 1 / PILOT_DOWNSCALE of the width and height: a face's noise scales
 #: with 1 / sqrt(pixels x samples), so a quarter of the pixels measures it at a quarter of the cost.
 PILOT_DOWNSCALE = 2
@@ -163,8 +174,25 @@ def _adaptive(f: dict) -> dict:
 def _denoise_needed(f: dict) -> tuple[bool, str]:
     if f["samples"] >= DENOISE_BELOW_SAMPLES:
         return False, f"samples {f['samples']} >= {DENOISE_BELOW_SAMPLES}: noise-free enough"
-    return True, (f"samples {f['samples']} < {DENOISE_BELOW_SAMPLES}: denoised (the thesis rule's face ambient "
-                  f"cuts noisy pixels at ambient_max; undenoised it was further off, bench synth)")
+    why = (f"samples {f['samples']} < {DENOISE_BELOW_SAMPLES}: denoised (the thesis rule's face ambient "
+           f"cuts noisy pixels at ambient_max; undenoised it was further off, bench synth)")
+    if f.get("noise_target") is not None:
+        why += "; quality BALANCED, prefilter FAST: HIGH / ACCURATE cost 0.15 CPU-s more at 128 x 64 for no lower error"
+    return True, why
+
+
+def _denoiser_on(f: dict) -> dict:
+    return {"use_denoising": True,
+            **(NOISE_TARGET_DENOISER if f.get("noise_target") is not None else FIXED_DENOISER)}
+
+
+def _light_tree_needed(f: dict) -> tuple[bool, str]:
+    if f.get("noise_target") is None:
+        return f["emitters"] >= LIGHT_TREE_MIN_LIGHTS, f"{f['emitters']} emitters (tree from {LIGHT_TREE_MIN_LIGHTS})"
+    if f["lit_only_indirectly"]:
+        return False, "noise target, a space lit only through a passageway: the tree picks lights behind walls"
+    return (f["emitters"] >= LIGHT_TREE_NOISE_TARGET_MIN,
+            f"noise target: {f['emitters']} emitters (tree from {LIGHT_TREE_NOISE_TARGET_MIN}: less noise per CPU-s)")
 
 
 def _const(d: dict) -> Callable[[dict], dict]:
@@ -205,8 +233,9 @@ EFFECT_TABLE: tuple[Effect, ...] = (
            lambda f: (True, "indirect clamp at twice the brightest fixture: clamps fireflies only"),
            _const({"sample_clamp_indirect": CLAMP_INDIRECT}), {"sample_clamp_indirect": CLAMP_INDIRECT},
            {"sample_clamp_indirect": 0.0}, kind="approximation"),
-    Effect("denoiser", ("use_denoising",), _denoise_needed,
-           _const({"use_denoising": True}), {"use_denoising": False}, {"use_denoising": False}, kind="sampler"),
+    Effect("denoiser", ("use_denoising", "denoising_quality", "denoising_prefilter"), _denoise_needed,
+           _denoiser_on, {"use_denoising": False, **FIXED_DENOISER}, {"use_denoising": False, **FIXED_DENOISER},
+           kind="sampler"),
     Effect("adaptive", ("use_adaptive_sampling", "adaptive_threshold", "adaptive_min_samples"),
            lambda f: (f["samples"] >= ADAPTIVE_FROM_SAMPLES,
                       f"samples {f['samples']} ({'>=' if f['samples'] >= ADAPTIVE_FROM_SAMPLES else '<'} "
@@ -215,9 +244,7 @@ EFFECT_TABLE: tuple[Effect, ...] = (
                        "adaptive_min_samples": 0},
            {"use_adaptive_sampling": False, "adaptive_threshold": ADAPTIVE_THRESHOLD, "adaptive_min_samples": 0},
            kind="sampler"),
-    Effect("light_tree", ("use_light_tree",),
-           lambda f: (f["emitters"] >= LIGHT_TREE_MIN_LIGHTS, f"{f['emitters']} emitters (tree from "
-                                                              f"{LIGHT_TREE_MIN_LIGHTS})"),
+    Effect("light_tree", ("use_light_tree",), _light_tree_needed,
            _const({"use_light_tree": True}), {"use_light_tree": False}, {"use_light_tree": True}, kind="sampler"),
     Effect("path_guiding", ("use_guiding", "use_surface_guiding", "use_deterministic_guiding",
                             "guiding_training_samples"),
@@ -238,8 +265,7 @@ EFFECT_KEYS = {e.name: e.keys for e in EFFECT_TABLE}
 #: What `with_effect` accepts: an effect of the table, or "denoising_off".
 EFFECTS = (*EFFECT_KEYS, "denoising_off")
 #: Settings no row varies: the same in the selection and the reference.
-FIXED_CYCLES = {"denoiser": "OPENIMAGEDENOISE", "denoising_input_passes": "RGB_ALBEDO_NORMAL",
-                "denoising_prefilter": "ACCURATE", "denoising_quality": "HIGH", "blur_glossy": 0.0,
+FIXED_CYCLES = {"denoiser": "OPENIMAGEDENOISE", "denoising_input_passes": "RGB_ALBEDO_NORMAL", "blur_glossy": 0.0,
                 "sample_clamp_direct": 0.0}
 VIEW_LAYER = {"use_pass_combined": True, "use_pass_z": True, "use_pass_object_index": True,
               "pass_alpha_threshold": 0.0}
@@ -267,11 +293,12 @@ CALIBRATION = {
                                  "1.5 % at 16 spp, within the noise, for 1 % of the CPU (bench accuracy-time)"},
         "unclamped": {"face_ambient_bias": 0.0, "time_saved_fraction": 0.0, "note": "bit-identical"},
     },
-    #: bench synth, section "selected" (6 demo panoramas, 128 x 64, 2026-12-15): the selection's
-    #: labels' error against the full-effects reference (median, less the 256-spp renders' noise)
-    #: and its CPU time with a noise target over the fixed preset's at equal error (median).
-    "selection": {"label_error_vs_reference": 0.0069, "time_fraction_at_equal_error": 1.02,
-                  "source": "cuboidmaps bench synth (selected), docs/accuracy_time.md"},
+    #: bench synth, section "selected" (6 demo panoramas, 128 x 64, 2026-12-15, 2 renders a side):
+    #: the selection's labels' bias against the full-effects reference (median, less the 256-spp
+    #: renders' noise), its CPU time with the fixed preset's error as its noise target over the
+    #: fixed preset's (median), and its error over the fixed preset's (median).
+    "selection": {"label_error_vs_reference": 0.0017, "time_fraction_at_the_fixed_error_as_target": 0.84,
+                  "error_over_fixed": 1.11, "source": "cuboidmaps bench synth (selected), docs/accuracy_time.md"},
 }
 
 
@@ -393,22 +420,11 @@ def effect_variants(selected: dict, samples_high: int) -> list[dict]:
 
 
 # ---------------------------------------------------------------- the noise target
-def relative_rms(values_a: dict, values_b: dict, min_value: float = 1e-6) -> float | None:
-    """Relative RMS error of the mean of two independent renders' per-item values ({key:
-    float}; keys "f<id>" faces' ambient, "l<id>" fixtures' strengths): with a = m + n_a,
-    b = m + n_b and equal noise the mean's error is (a - b) / 2, relative to m = (a + b) / 2.
-    The RMS is taken per group (the key's first letter) and the larger is returned, so that
-    the nearly noise-free fixtures do not dilute the faces. None when no key is shared."""
-    groups: dict[str, list] = {}
-    for k in values_a:
-        if k in values_b and values_a[k] + values_b[k] > 2 * min_value:
-            groups.setdefault(k[0], []).append(((values_a[k] - values_b[k]) / (values_a[k] + values_b[k])) ** 2)
-    return max(math.sqrt(sum(v) / len(v)) for v in groups.values()) if groups else None
-
-
 def label_error(values: dict, ref: dict, min_value: float = 1e-6) -> float | None:
-    """Relative RMS error of `values` against `ref` (same keys as `relative_rms`), per group,
-    the larger group's: what the noise target bounds, measured against a reference."""
+    """Relative RMS error of `values` against `ref` ({key: float}; keys "f<id>" faces' ambient,
+    "l<id>" fixtures' strengths), per group (the key's first letter), the larger group's, so
+    that the nearly noise-free fixtures do not dilute the faces: what the noise target bounds,
+    measured against a reference."""
     groups: dict[str, list] = {}
     for k in ref:
         if k in values and ref[k] > min_value:
