@@ -6,7 +6,8 @@ How a pixel is computed (docs/cuboidmaps.md has the long form): the ambient of t
 (face boundaries box-filtered as straight edges across the pixel; the four wall-corner columns
 split per wall), then each light added as coverage x (strength - its face's ambient) over
 rectangles cut so that none overlap (`_face_pieces`), with the exact area of footprint and
-rectangle where a footprint crosses edges of both axes (`_exact_cover`).
+rectangle where a footprint crosses edges of both axes (`cuboid_render_jit.exact_cover`). The
+per-pixel ambient pass and that exact area are compiled loops (`cuboid_render_jit`, numba).
 """
 from __future__ import annotations
 
@@ -16,6 +17,7 @@ import math
 import numpy as np
 
 from . import conventions as cv
+from . import cuboid_render_jit as _jit
 from . import geometry
 from .cuboidmap import (DEFAULT_MARGIN_M, EXIT_AXIS_TO_FACE, FACE_AXES, FACE_NORMAL, _WALLS_CCW, CuboidMap, Light,
                         _check_finite_map, _check_point, _check_size, _effective_margin, _short)
@@ -74,15 +76,12 @@ def render_envmap(cmap: CuboidMap, point, height: int, width: int, *, yaw: float
     amb, horizontal, walls = _map_tables(cmap)
     out = np.empty((H, 3 * W), dtype=np.float32)  # flat (H, W*3): contiguous loops, no 3-wide inner loops
     corners = _corner_positions(p, half, rot, W)
-    _draw_ambient(out, amb, p, half, psi, ux, uy, H, W, corners)
-    exact: list = []
+    _draw_ambient(out, amb, p, half, psi, H, W, corners)
     touched: list = []  # (i0, i1, j0, j1): the pixel blocks lights were added to
     for lt, rgb, drgb in horizontal:
-        _draw_light(out, lt, p, half, rot, ux, uy, H, W, rgb, drgb, exact, touched)
+        _draw_light(out, lt, p, half, rot, ux, uy, H, W, rgb, drgb, touched)
     if walls:
-        _draw_wall_lights(out, walls, p, half, rot, ux, uy, H, W, exact, touched)
-    if exact:
-        _apply_exact(out, exact, W)
+        _draw_wall_lights(out, walls, p, half, rot, ux, uy, H, W, touched)
     # A box filter of the map's values stays within them. The linearised light footprints can
     # step outside by a little where a face boundary crosses a light's edge inside one pixel and
     # the point is within a pixel's footprint of that face (a full-face light of strength 0, 1 cm
@@ -155,131 +154,54 @@ def _interval_cov(e, hw, gx, gy):
     return np.maximum(c, 0.0, out=c)
 
 
-def _draw_ambient(out, amb, p, half, psi, ux, uy, H, W, corners) -> None:
+def _draw_ambient(out, amb, p, half, psi, H, W, corners) -> None:
     """The six faces' ambient into out (H, 3W) float32: per column a wall colour between the
     ceiling and floor boundary curves, each boundary box-filtered as a straight edge across the
-    pixel given its slope. corners: `_corner_positions`, or None when two wall corners share a
-    column (the walls are then mixed by azimuth overlap, `_wall_colours`).
+    pixel given its slope (`_cdf` on the few rows within its footprint's reach, 1 or 0 beyond).
+    p, half: the point and half extents (Python floats, local metres); psi (W,) the columns'
+    local azimuths; corners: `_corner_positions`, or None when two wall corners share a column
+    (the walls are then mixed by azimuth overlap, `_wall_colours`).
 
     A column holding a wall corner is split at the corner into two parts, each on one wall: the
     part left of the corner (width xc pixels, wall k) takes the column's place and the part
-    right of it (1 - xc, wall k - 1) is an extra column at the end of the per-column arrays;
-    each part's boundary is a straight line through its middle (a footprint xc or 1 - xc wide),
-    so a corner pixel is exactly the width-weighted sum of its two parts (the boundary's kink at
-    the corner never lies inside a part). Rows between the boundaries take the walls mixed by
-    width, which is exact there."""
+    right of it (1 - xc, wall k - 1) is an extra part column; each part's boundary is a
+    straight line through its middle (a footprint xc or 1 - xc wide), so a corner pixel is
+    exactly the width-weighted sum of its two parts (the boundary's kink at the corner never
+    lies inside a part). The pixel loop is compiled (`cuboid_render_jit.ambient`): in numpy it
+    was some sixty calls whose fixed cost was most of the map's time."""
     a, b, c = half
     px, py, pz = p
-    dpsi = 2 * np.pi / W
     if corners is None:
-        wall = _wall_colours(a, b, px, py, psi, W, amb).astype(np.float32).reshape(-1)  # (3W,)
-        width = None
+        wall_given = _wall_colours(a, b, px, py, psi, W, amb).astype(np.float32)  # (W, 3)
+        psi_parts, width = psi, _ONES(W)
+        cols, xc = _NO_CORNERS, _NO_FRACTIONS
     else:
-        cols, xcs = corners
-        xc = np.array(xcs)
+        wall_given = _NO_WALLS
+        cols = np.array(corners[0], np.int64)
+        xc = np.array(corners[1])
         # the two parts' middle azimuths (psi decreases by dpsi per pixel to the right)
+        dpsi = 2 * np.pi / W
         psi_c = psi[cols]
-        psi = np.concatenate([psi, psi_c - 0.5 * xc * dpsi])
-        psi[cols] = psi_c + (0.5 - 0.5 * xc) * dpsi
-        ux, uy = np.cos(psi), np.sin(psi)
+        psi_parts = np.concatenate([psi, psi_c - 0.5 * xc * dpsi])
+        psi_parts[cols] = psi_c + (0.5 - 0.5 * xc) * dpsi
         width = np.ones(W + 4)
         width[cols] = xc
         width[W:] = 1.0 - xc
-    # horizontal distance r from p to the walls along each (part) column's azimuth, and dr/dpsi
-    # (|ux|, |uy| floored: where one is 0 the other is 1, so that wall is the nearer one)
-    n = ux.size
-    aux, auy = np.abs(ux), np.abs(uy)
-    rx = np.copysign(a, ux)
-    rx -= px
-    np.abs(rx, out=rx)
-    rx /= np.maximum(aux, 1e-300)
-    ry = np.copysign(b, uy)
-    ry -= py
-    np.abs(ry, out=ry)
-    ry /= np.maximum(auy, 1e-300)
-    on_x = rx <= ry
-    r = np.where(on_x, rx, ry)
-    # on an x wall r = sx / ux and |dr/dpsi| = r |uy / ux|; on a y wall r |ux / uy|
-    dr = np.where(on_x, auy, aux)
-    dr /= np.where(on_x, aux, auy)
-    dr *= r
-    amb32 = amb.astype(np.float32)
-    if corners is not None:
-        # each (part) column's wall is the one its middle sees; between the boundaries a corner
-        # column is its two walls mixed by the parts' widths
-        face = np.where(on_x, np.where(ux >= 0, _FACE_XMAX, _FACE_XMIN), np.where(uy >= 0, _FACE_YMAX, _FACE_YMIN))
-        wall_part = amb32[face].reshape(-1)  # (3 (W + 4),)
-        wall3 = amb32[face[:W]]
-        wall3[cols] = xc[:, None] * amb[face[cols]] + (1.0 - xc[:, None]) * amb[face[W:]]
-        wall = wall3.reshape(-1)
-    else:
-        wall_part = wall
-    m = n * 3
-    ceil3 = amb32[1:2].repeat(n, 0).reshape(-1)  # (3n,): C-level repeat, not np.tile's Python
-    floor3 = amb32[0:1].repeat(n, 0).reshape(-1)
-    yrow = _rows(H)[4]
-    # both boundaries at once, (2, n): ceiling (row 0) and floor (row 1)
-    dz = np.array([[c - pz], [-c - pz]])
-    yb = H * (0.5 - np.arctan2(dz, r) / np.pi)  # row coordinate of the boundary per column
-    slope = np.abs((2.0 * H / W) * dz * dr / (r * r + dz * dz))  # |d row / d column|
-    if width is not None:
-        slope *= width  # a part's footprint along the boundary: its width x the slope
-    A = np.maximum(slope, 1.0)
-    mn = np.minimum(slope, 1.0)
-    half_w = 0.5 * (A + mn)  # the footprint's half extent across the curve
-    lo = np.floor((yb - half_w).min(axis=1)) - 1
-    hi = np.ceil((yb + half_w).max(axis=1)) + 1
-    k = np.maximum(mn / A, _KMIN).astype(np.float32)
-    yb32, ia32, c1, ik = yb.astype(np.float32), (1.0 / A).astype(np.float32), 0.5 + 0.5 * k, 0.5 / k
-    bands = [(yb32[i], ia32[i], k[i], c1[i], ik[i], _clip_row(int(lo[i]), H), _clip_row(int(hi[i]), H))
-             for i in (0, 1)]
-    c_lo, c_hi = bands[0][5:]
-    f_lo, f_hi = bands[1][5:]
-    d_ceil, d_floor = ceil3 - wall_part, floor3 - wall_part
-    if width is not None:
-        # a corner column's value: its two parts' values weighted by their widths
-        lanes = (3 * np.asarray(cols)[:, None] + np.arange(3)).reshape(-1)  # (12,)
-        w_left = xc.repeat(3).astype(np.float32)
+    _jit.ambient(out, amb, px, py, pz, a, b, c, psi_parts, width, H, W, cols, xc, wall_given, _KMIN,
+                 _FACE_XMIN, _FACE_XMAX, _FACE_YMIN, _FACE_YMAX)
 
-    def cover(band, i0, i1, sign):
-        yb, ia, k, c1, ik = band[:5]
-        u = (yb[None, :] - yrow[i0:i1, None]) if sign > 0 else (yrow[i0:i1, None] - yb[None, :])
-        u *= ia
-        return _tile3(_cdf(u, k, c1, ik))
 
-    def put(i0, i1, blk):
-        """out[i0:i1] = blk (i1 - i0, 3n), the extra part columns folded into their corners."""
-        if width is None:
-            return
-        out[i0:i1] = blk[:, :3 * W]
-        right = blk[:, 3 * W:]
-        # right + (left - right) x xc: exactly the value where both parts agree
-        out[i0:i1, lanes] = (blk[:, lanes] - right) * w_left + right
+_NO_CORNERS = np.empty(0, np.int64)
+_NO_FRACTIONS = np.empty(0)
+_NO_WALLS = np.empty((0, 3), np.float32)
 
-    # rows [0, c_lo) are all ceiling, [c_hi, f_lo) walls only, [f_hi, H) all floor
-    top, bottom = min(c_lo, f_lo), max(c_hi, f_hi)
-    out[:top] = ceil3[:3 * W]
-    out[bottom:] = floor3[:3 * W]
-    scratch = (lambda i0, i1: out[i0:i1]) if width is None else (lambda i0, i1: np.empty((i1 - i0, m), np.float32))
-    if c_hi <= f_lo:
-        if c_hi > top:
-            blk = scratch(top, c_hi)
-            np.multiply(cover(bands[0], top, c_hi, 1), d_ceil, out=blk)
-            blk += wall_part
-            put(top, c_hi, blk)
-        out[max(c_hi, top):min(f_lo, bottom)] = wall
-        lo = max(f_lo, top)
-        if bottom > lo:
-            blk = scratch(lo, bottom)
-            np.multiply(cover(bands[1], lo, bottom, -1), d_floor, out=blk)
-            blk += wall_part
-            put(lo, bottom, blk)
-    elif bottom > top:
-        blk = scratch(top, bottom)
-        np.multiply(cover(bands[0], top, bottom, 1), d_ceil, out=blk)
-        blk += cover(bands[1], top, bottom, -1) * d_floor
-        blk += wall_part
-        put(top, bottom, blk)
+
+@functools.lru_cache(maxsize=8)
+def _ONES(n: int) -> np.ndarray:
+    """(n,) float64 ones, read-only (every column a whole pixel wide)."""
+    t = np.ones(n)
+    t.flags.writeable = False
+    return t
 
 
 def _corner_positions(p, half, rot, W):
@@ -409,7 +331,7 @@ def _column_slices(j0: int, j1: int, W: int) -> list:
     return [(s0, W), (0, s0 + j1 - j0 - W)]
 
 
-def _draw_light(out, lt: Light, p, half, rot, ux, uy, H, W, rgb, drgb, exact: list, touched: list) -> None:
+def _draw_light(out, lt: Light, p, half, rot, ux, uy, H, W, rgb, drgb, touched: list) -> None:
     """Add one ceiling or floor light rectangle (wall lights: `_draw_wall_lights`, all at once)
     to `out` (H, 3W) float32 in place: out += coverage x (strength -
     ambient of its face), where the coverage is the fraction of the pixel's rays that leave the
@@ -423,8 +345,8 @@ def _draw_light(out, lt: Light, p, half, rot, ux, uy, H, W, rgb, drgb, exact: li
     directions): the footprint is a parallelogram in face coordinates. Where it crosses edges of
     one axis only, the coverage is the exact 1-D box-filtered coverage of that axis (the other
     is 0 or 1); where it crosses both (near a corner, or a light smaller than a pixel) the exact
-    area of parallelogram and rectangle (`_exact_cover`, for all lights at once: those pixels
-    are appended to `exact` and corrected by `_apply_exact`). Zero for rays that leave away from
+    area of parallelogram and rectangle (`cuboid_render_jit.exact_cover`, for those pixels
+    only). Zero for rays that leave away from
     the plane. Why it is fast: a pixel whose footprint (bounded by a disc or box of its half
     extent) lies wholly inside the rectangle along an axis has coverage 1 there, wholly outside
     0, so the block gets only those cheap tests and the coverage formulas run on the few pixels
@@ -494,19 +416,19 @@ def _draw_light(out, lt: Light, p, half, rot, ux, uy, H, W, rgb, drgb, exact: li
                 c_s, c_t = c_st[:m], c_st[m:]
                 both = _both_fractional(c_s, c_t)
                 c_s *= c_t
-                cov.reshape(-1)[flat_near] = c_s
                 if both is not None:  # footprints over edges of both axes: the exact area there
                     (k,) = both
-                    rk, ck = ri[k], j0 + cj[k]
-                    exact.append((i0 + e0 + rk, ck, c_s[k], drgb, hs, ht, es_e[k], et_e[k],
-                                  ra[e0 + rk] * -uy[ck], ra[e0 + rk] * ux[ck],
-                                  rb[e0 + rk] * ux[ck], rb[e0 + rk] * uy[ck]))
+                    rk, ck = e0 + ri[k], j0 + cj[k]
+                    c_s[k] = _jit.exact_cover(es_e[k].astype(np.float64), et_e[k].astype(np.float64),
+                                              ra[rk] * -uy[ck], ra[rk] * ux[ck], rb[rk] * ux[ck], rb[rk] * uy[ck],
+                                              np.full(k.size, hs), np.full(k.size, ht))
+                cov.reshape(-1)[flat_near] = c_s
             _add_light(out[i0 + e0:i0 + e1, 3 * j0:3 * j1], drgb, cov)
         return
     raise AssertionError(f"{lt.face}: wall lights are drawn by _draw_wall_lights")
 
 
-def _draw_wall_lights(out, lights, p, half, rot, ux, uy, H, W, exact: list, touched: list) -> None:
+def _draw_wall_lights(out, lights, p, half, rot, ux, uy, H, W, touched: list) -> None:
     """Add every wall light (rectangles that do not overlap, `_face_pieces`) to `out` (H, 3W)
     float32 in one batch: out += coverage x (strength - the wall's ambient), as `_draw_light`
     defines it. The lights' column ranges (`_light_region`) are laid side by side and share
@@ -518,7 +440,7 @@ def _draw_wall_lights(out, lights, p, half, rot, ux, uy, H, W, exact: list, touc
     along s. Per pixel: t at the centre and its footprint (sides from the column and the row
     derivative); wholly inside along t is 1, wholly outside 0, the pixels between (near the top
     or bottom edge) get the 1-D coverage; where they also sit over an s edge (a light's corner)
-    the exact area is deferred to `_apply_exact`. Rays leaving away from a wall's plane see 0."""
+    the exact area replaces it (`cuboid_render_jit.exact_cover`). Rays leaving away from a wall's plane see 0."""
     f32 = np.float32
     dpsi, dth = 2 * np.pi / W, np.pi / H
     grow = 0.5 * (1.0 + _KMIN) * (1.0 + 1e-4)  # as in _draw_light: a bound on c1 A per unit (gx + gy)
@@ -571,6 +493,7 @@ def _draw_wall_lights(out, lights, p, half, rot, ux, uy, H, W, exact: list, touc
     near = aet < ht32 + hf
     near &= cov == 0
     flat_near = np.flatnonzero(near)  # flat indices: 2-D nonzero / indexing cost several times more
+    fix = None
     if flat_near.size:
         ri, cj = np.divmod(flat_near, near.shape[1])
         et_e = et.reshape(-1)[flat_near]
@@ -578,16 +501,19 @@ def _draw_wall_lights(out, lights, p, half, rot, ux, uy, H, W, exact: list, touc
         cov.reshape(-1)[flat_near] = c_t
         both = _both_fractional(c_t, part_s[cj], b_is_mask=True)
         if both is not None:
-            # signed derivatives of (s, t) along the column and the row (module docstring of
-            # _exact_cover); an overall sign per vector does not matter
+            # footprints over edges of both axes (a light's corner): the exact area there, from
+            # the signed derivatives of (s, t) along the column and the row (a row has no s
+            # part); an overall sign per vector does not matter
             (k,) = both
             rk, ck = ri[k], cj[k]
             g1s = delta[ck] * inv2[ck] * dpsi
             g1t = g1s * tt[rk] * um[ck]
             g2t = delta[ck] * inv[ck] * dth / (ctt[rk] * ctt[rk])
-            exact.append((r0 + rk, cols[ck], c_t[k] * cov_s[ck], drgb[ck],
-                          hs[ck], ht[ck], es[ck], et_e[k].astype(np.float64), g1s, g1t, np.zeros_like(g1s), g2t))
+            fix = (flat_near[k], _jit.exact_cover(es[ck], et_e[k].astype(np.float64), g1s, g1t,
+                                                  np.zeros_like(g1s), g2t, hs[ck], ht[ck]))
     cov *= cov_s
+    if fix is not None:
+        cov.reshape(-1)[fix[0]] = fix[1]
     tmp = _tile3(cov)
     tmp *= drgb.reshape(-1)
     c0 = 0
@@ -712,100 +638,6 @@ def _both_fractional(cov_a, cov_b, b_is_mask: bool = False):
     x *= cov_b if b_is_mask else cov_b - cov_b * cov_b
     nz = np.nonzero(x > np.float32(_EDGE_EPS * _EDGE_EPS))
     return nz if nz[0].size else None
-
-
-#: n -> the index of each polygon vertex's successor, (n,) int (the clip's vertex counts).
-_NEXT = {n: np.roll(np.arange(n), -1) for n in (4, 8, 16, 32, 64)}
-
-
-#: The parallelogram's vertices in footprint coordinates (X, Y), counter-clockwise.
-_PX = np.array([-0.5, 0.5, 0.5, -0.5])
-_PY = np.array([-0.5, -0.5, 0.5, 0.5])
-
-
-def _clip_below(u, w, lim):
-    """Clip polygons (rows of u, w: (M, n) vertex coordinates) to u <= lim (M, 1): (M, 2n) each.
-    Every edge emits its start (projected onto the side if outside) and its crossing (or its
-    end projected, where it has none): collinear detours add no area. An edge from the side
-    itself outwards counts as not crossing (its end projected lies on the side too)."""
-    nxt = _NEXT[u.shape[1]]
-    w2 = w[:, nxt]
-    d = u - lim
-    d2 = d[:, nxt]
-    cross = d * d2 < 0.0
-    # the fraction along the edge where it meets u = lim; 1 (its end) where it does not
-    f = np.divide(d, d - d2, out=np.ones(d.shape), where=cross)
-    nu = np.empty((u.shape[0], 2 * u.shape[1]))
-    nw = np.empty_like(nu)
-    np.minimum(u, lim, out=nu[:, 0::2])
-    nw[:, 0::2] = w
-    # the second point: on the side when the edge starts outside (entering or staying out)
-    # or crosses, else the end (inside): lim where d > 0, else min(u2, lim)
-    np.minimum(nu[:, 0::2][:, nxt], lim, out=nu[:, 1::2])  # = min(u2, lim)
-    np.copyto(nu[:, 1::2], lim, where=d > 0.0)
-    w2 -= w
-    w2 *= f
-    w2 += w
-    nw[:, 1::2] = w2
-    return nu, nw
-
-
-def _exact_cover(es, et, g1s, g1t, g2s, g2t, hs, ht) -> np.ndarray:
-    """Exact coverage in [0, 1] of the rectangle |s| <= hs, |t| <= ht by pixel footprints
-    {(es, et) + X g1 + Y g2 : X, Y in [-1/2, 1/2]} (parallelograms; (M,) arrays, float64;
-    hs, ht scalars or (M,)): the area of parallelogram and rectangle over the parallelogram's area.
-
-    The rectangle is symmetric, so each footprint is mirrored to have its centre at s, t >= 0;
-    it is clipped against the two sides nearest it, s <= hs and t <= ht (`_clip_below`, a fixed
-    number of vertices), and against the far sides too where it reaches them (a light narrower
-    than a pixel), then the shoelace formula. A degenerate footprint (area ~0) takes the point
-    coverage of its centre."""
-    es, et = np.asarray(es, np.float64), np.asarray(et, np.float64)
-    hs = (np.asarray(hs, np.float64) if isinstance(hs, np.ndarray) else np.full(es.shape, float(hs)))[:, None]
-    ht = (np.asarray(ht, np.float64) if isinstance(ht, np.ndarray) else np.full(es.shape, float(ht)))[:, None]
-    ms, mt = np.abs(es), np.abs(et)
-    sig_s, sig_t = np.copysign(1.0, es), np.copysign(1.0, et)
-    vs = np.multiply.outer(g1s * sig_s, _PX)
-    vs += np.multiply.outer(g2s * sig_s, _PY)
-    vs += ms[:, None]
-    vt = np.multiply.outer(g1t * sig_t, _PX)
-    vt += np.multiply.outer(g2t * sig_t, _PY)
-    vt += mt[:, None]
-    far = bool((vs < -hs).any() or (vt < -ht).any())
-    vs, vt = _clip_below(vs, vt, hs)
-    vt, vs = _clip_below(vt, vs, ht)
-    if far:
-        vs, vt = _clip_below(-vs, vt, hs)
-        vt, vs = _clip_below(-vt, vs, ht)
-    nxt = _NEXT[vs.shape[1]]
-    area = 0.5 * np.abs((vs * vt[:, nxt] - vs[:, nxt] * vt).sum(1))
-    foot = np.abs(g1s * g2t - g1t * g2s)
-    ok = foot > 1e-300
-    cov = np.divide(area, foot, out=((ms <= hs[:, 0]) & (mt <= ht[:, 0])).astype(np.float64), where=ok)
-    np.maximum(cov, 0.0, out=cov)
-    return np.minimum(cov, 1.0, out=cov).astype(np.float32)
-
-
-def _apply_exact(out, exact: list, W: int) -> None:
-    """Replace the product coverage of the pixels `_draw_light` deferred by the exact one, for
-    every light in one `_exact_cover` call: out += (exact - product) x (strength - ambient).
-    exact: tuples (rows, cols, product coverage, drgb (3,) or (M, 3), hs, ht (scalars or (M,)), es, et,
-    g1s, g1t, g2s, g2t)."""
-    n = [len(e[0]) for e in exact]
-    if len(exact) == 1:
-        cat = [np.asarray(x, np.float64) for x in exact[0][6:]]
-        rows, cols, prod = exact[0][:3]
-    else:
-        cat = [np.concatenate([e[k] for e in exact]) for k in range(6, 12)]
-        rows = np.concatenate([e[0] for e in exact])
-        cols = np.concatenate([e[1] for e in exact])
-        prod = np.concatenate([e[2] for e in exact])
-    hs = np.concatenate([e[4] if isinstance(e[4], np.ndarray) else np.full(k, e[4]) for e, k in zip(exact, n)])
-    ht = np.concatenate([e[5] if isinstance(e[5], np.ndarray) else np.full(k, e[5]) for e, k in zip(exact, n)])
-    cov = _exact_cover(*cat, hs, ht)
-    drgb = np.concatenate([e[3][None, :].repeat(k, 0) if e[3].ndim == 1 else e[3] for e, k in zip(exact, n)])
-    flat = out.reshape(-1, 3)
-    np.add.at(flat, rows * W + cols, (cov - prod)[:, None] * drgb)
 
 
 def _add_light(view, drgb, cov) -> None:

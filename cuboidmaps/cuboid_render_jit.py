@@ -1,0 +1,252 @@
+"""Compiled loops of `cuboidmaps.cuboid_render` (numba, cached on disk, no threads, no fast-math):
+the per-pixel passes whose numpy form costs mostly per-call overhead at 128 x 256 (about 1.5 us
+a call, a few hundred calls a map). Each follows the numpy formula it replaces operation for
+operation in the same precision (float32 where the map is float32), so the two agree to a unit
+in the last place; tests/test_cuboidmap_exact.py checks them against the supersampled reference.
+
+- `ambient`: the six faces' ambient into a map (`cuboid_render._draw_ambient`'s kernel).
+- `exact_cover`: the exact area of pixel footprints and light rectangles, for the pixels whose
+  footprint crosses edges of both axes (a product of two 1-D coverages is not the area there).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+_F0_5 = np.float32(0.5)
+_F1 = np.float32(1.0)
+_F0 = np.float32(0.0)
+
+
+@njit(cache=True)
+def _cdf(u, k, c1, inv2k):
+    """`cuboid_render._cdf` for float32 scalars: P(X + k Y < u), X, Y uniform on [-1/2, 1/2]."""
+    q = c1 - abs(u)
+    if q < _F0:
+        q = _F0
+    m = min(q, k)
+    q -= m
+    m *= m
+    m *= inv2k
+    q += m
+    q = _F0_5 - q
+    if u < _F0:
+        q = -q
+    return q + _F0_5
+
+
+@njit(cache=True)
+def ambient(out, amb, px, py, pz, a, b, c, psi, width, H, W, corner_cols, xc, wall_given, kmin,
+            face_xmin, face_xmax, face_ymin, face_ymax):
+    """The six faces' ambient into out (H, 3W) float32 (the flat map layout).
+
+    amb (6, 3) float64 in FACE_NAMES order (floor 0, ceiling 1); (px, py, pz) the point and
+    (a, b, c) the half extents, cuboid-local metres; psi (n,) float64 the local azimuth of each
+    part column and width (n,) its width in pixels: the W map columns, then (when corner_cols
+    (4,) int64 is not empty) one extra part per wall corner, the right part of column
+    corner_cols[k] (1 - xc[k] wide), the column itself standing for the left part (xc[k] wide);
+    wall_given (W, 3) float32: each column's wall colour when there are no corner parts (two
+    corners in one column), else unused (each part takes the wall its middle sees).
+
+    Per part: the horizontal distance r to the walls and |dr/dpsi|, each boundary's row yb and
+    |d row / d column| x width (the footprint along the curve), the 1-D box-filter coverage
+    `_cdf` on the rows within its reach (+ 1), exactly 1 or 0 beyond. A corner column is
+    right + (left - right) x xc."""
+    n = psi.shape[0]
+    f32 = np.float32
+    lo = np.empty((2, n), np.int64)
+    hi = np.empty((2, n), np.int64)
+    yb = np.empty((2, n), np.float32)
+    ia = np.empty((2, n), np.float32)
+    kk = np.empty((2, n), np.float32)
+    c1 = np.empty((2, n), np.float32)
+    ik = np.empty((2, n), np.float32)
+    wall = np.empty((n, 3), np.float32)
+    dcol = np.empty((2, n, 3), np.float32)
+    ceil = np.empty(3, np.float32)
+    floor = np.empty(3, np.float32)
+    for ch in range(3):
+        ceil[ch] = f32(amb[1, ch])
+        floor[ch] = f32(amb[0, ch])
+    two_h_w = 2.0 * H / W
+    use_given = corner_cols.shape[0] == 0
+    for j in range(n):
+        ux = math.cos(psi[j])
+        uy = math.sin(psi[j])
+        aux = abs(ux)
+        auy = abs(uy)
+        rx = abs(math.copysign(a, ux) - px) / max(aux, 1e-300)
+        ry = abs(math.copysign(b, uy) - py) / max(auy, 1e-300)
+        if rx <= ry:
+            r = rx
+            dr = auy / aux * r
+            face = face_xmax if ux >= 0 else face_xmin
+        else:
+            r = ry
+            dr = aux / auy * r
+            face = face_ymax if uy >= 0 else face_ymin
+        for s in range(2):
+            dz = c - pz if s == 0 else -c - pz
+            ybs = H * (0.5 - math.atan2(dz, r) / np.pi)
+            slope = abs(two_h_w * dz * dr / (r * r + dz * dz)) * width[j]
+            A = max(slope, 1.0)
+            mn = min(slope, 1.0)
+            k32 = f32(max(mn / A, kmin))
+            yb[s, j] = f32(ybs)
+            ia[s, j] = f32(1.0 / A)
+            kk[s, j] = k32
+            c1[s, j] = _F0_5 + _F0_5 * k32
+            ik[s, j] = _F0_5 / k32
+            reach = 0.5 * (A + max(mn, kmin * A)) + 1.0  # c1 A (the formula's extent) + a row
+            lo[s, j] = min(max(int(math.floor(ybs - reach - 0.5)), 0), H)
+            hi[s, j] = min(max(int(math.floor(ybs + reach - 0.5)) + 1, 0), H)
+        for ch in range(3):
+            w = wall_given[j, ch] if use_given else f32(amb[face, ch])
+            wall[j, ch] = w
+            dcol[0, j, ch] = ceil[ch] - w
+            dcol[1, j, ch] = floor[ch] - w
+    corner_of = np.full(W, -1, np.int64)
+    xc32 = np.empty(corner_cols.shape[0], np.float32)
+    for q in range(corner_cols.shape[0]):
+        corner_of[corner_cols[q]] = q
+        xc32[q] = f32(xc[q])
+    # rows above every ceiling band, between the bands and below every floor band are one
+    # row template each (a row-major copy; walking a column strides 3W floats and costs far
+    # more); the bands' rows pixel by pixel
+    c_top, c_bot, f_top, f_bot = H, 0, H, 0
+    for j in range(n):
+        c_top = min(c_top, lo[0, j])
+        c_bot = max(c_bot, hi[0, j])
+        f_top = min(f_top, lo[1, j])
+        f_bot = max(f_bot, hi[1, j])
+    ceil_row = np.empty(3 * W, np.float32)
+    floor_row = np.empty(3 * W, np.float32)
+    wall_row = np.empty(3 * W, np.float32)
+    for j in range(W):
+        q = corner_of[j]
+        for ch in range(3):
+            ceil_row[3 * j + ch] = ceil[ch]
+            floor_row[3 * j + ch] = floor[ch]
+            w = wall[j, ch]
+            if q >= 0:
+                right = wall[W + q, ch]
+                w = right + (w - right) * xc32[q]
+            wall_row[3 * j + ch] = w
+    for i in range(H):
+        if i < c_top and i < f_top:
+            out[i, :] = ceil_row
+            continue
+        if i >= f_bot and i >= c_bot:
+            out[i, :] = floor_row
+            continue
+        if c_bot <= i < f_top:
+            out[i, :] = wall_row
+            continue
+        y = f32(i) + _F0_5
+        orow = out[i]
+        for j in range(W):
+            q = corner_of[j]
+            # the left (or only) part, then for a corner column the right part: coverages
+            # (1 or 0 beyond a band's rows), the pixel's value, folded by the parts' widths
+            for part in range(2 if q >= 0 else 1):
+                jj = j if part == 0 else W + q
+                if i < lo[0, jj]:
+                    cc = _F1
+                elif i >= hi[0, jj]:
+                    cc = _F0
+                else:
+                    cc = _cdf((yb[0, jj] - y) * ia[0, jj], kk[0, jj], c1[0, jj], ik[0, jj])
+                if i < lo[1, jj]:
+                    cf = _F0
+                elif i >= hi[1, jj]:
+                    cf = _F1
+                else:
+                    cf = _cdf((y - yb[1, jj]) * ia[1, jj], kk[1, jj], c1[1, jj], ik[1, jj])
+                if cf == _F0 and cc == _F1:
+                    v0, v1, v2 = ceil[0], ceil[1], ceil[2]
+                elif cf == _F0 and cc == _F0:
+                    v0, v1, v2 = wall[jj, 0], wall[jj, 1], wall[jj, 2]
+                elif cf == _F1 and cc == _F0:
+                    v0, v1, v2 = floor[0], floor[1], floor[2]
+                elif cf == _F0:
+                    v0 = cc * dcol[0, jj, 0] + wall[jj, 0]
+                    v1 = cc * dcol[0, jj, 1] + wall[jj, 1]
+                    v2 = cc * dcol[0, jj, 2] + wall[jj, 2]
+                else:
+                    v0 = (cc * dcol[0, jj, 0] + cf * dcol[1, jj, 0]) + wall[jj, 0]
+                    v1 = (cc * dcol[0, jj, 1] + cf * dcol[1, jj, 1]) + wall[jj, 1]
+                    v2 = (cc * dcol[0, jj, 2] + cf * dcol[1, jj, 2]) + wall[jj, 2]
+                if part == 1:
+                    x = xc32[q]
+                    v0 = v0 + (orow[3 * j] - v0) * x
+                    v1 = v1 + (orow[3 * j + 1] - v1) * x
+                    v2 = v2 + (orow[3 * j + 2] - v2) * x
+                orow[3 * j] = v0
+                orow[3 * j + 1] = v1
+                orow[3 * j + 2] = v2
+
+
+@njit(cache=True)
+def exact_cover(es, et, g1s, g1t, g2s, g2t, hs, ht):
+    """Exact coverage, (M,) float32 in [0, 1], of the rectangles |s| <= hs, |t| <= ht by the
+    pixel footprints {(es, et) + X g1 + Y g2 : X, Y in [-1/2, 1/2]} (parallelograms; all (M,)
+    float64): the area of parallelogram and rectangle over the parallelogram's area.
+
+    In footprint coordinates the coverage is the area of the unit square where both
+    |es + X g1s + Y g2s| <= hs and |et + X g1t + Y g2t| <= ht: for each X the Y interval
+    [max(-1/2, Ls, Lt), min(1/2, Us, Ut)] between four lines in X (L, U of each axis). Its length
+    is piecewise linear in X with kinks only where two of those lines or a line and +-1/2 meet,
+    so the trapezoid rule over all those points (clipped to [-1/2, 1/2], sorted) is exact. A
+    coefficient of Y below 1e-7 of the footprint's size is taken as that (a shear of 1e-7: a
+    wall's row derivative has no s part), so every axis gives two lines; a degenerate footprint
+    then takes the point coverage of its centre."""
+    M = es.shape[0]
+    out = np.empty(M, np.float32)
+    a = np.empty(4)
+    b = np.empty(4)
+    x = np.empty(14)
+    for m in range(M):
+        tiny = max(1e-7 * (abs(g1s[m]) + abs(g1t[m]) + abs(g2s[m]) + abs(g2t[m])), 1e-200)
+        for axis in range(2):
+            if axis == 0:
+                e, h, c1, c2 = es[m], hs[m], g1s[m], g2s[m]
+            else:
+                e, h, c1, c2 = et[m], ht[m], g1t[m], g2t[m]
+            if abs(c2) < tiny:
+                c2 = math.copysign(tiny, c2)
+            inv = 1.0 / c2
+            q = -e * inv            # the axis's centre line in Y, at X = 0
+            w = h * abs(inv)        # half its width in Y
+            a[2 * axis] = q - w     # lines Y = a + b X: L_s, U_s, L_t, U_t
+            a[2 * axis + 1] = q + w
+            b[2 * axis] = -c1 * inv
+            b[2 * axis + 1] = -c1 * inv
+        # kinks: each line meets +-1/2, the lines meet each other (L_s = L_t, U_s = U_t,
+        # L_s = U_t, L_t = U_s), and the ends; a pair that never meets adds the point 0
+        n = 0
+        for r in range(4):
+            for y in (0.5, -0.5):
+                x[n] = (y - a[r]) / b[r] if b[r] != 0.0 else 0.0
+                n += 1
+        for r, s in ((0, 2), (1, 3), (0, 3), (2, 1)):
+            d = b[r] - b[s]
+            x[n] = (a[s] - a[r]) / d if d != 0.0 else 0.0
+            n += 1
+        x[n] = -0.5
+        x[n + 1] = 0.5
+        for r in range(14):
+            x[r] = min(max(x[r], -0.5), 0.5)
+        x.sort()
+        area = 0.0
+        prev = 0.0
+        for r in range(14):
+            lo = max(max(a[0] + b[0] * x[r], a[2] + b[2] * x[r]), -0.5)
+            up = min(min(a[1] + b[1] * x[r], a[3] + b[3] * x[r]), 0.5)
+            length = max(up - lo, 0.0)  # the Y interval's length at this point
+            if r > 0:
+                area += (length + prev) * (x[r] - x[r - 1])
+            prev = length
+        out[m] = min(max(0.5 * area, 0.0), 1.0)
+    return out
