@@ -153,3 +153,14 @@ def test_scorer_counts_a_subpixel_light_in_view(tmp_path, occluder_m, in_view):
     tmask = np.zeros((h, w), np.int64)
     tmask[0, 0] = 8   # l1 has a pixel in the mask: counted as usual, not here
     assert lc._lights_in_view_unmasked(truth, legend, "r0", tmp_path, tmask) == ([7] if in_view else [])
+
+
+@pytest.mark.parametrize("width", [256, 512, 1024])
+def test_a_thin_slanted_strip_is_one_light_at_every_width(width):
+    # a strip 0.5 degrees thick rising 1.4 degrees over 20 (drawn by angle, antialiased): at
+    # 256 wide it is a third of a pixel thick and crosses two pixel rows; one light at every
+    # width, with the coverage bridges as without them
+    rects = [((0.5 * k, 0.5 * (k + 1), 30.0 + 0.035 * k, 30.5 + 0.035 * k), 30000.0) for k in range(40)]
+    d = L.detect_emitters(scene(width // 2, width, rects=rects, ambient=2000.0))
+    (e,) = d.emitters
+    assert abs(_lonlat(e)[1] - 30.95) < 0.5
