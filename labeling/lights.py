@@ -1194,9 +1194,9 @@ def detect_emitters(image, profile: EmitterProfile = ENERGY_PROFILE, *, no_emitt
     for e in found:
         # a lit diffuse surface is not an emitter: its radiance is at most albedo x E / pi, E the
         # irradiance it gets; E is bounded by the largest irradiance that the rest of the
-        # panorama gives any plane at the camera (the region itself cannot light itself)
-        # (no plane gets more than the sphere's energy: a region brighter than total / pi passes
-        # without the bound being built)
+        # panorama gives any plane at the camera (the region itself cannot light itself). No
+        # plane gets more than the sphere's energy: a region brighter than total / pi passes
+        # without the bound being built
         if e.luminance > profile.diffuse_albedo * total / math.pi:
             kept.append(e)
             continue
@@ -1275,7 +1275,8 @@ def _detect(prep: Prepared, ctx: _EmitterContext, level: float, depth: int):
     col_w = np.diff(np.minimum(np.arange(gw + 1) * c, w)).astype(np.float64)
     bound = np.bincount(labels.ravel(), weights=(np.where(extent, cmax, 0) * cell_omega[:, None] * col_w).ravel(),
                         minlength=n)
-    measured = []   # [Emitter, mostly on the floor mask, the lowest threshold of its cells]
+    # (Emitter, mostly on the floor mask, the lowest threshold of its cells, its first-pass region)
+    measured = []
     for k in np.flatnonzero(seeded & (bound >= ctx.need)):
         r = _measure_region(prep, labels == k, cell_thr, cmax, c, ctx.omega_rows, ctx.total, ctx.need, ctx.off_mask,
                             level, rim_scalar=ctx.prep.scalar)
