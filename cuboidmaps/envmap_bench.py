@@ -4,8 +4,9 @@ The bench cuboid is a thesis-like prediction: a medium room (4.5 x 4.5 x 3 m, Ta
 with six ambient values, a medium ceiling light and a large window-like light on the back wall;
 each timed call renders from a new point on a path through the room (nothing is reused but the
 per-resolution direction tables, which are the cache the renderer keeps). The renderer is numpy
-ufuncs only (no BLAS, no OpenCV, no threads), so it runs on one core; cpu_over_wall checks that
-(process CPU time / wall time while timing, ~1.0 on one core).
+ufuncs and numba-compiled loops (`cuboidmaps.cuboid_render_jit`; no BLAS, no OpenCV, no threads),
+so it runs on one core; cpu_over_wall checks that (process CPU time / wall time while timing,
+~1.0 on one core).
 
 The process is pinned to one core (os.sched_setaffinity, the first core it may use; restored
 after) for the whole run: `pinned_core` says which.
@@ -19,6 +20,10 @@ after) for the whole run: `pinned_core` says which.
   the ceiling and every wall).
 - reference_128x256_ms: the brute-force `render_envmap_reference` (ray_box per pixel, one ray
   per pixel), for scale.
+- jit_compile_s / jit_load_s: the first render_envmap call of a fresh process (the compiled
+  loops built from nothing, then loaded from numba's on-disk cache), measured in child processes
+  with a private cache folder; the timed calls above come after it (warm-up), so it is reported
+  here and not inside any figure above.
 - ni_pp_ratio: the ratio to Neural Illumination++'s per-query inference at the same
   resolution, once that baseline exists (a later issue); null until then.
 """
@@ -96,7 +101,25 @@ def run(args) -> dict:
     return rep
 
 
+def _first_call_s(cache_dir: str) -> float:
+    """Seconds of the first render_envmap call (128 x 256) in a fresh child process whose numba
+    cache is cache_dir (pinned to this process's core, as the parent is)."""
+    import os
+    import subprocess
+    import sys
+
+    code = ("import time; from cuboidmaps.envmap_bench import bench_cuboid; "
+            "from cuboidmaps.cuboidmap import render_envmap; m = bench_cuboid(); "
+            "t = time.perf_counter(); render_envmap(m, (0.2, 0.3, 1.1), 128, 256); "
+            "print(time.perf_counter() - t)")
+    env = dict(os.environ, NUMBA_CACHE_DIR=cache_dir)
+    done = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
+    return float(done.stdout.strip().splitlines()[-1])
+
+
 def _run(args) -> dict:
+    import tempfile
+
     import cv2
 
     cv2.setNumThreads(1)  # imported with the kernel's geometry module; the renderer never calls it
@@ -120,6 +143,9 @@ def _run(args) -> dict:
     t_small_5 = timeit(at(128, 256, m=five), repeat=rep, warmup=5)
     t_large_5 = timeit(at(512, 1024, m=five), repeat=max(10, rep // 10), warmup=2)
     cpu = _cpu_ratio(at(512, 1024), 0.2 if quick else 0.5)
+    with tempfile.TemporaryDirectory(prefix="envmap-bench-numba-") as cache:
+        jit_compile = _first_call_s(cache)
+        jit_load = _first_call_s(cache)
     c_small = _cpu_median(at(128, 256), rep)
     c_large = _cpu_median(at(512, 1024), max(10, rep // 10))
     c_small_5 = _cpu_median(at(128, 256, m=five), rep)
@@ -147,6 +173,8 @@ def _run(args) -> dict:
         "reference_128x256_ms": t_ref * 1e3,
         "speedup_vs_reference_128x256": t_ref / t_small,
         "cpu_over_wall": cpu,
+        "jit_compile_s": jit_compile,
+        "jit_load_s": jit_load,
         "ni_pp_ratio": None,
         "ni_pp_ratio_note": "not yet available: Neural Illumination++ is a later issue",
         "table": table,
