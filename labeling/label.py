@@ -196,14 +196,14 @@ def fuse_face_lights(per_pano: list[tuple[str, list[dict]]]) -> list[dict]:
 
 
 def face_emitters(det: lt.EmitterDetection, mask: np.ndarray, cuboid: cb.RoomCuboid, face: str, camera_to_world,
-                  th) -> list[dict]:
+                  th, n_face: int | None = None) -> list[dict]:
     """The detected emitters (lights.detect_emitters, on the whole panorama) that lie on a face:
     those with most of their pixels in the face's (H, W) bool mask. Each: box_m [u0, v0, u1, v1]
     on the face (metres, as light_geometry's boxes_m), pixels, solid_angle_sr, energy_share,
     rgb, luminance, peak, direction (camera frame), and thesis_rule: whether the thesis's
     labelling profile counts it (peak above light_min and at least min_light_fraction of the
-    face's pixels)."""
-    n_face = int(np.count_nonzero(mask))
+    face's pixels). n_face: the mask's pixel count where the caller has it."""
+    n_face = int(np.count_nonzero(mask)) if n_face is None else int(n_face)
     out = []
     for e in det.emitters:
         if 2 * int(np.count_nonzero(mask[e.rows, e.cols])) <= e.pixels:
@@ -260,7 +260,7 @@ def _overlay(rgb: np.ndarray, mask: np.ndarray, white: float) -> np.ndarray:
         rgb = cv2.resize(rgb, (mask.shape[1], mask.shape[0]), interpolation=cv2.INTER_AREA)
     base = tone_map(rgb, white)[..., ::-1].astype(np.float32)
     rng = np.random.default_rng(7)
-    ids = np.unique(mask)
+    ids = np.flatnonzero(np.bincount(mask.ravel()))  # np.unique's values (>= 0), without its sort
     pal = {int(i): rng.integers(40, 255, 3) for i in ids}
     pal[sg.FLOOR] = np.array([60, 160, 60])
     pal[sg.CEILING] = np.array([200, 120, 40])
@@ -537,7 +537,7 @@ def _label_pano(home, room, cuboid, heights, ref, pd, pose, depth, th, odir, wri
     per_face = {}
     for f in FACES:
         n = int(np.count_nonzero(masks[f]))
-        on_face = face_emitters(emitters, masks[f], cuboid, f, pose, th) if n else []
+        on_face = face_emitters(emitters, masks[f], cuboid, f, pose, th, n_face=n) if n else []
         per_face[f] = (ref.id, n, dets[f], pose, on_face)
     del masks
     if write_masks:

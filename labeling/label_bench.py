@@ -208,8 +208,10 @@ def run(args) -> dict:
 
     whole = whole_label(quick)
     thr = throughput(quick)
-    table.append({"case": f"label {whole['label_size']}", "impl": "segment + faces + lights + geometry",
+    table.append({"case": f"label {whole['label_size']}", "impl": "label_home per panorama, all cores",
                   "s": whole["label_8k_s" if not quick else "label_s"], "lights": "", "rejected": ""})
+    table.append({"case": f"label {whole['label_size']}", "impl": "label_home per panorama, one core",
+                  "s": whole["label_8k_pinned_s" if not quick else "label_pinned_s"], "lights": "", "rejected": ""})
     for r in thr["label_throughput"]:
         table.append({"case": f"label_dataset {r['homes']} homes {thr['label_throughput_size']}",
                       "impl": "serial", "s": r["s"], "lights": "", "rejected": ""})

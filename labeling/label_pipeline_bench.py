@@ -8,9 +8,12 @@ the label stage's own per-home job, and throughput against the number of homes.
   ambient, light geometry, the mask, legend and overlay files, labels.json) on a one-room home
   with BENCH_PANOS panoramas at 8192x4096. The room is 6 x 4.5 x 2.8 m with a window; each
   panorama is the light-detection bench's (lights, windows, highlights) over the exact depth of
-  the room seen from its camera. label_8k_s = the job's wall time / panoramas (best of 3 runs);
-  label_home_s the whole; label_cpu_per_panorama_s the child's CPU seconds per panorama (imports
-  included; what a shared machine inflates least); peak RSS is the child's whole life.
+  the room seen from its camera. label_8k_s = the job's wall time / panoramas (best of 3 runs,
+  the child on all the process's cores: a room's panoramas side by side); label_8k_pinned_s the
+  same with the child pinned to one core (as `taskset -c 0`), run alternately with the unpinned
+  ones so both see the same load (label_load_average: before and after); label_home_s the whole;
+  label_cpu_per_panorama_s the child's CPU seconds per panorama (imports included; what a shared
+  machine inflates least); peak RSS is the children's largest, each over its whole life.
 - label_throughput: `label_dataset` on 1, 2 and 4 analytic homes (two rooms each, 1024x512),
   seconds per home, and `label_linearity` = (time for 4 homes / 4) / (time for 1 home): 1.0 is
   linear (no work grows with the dataset but the split and bins, which are small).
@@ -41,7 +44,9 @@ ROOM = {"format_version": cv.FORMAT_VERSION, "home_id": "bench",
                                                     "sill_z": 0.9, "head_z": 2.1}]}]}
 
 _CHILD = r"""
-import json, resource, sys, time
+import json, os, resource, sys, time
+if sys.argv[3] == "pinned":  # one core, as `taskset -c N`: label_home then runs on one thread
+    os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
 from cuboidmaps.labeling import label as lb
 t0 = time.perf_counter()
 res = lb.label_home(sys.argv[1], "bench", sys.argv[2])
@@ -78,23 +83,35 @@ def write_bench_home(root: Path, h: int, w: int) -> Path:
 
 
 def whole_label(quick: bool = False) -> dict:
+    """The whole-label figures (module doc): each child run unpinned (the process's cores, as
+    `cuboidmaps label` runs) and pinned to one core, alternately (the same load for both), best
+    of 3 each; the load average before and after."""
     h, w = (1024, 2048) if quick else (4096, 8192)
+    load = [round(os.getloadavg()[0], 2)]
     with tempfile.TemporaryDirectory() as tmp:
         root = write_bench_home(Path(tmp) / "ds", h, w)
-        runs = []
+        runs = {"unpinned": [], "pinned": []}
         for i in range(1 if quick else 3):
-            r = subprocess.run([sys.executable, "-c", _CHILD, str(root), str(Path(tmp) / f"out{i}")],
-                               capture_output=True, text=True, timeout=900, env=dict(os.environ))
-            if r.returncode != 0:
-                raise RuntimeError(f"label bench child failed: {r.stderr[-2000:]}")
-            runs.append(json.loads(r.stdout.strip().splitlines()[-1]))
-    best = min(runs, key=lambda x: x["seconds"])
+            for mode, got in runs.items():
+                r = subprocess.run([sys.executable, "-c", _CHILD, str(root), str(Path(tmp) / f"out-{mode}{i}"), mode],
+                                   capture_output=True, text=True, timeout=900, env=dict(os.environ))
+                if r.returncode != 0:
+                    raise RuntimeError(f"label bench child failed: {r.stderr[-2000:]}")
+                got.append(json.loads(r.stdout.strip().splitlines()[-1]))
+    load.append(round(os.getloadavg()[0], 2))
+    best = min(runs["unpinned"], key=lambda x: x["seconds"])
+    pinned = min(runs["pinned"], key=lambda x: x["seconds"])
     key = "label_8k_s" if not quick else "label_s"
     return {key: best["seconds"] / BENCH_PANOS, "label_target_s": 3.0, "label_home_s": best["seconds"],
+            f"{key[:-2]}_pinned_s": pinned["seconds"] / BENCH_PANOS,
             # CPU seconds of the child (imports included) per panorama: what a shared machine
             # inflates least (wall time there waits for the other jobs' cores)
             "label_cpu_per_panorama_s": best["cpu_s"] / BENCH_PANOS,
-            "label_panoramas": BENCH_PANOS, "label_peak_rss_gb": max(x["peak_kb"] for x in runs) / 2**20,
+            "label_pinned_cpu_per_panorama_s": pinned["cpu_s"] / BENCH_PANOS,
+            "label_runs_s": {m: [round(x["seconds"], 2) for x in v] for m, v in runs.items()},
+            "label_load_average": load, "label_cores": len(os.sched_getaffinity(0)),
+            "label_panoramas": BENCH_PANOS,
+            "label_peak_rss_gb": max(x["peak_kb"] for v in runs.values() for x in v) / 2**20,
             "label_peak_rss_target_gb": 3.0, "label_lights_per_face": best["lights"], "label_size": f"{w}x{h}"}
 
 
