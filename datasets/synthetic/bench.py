@@ -1,7 +1,7 @@
 """`cuboidmaps bench synth`: what a synthetic panorama costs, what the scene-driven settings buy
 and lose, and how the generator scales.
 
-Four measurements, each in Blender children (the bench process never imports bpy):
+Five measurements, each in Blender children (the bench process never imports bpy):
 - cost: render seconds of one panorama (one thread, scene built, kernels warm) on a grid of
   resolutions x samples; a least-squares fit t = a + b * pixels * samples projects the paper
   preset (8192 x 4096) per panorama and for the thesis's 16000 panoramas;
@@ -17,6 +17,9 @@ Four measurements, each in Blender children (the bench process never imports bpy
   denoising; and the panoramas on glossy floors of two glossy homes with and without Cycles'
   glossy filter (the evidence for blur_glossy 0). These renders use 2 threads; the cost grid 1. Errors: relative mean absolute error over the image,
   and the mean relative error of the per-face ambient (the thesis's rule) that labelling uses;
+- selected: on panoramas of the demo homes, the scene-selected settings with a noise target
+  (the fixed preset's error) against the fixed preset: CPU time fraction, errors, the pilots'
+  predicted noise beside the measured, the selection's bias (`_selected`);
 - homes: one serial run of several small homes, the time at which each home completes, and a
   linear fit against homes and against panoramas;
 - executors: the same homes with Ray (2 workers) and serially, wall times, speed-up, and
