@@ -398,11 +398,11 @@ def check_dataset(dataset: Path, out: Path, results: dict) -> dict:
                             a[1] += int(v.size)
                     if e["kind"] in ("light", "window"):
                         seen_lights.setdefault(pid, {})[e["id"]] = n
-                for i in _lights_in_view_unmasked(truth, legend, room_id, pdir, tmask):
-                    seen_lights.setdefault(pid, {})[i] = 1
                     if e["kind"] in ("space_face", "light", "window"):
                         key = (pid, e["face"])
                         face_pixels[key] = face_pixels.get(key, 0) + n
+                for i in _lights_in_view_unmasked(truth, legend, room_id, pdir, tmask):
+                    seen_lights.setdefault(pid, {})[i] = 1
             for face, fv in rl["faces"].items():
                 if fv["ambient"] is not None and face in true_amb and true_amb[face][1]:
                     ta = true_amb[face][0] / true_amb[face][1]
