@@ -164,3 +164,16 @@ def test_a_thin_slanted_strip_is_one_light_at_every_width(width):
     d = L.detect_emitters(scene(width // 2, width, rects=rects, ambient=2000.0))
     (e,) = d.emitters
     assert abs(_lonlat(e)[1] - 30.95) < 0.5
+
+
+@pytest.mark.skipif(WORLD is None, reason="bpy's studio-light captures (bpy/<version>/datafiles/studiolights/"
+                                          "world/*.exr) are absent")
+@pytest.mark.parametrize("name", ["studio", "interior"])
+def test_real_capture_lights_survive_noise_and_scale(name):
+    # 3 % multiplicative noise (seeded) and another HDR scale (x 1000): the same lights, one to one
+    rgb = R.load(WORLD, name, 512)
+    noise = np.random.default_rng(0).standard_normal(rgb.shape).astype(np.float32)
+    for img in (rgb * (1 + 0.03 * noise), rgb * np.float32(1000)):
+        d = L.detect_emitters(img)
+        inside, outside = R.match(d, name)
+        assert outside == [] and all(len(v) == 1 for v in inside.values())
