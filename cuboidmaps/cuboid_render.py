@@ -430,96 +430,35 @@ def _draw_light(out, lt: Light, p, half, rot, ux, uy, H, W, rgb, drgb, touched: 
 
 def _draw_wall_lights(out, lights, p, half, rot, ux, uy, H, W, touched: list) -> None:
     """Add every wall light (rectangles that do not overlap, `_face_pieces`) to `out` (H, 3W)
-    float32 in one batch: out += coverage x (strength - the wall's ambient), as `_draw_light`
-    defines it. The lights' column ranges (`_light_region`) are laid side by side and share
-    the rows of all their regions, so each numpy call serves every wall light at once (at
-    128 x 256 a call's fixed cost is most of its time).
+    float32: out += coverage x (strength - the wall's ambient), as `_draw_light` defines it,
+    over each light's region (`_light_region`, appended to touched), by the compiled loop
+    `cuboid_render_jit.wall_lights`.
 
     Per column (a wall's s is constant down a column, since the box and the map are upright):
     s at the pixel centre and the column's width there give the exact box-filtered coverage
     along s. Per pixel: t at the centre and its footprint (sides from the column and the row
     derivative); wholly inside along t is 1, wholly outside 0, the pixels between (near the top
     or bottom edge) get the 1-D coverage; where they also sit over an s edge (a light's corner)
-    the exact area replaces it (`cuboid_render_jit.exact_cover`). Rays leaving away from a wall's plane see 0."""
-    f32 = np.float32
-    dpsi, dth = 2 * np.pi / W, np.pi / H
-    grow = 0.5 * (1.0 + _KMIN) * (1.0 + 1e-4)  # as in _draw_light: a bound on c1 A per unit (gx + gy)
-    spans, params, colours = [], [], []  # per column run: (j0, j1); (n, delta, cs, ct, hs, ht); drgb
-    r0, r1 = H, 0
+    the exact area replaces it. Rays leaving away from a wall's plane see 0."""
+    spans, rows, params, colours = [], [], [], []  # per column run: (j0, j1); (i0, i1); geometry; drgb
     for lt, n, sgn, drgb in lights:
         (i0, i1), slices = _light_region(lt, p, half, rot, H, W)
         if i1 <= i0:
             continue
-        r0, r1 = min(r0, i0), max(r1, i1)
         for j0, j1 in slices:
             spans.append((j0, j1))
+            rows.append((i0, i1))
             touched.append((i0, i1, j0, j1))
             params.append((n, sgn * float(half[n]) - float(p[n]), lt.center[0], lt.center[1],
                            lt.extent[0] / 2, lt.extent[1] / 2))
             colours.append(drgb)
     if not spans:
         return
-    counts = [j1 - j0 for j0, j1 in spans]
-    cols = np.concatenate([np.arange(j0, j1) for j0, j1 in spans])
-    n_c, delta, cs, ct, hs, ht = np.repeat(np.array(params, dtype=np.float64), counts, axis=0).T
-    drgb = np.repeat(np.array(colours, dtype=np.float32), counts, axis=0)  # (C, 3)
-    on_x = n_c == 0
-    uxc, uyc = ux[cols], uy[cols]
-    un = np.where(on_x, uxc, uyc)  # the direction's component along the wall's normal axis
-    um = np.where(on_x, uyc, uxc)  # and along the wall's s axis
-    ok = delta * un > 0
-    inv = np.divide(1.0, un, out=np.zeros(un.shape), where=ok)
-    es = np.where(on_x, float(p[1]), float(p[0])) + delta * um * inv - cs   # s offset, per column
-    ad = np.abs(delta)
-    inv2 = inv * inv
-    fws = np.where(ok, inv2 * (ad * dpsi), 1.0)  # the column's width along s (exact box)
-    cov_s = _box_overlap(es, fws, hs)
-    cov_s[~ok] = 0.0
-    cov_s = cov_s.astype(f32)
-    part_s = ((cov_s > _EDGE_EPS) & (cov_s < 1 - _EDGE_EPS)).astype(f32)  # columns over an s edge
     _, _, cos_t, tan_t, _ = _rows(H)
-    tt, ctt = tan_t[r0:r1], cos_t[r0:r1]
-    row_x = (np.abs(tt) * dpsi).astype(f32)               # t footprint factors: per row ...
-    row_y = (dth / (ctt * ctt)).astype(f32)
-    gxc = (ad * np.abs(um) * inv2).astype(f32)            # ... times per column
-    gyc = (ad * np.abs(inv)).astype(f32)
-    ht32 = ht.astype(f32)
-    et = np.multiply.outer(tt.astype(f32), (delta * inv).astype(f32))
-    et += (float(p[2]) - ct).astype(f32)
-    hf = np.multiply.outer(row_x, gxc * f32(grow))
-    hf += np.multiply.outer(row_y, gyc * f32(grow))
-    aet = np.abs(et)
-    cov = (aet <= ht32 - hf).astype(f32)                 # wholly inside along t: 1
-    near = aet < ht32 + hf
-    near &= cov == 0
-    flat_near = np.flatnonzero(near)  # flat indices: 2-D nonzero / indexing cost several times more
-    fix = None
-    if flat_near.size:
-        ri, cj = np.divmod(flat_near, near.shape[1])
-        et_e = et.reshape(-1)[flat_near]
-        c_t = _interval_cov(et_e.copy(), ht32[cj], row_x[ri] * gxc[cj], row_y[ri] * gyc[cj])
-        cov.reshape(-1)[flat_near] = c_t
-        both = _both_fractional(c_t, part_s[cj], b_is_mask=True)
-        if both is not None:
-            # footprints over edges of both axes (a light's corner): the exact area there, from
-            # the signed derivatives of (s, t) along the column and the row (a row has no s
-            # part); an overall sign per vector does not matter
-            (k,) = both
-            rk, ck = ri[k], cj[k]
-            g1s = delta[ck] * inv2[ck] * dpsi
-            g1t = g1s * tt[rk] * um[ck]
-            g2t = delta[ck] * inv[ck] * dth / (ctt[rk] * ctt[rk])
-            fix = (flat_near[k], _jit.exact_cover(es[ck], et_e[k].astype(np.float64), g1s, g1t,
-                                                  np.zeros_like(g1s), g2t, hs[ck], ht[ck]))
-    cov *= cov_s
-    if fix is not None:
-        cov.reshape(-1)[fix[0]] = fix[1]
-    tmp = _tile3(cov)
-    tmp *= drgb.reshape(-1)
-    c0 = 0
-    for (j0, j1), c in zip(spans, counts):
-        out[r0:r1, 3 * j0:3 * j1] += tmp[:, 3 * c0:3 * (c0 + c)]
-        c0 += c
+    grow = 0.5 * (1.0 + _KMIN) * (1.0 + 1e-4)  # as in _draw_light: a bound on c1 A per unit (gx + gy)
+    _jit.wall_lights(out, np.array(spans, np.int64), np.array(rows, np.int64), np.array(params, np.float64),
+                     np.array(colours, np.float32), ux, uy, tan_t, cos_t, float(p[0]), float(p[1]), float(p[2]),
+                     H, W, _KMIN, _EDGE_EPS, grow)
 
 
 def _map_tables(cmap: CuboidMap):

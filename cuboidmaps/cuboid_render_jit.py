@@ -7,6 +7,7 @@ in the last place; tests/test_cuboidmap_exact.py checks them against the supersa
 - `ambient`: the six faces' ambient into a map (`cuboid_render._draw_ambient`'s kernel).
 - `exact_cover`: the exact area of pixel footprints and light rectangles, for the pixels whose
   footprint crosses edges of both axes (a product of two 1-D coverages is not the area there).
+- `wall_lights`: the wall lights' pass (`cuboid_render._draw_wall_lights`' kernel).
 """
 from __future__ import annotations
 
@@ -192,7 +193,21 @@ def ambient(out, amb, px, py, pz, a, b, c, psi, width, H, W, corner_cols, xc, wa
 def exact_cover(es, et, g1s, g1t, g2s, g2t, hs, ht):
     """Exact coverage, (M,) float32 in [0, 1], of the rectangles |s| <= hs, |t| <= ht by the
     pixel footprints {(es, et) + X g1 + Y g2 : X, Y in [-1/2, 1/2]} (parallelograms; all (M,)
-    float64): the area of parallelogram and rectangle over the parallelogram's area.
+    float64): the area of parallelogram and rectangle over the parallelogram's area
+    (`_exact1` per pixel)."""
+    M = es.shape[0]
+    out = np.empty(M, np.float32)
+    a = np.empty(4)
+    b = np.empty(4)
+    x = np.empty(14)
+    for m in range(M):
+        out[m] = _exact1(es[m], et[m], g1s[m], g1t[m], g2s[m], g2t[m], hs[m], ht[m], a, b, x)
+    return out
+
+
+@njit(cache=True)
+def _exact1(es, et, g1s, g1t, g2s, g2t, hs, ht, a, b, x):
+    """`exact_cover` of one pixel (float64 scalars; a, b (4,), x (14,) float64 scratch), float32.
 
     In footprint coordinates the coverage is the area of the unit square where both
     |es + X g1s + Y g2s| <= hs and |et + X g1t + Y g2t| <= ht: for each X the Y interval
@@ -202,51 +217,138 @@ def exact_cover(es, et, g1s, g1t, g2s, g2t, hs, ht):
     coefficient of Y below 1e-7 of the footprint's size is taken as that (a shear of 1e-7: a
     wall's row derivative has no s part), so every axis gives two lines; a degenerate footprint
     then takes the point coverage of its centre."""
-    M = es.shape[0]
-    out = np.empty(M, np.float32)
+    tiny = max(1e-7 * (abs(g1s) + abs(g1t) + abs(g2s) + abs(g2t)), 1e-200)
+    for axis in range(2):
+        if axis == 0:
+            e, h, c1, c2 = es, hs, g1s, g2s
+        else:
+            e, h, c1, c2 = et, ht, g1t, g2t
+        if abs(c2) < tiny:
+            c2 = math.copysign(tiny, c2)
+        inv = 1.0 / c2
+        q = -e * inv            # the axis's centre line in Y, at X = 0
+        w = h * abs(inv)        # half its width in Y
+        a[2 * axis] = q - w     # lines Y = a + b X: L_s, U_s, L_t, U_t
+        a[2 * axis + 1] = q + w
+        b[2 * axis] = -c1 * inv
+        b[2 * axis + 1] = -c1 * inv
+    # kinks: each line meets +-1/2, the lines meet each other (L_s = L_t, U_s = U_t,
+    # L_s = U_t, L_t = U_s), and the ends; a pair that never meets adds the point 0
+    n = 0
+    for r in range(4):
+        for y in (0.5, -0.5):
+            x[n] = (y - a[r]) / b[r] if b[r] != 0.0 else 0.0
+            n += 1
+    for r, s in ((0, 2), (1, 3), (0, 3), (2, 1)):
+        d = b[r] - b[s]
+        x[n] = (a[s] - a[r]) / d if d != 0.0 else 0.0
+        n += 1
+    x[n] = -0.5
+    x[n + 1] = 0.5
+    for r in range(14):
+        x[r] = min(max(x[r], -0.5), 0.5)
+    x.sort()
+    area = 0.0
+    prev = 0.0
+    for r in range(14):
+        lo = max(max(a[0] + b[0] * x[r], a[2] + b[2] * x[r]), -0.5)
+        up = min(min(a[1] + b[1] * x[r], a[3] + b[3] * x[r]), 0.5)
+        length = max(up - lo, 0.0)  # the Y interval's length at this point
+        if r > 0:
+            area += (length + prev) * (x[r] - x[r - 1])
+        prev = length
+    return np.float32(min(max(0.5 * area, 0.0), 1.0))
+
+
+@njit(cache=True)
+def _interval_cov1(e, hw, gx, gy, kmin):
+    """`cuboid_render._interval_cov` of one pixel (float32 scalars): the coverage of |e| <= hw
+    by a footprint with sides gx, gy along the axis."""
+    A = max(gx, gy)
+    k = min(gx, gy)
+    A = max(A, np.float32(1e-30))
+    k /= A
+    k = max(k, np.float32(kmin))
+    inv_a = _F1 / A
+    c1 = k * _F0_5 + _F0_5
+    inv2k = _F0_5 / k
+    a = abs(e)
+    if A <= hw:  # then the far edge's term is 1: one edge
+        return _cdf((hw - a) * inv_a, k, c1, inv2k)
+    h = hw * inv_a
+    a *= inv_a
+    c = _cdf(h - a, k, c1, inv2k) + _cdf(h + a, k, c1, inv2k) - _F1
+    return max(c, _F0)
+
+
+@njit(cache=True)
+def wall_lights(out, spans, rows, par, rgb, ux, uy, tan_t, cos_t, px, py, pz, H, W, kmin, edge_eps, grow):
+    """Add wall lights (rectangles that do not overlap) to out (H, 3W) float32 in place, as
+    `cuboid_render._draw_wall_lights` defines the coverage: per column run k, columns
+    spans[k] = (j0, j1) and rows rows[k] = (i0, i1) of one light, par[k] = (normal axis, signed
+    distance to the wall's plane, centre s, centre t, half extents s, t) float64, rgb[k] (3,)
+    float32 its strength - the wall's ambient; ux, uy (W,) float64 the columns' local direction,
+    tan_t, cos_t (H,) float64 the rows' latitude trig; (px, py, pz) the point.
+
+    Per column: s at the pixel centre and the column's width there (s is constant down a
+    column) give the box-filtered coverage along s. Per pixel: t and its footprint; wholly
+    inside along t 1, outside 0, near the top or bottom edge `_interval_cov1`, and over an s
+    edge too (a light's corner) the exact area `_exact1`. Rays leaving away from the plane see 0."""
+    f32 = np.float32
+    dpsi = 2 * np.pi / W
+    dth = np.pi / H
     a = np.empty(4)
     b = np.empty(4)
     x = np.empty(14)
-    for m in range(M):
-        tiny = max(1e-7 * (abs(g1s[m]) + abs(g1t[m]) + abs(g2s[m]) + abs(g2t[m])), 1e-200)
-        for axis in range(2):
-            if axis == 0:
-                e, h, c1, c2 = es[m], hs[m], g1s[m], g2s[m]
-            else:
-                e, h, c1, c2 = et[m], ht[m], g1t[m], g2t[m]
-            if abs(c2) < tiny:
-                c2 = math.copysign(tiny, c2)
-            inv = 1.0 / c2
-            q = -e * inv            # the axis's centre line in Y, at X = 0
-            w = h * abs(inv)        # half its width in Y
-            a[2 * axis] = q - w     # lines Y = a + b X: L_s, U_s, L_t, U_t
-            a[2 * axis + 1] = q + w
-            b[2 * axis] = -c1 * inv
-            b[2 * axis + 1] = -c1 * inv
-        # kinks: each line meets +-1/2, the lines meet each other (L_s = L_t, U_s = U_t,
-        # L_s = U_t, L_t = U_s), and the ends; a pair that never meets adds the point 0
-        n = 0
-        for r in range(4):
-            for y in (0.5, -0.5):
-                x[n] = (y - a[r]) / b[r] if b[r] != 0.0 else 0.0
-                n += 1
-        for r, s in ((0, 2), (1, 3), (0, 3), (2, 1)):
-            d = b[r] - b[s]
-            x[n] = (a[s] - a[r]) / d if d != 0.0 else 0.0
-            n += 1
-        x[n] = -0.5
-        x[n + 1] = 0.5
-        for r in range(14):
-            x[r] = min(max(x[r], -0.5), 0.5)
-        x.sort()
-        area = 0.0
-        prev = 0.0
-        for r in range(14):
-            lo = max(max(a[0] + b[0] * x[r], a[2] + b[2] * x[r]), -0.5)
-            up = min(min(a[1] + b[1] * x[r], a[3] + b[3] * x[r]), 0.5)
-            length = max(up - lo, 0.0)  # the Y interval's length at this point
-            if r > 0:
-                area += (length + prev) * (x[r] - x[r - 1])
-            prev = length
-        out[m] = min(max(0.5 * area, 0.0), 1.0)
-    return out
+    for k in range(spans.shape[0]):
+        n = par[k, 0]
+        delta = par[k, 1]
+        cs, ct, hs, ht = par[k, 2], par[k, 3], par[k, 4], par[k, 5]
+        ht32 = f32(ht)
+        ad = abs(delta)
+        off_t = f32(pz - ct)
+        for j in range(spans[k, 0], spans[k, 1]):
+            un = ux[j] if n == 0 else uy[j]  # along the wall's normal axis
+            um = uy[j] if n == 0 else ux[j]  # along its s axis
+            if not delta * un > 0:
+                continue
+            inv = 1.0 / un
+            es = (py if n == 0 else px) + delta * um * inv - cs
+            inv2 = inv * inv
+            fw = inv2 * (ad * dpsi)  # the column's width along s
+            hi = min(es + 0.5 * fw, hs)
+            lo = max(es - 0.5 * fw, -hs)
+            cov_s = f32(min(max((hi - lo) / fw, 0.0), 1.0))
+            if cov_s == _F0:
+                continue
+            part_s = edge_eps < cov_s < 1 - edge_eps
+            gxc = f32(ad * abs(um) * inv2)
+            gyc = f32(ad * abs(inv))
+            gxg = gxc * f32(grow)
+            gyg = gyc * f32(grow)
+            dinv = f32(delta * inv)
+            g1s = delta * inv2 * dpsi
+            for i in range(rows[k, 0], rows[k, 1]):
+                tt = tan_t[i]
+                row_x = f32(abs(tt) * dpsi)
+                row_y = f32(dth / (cos_t[i] * cos_t[i]))
+                et = f32(tt) * dinv
+                et += off_t
+                hf = row_x * gxg + row_y * gyg
+                aet = abs(et)
+                if aet <= ht32 - hf:
+                    cov = cov_s  # wholly inside along t
+                elif aet < ht32 + hf:
+                    c_t = _interval_cov1(et, ht32, row_x * gxc, row_y * gyc, kmin)
+                    if part_s and (c_t - c_t * c_t) > f32(edge_eps * edge_eps):
+                        # over edges of both axes: the exact area, from the derivatives of
+                        # (s, t) along the column and the row (a row has no s part)
+                        g1t = g1s * tt * um
+                        g2t = delta * inv * dth / (cos_t[i] * cos_t[i])
+                        cov = _exact1(es, np.float64(et), g1s, g1t, 0.0, g2t, hs, ht, a, b, x)
+                    else:
+                        cov = c_t * cov_s
+                else:
+                    continue
+                for ch in range(3):
+                    out[i, 3 * j + ch] += cov * rgb[k, ch]
