@@ -103,61 +103,11 @@ def render_envmap(cmap: CuboidMap, point, height: int, width: int, *, yaw: float
 _KMIN = 1e-3
 
 
-def _cdf(u, k, c1, inv2k):
-    """P(X + k Y < u) for X, Y uniform on [-1/2, 1/2] (the box filter of a straight edge whose
-    footprint is a parallelogram of sides 1 and k, 0 < k <= 1; c1 = (1 + k) / 2, inv2k =
-    1 / (2 k)): float32 arrays broadcasting together. Piecewise quadratic, exact; u is consumed."""
-    a = np.abs(u)
-    q = np.subtract(c1, a, out=a)        # distance to the outer end of the ramp
-    np.maximum(q, 0.0, out=q)
-    m = np.minimum(q, k)
-    q -= m
-    m *= m
-    m *= inv2k
-    q += m                               # = 1 - F(|u|)
-    np.subtract(np.float32(0.5), q, out=q)
-    np.copysign(q, u, out=q)
-    q += np.float32(0.5)
-    return q
-
-
-def _footprint(gx, gy):
-    """(A, 1 / A, k, (1 + k) / 2, 1 / (2 k)) float32 for footprint sides gx, gy (>= 0, same
-    units; consumed): A = max, k = min / max floored at _KMIN."""
-    A = np.maximum(gx, gy)
-    k = np.minimum(gx, gy, out=gx)
-    np.maximum(A, np.float32(1e-30), out=A)
-    k /= A
-    np.maximum(k, np.float32(_KMIN), out=k)
-    inv_a = np.divide(np.float32(1.0), A, out=gy)
-    c1 = k * np.float32(0.5)
-    c1 += np.float32(0.5)
-    return A, inv_a, k, c1, np.float32(0.5) / k
-
-
-def _interval_cov(e, hw, gx, gy):
-    """Coverage in [0, 1] of |e| <= hw by a pixel whose footprint has sides gx, gy along the
-    axis (e: the pixel centre's offset from the interval's centre; hw a scalar or an array
-    broadcasting with e; all float32, e, gx, gy consumed):
-    F((hw - e) / A) + F((hw + e) / A) - 1, one term when the footprint is narrower than hw."""
-    A, inv_a, k, c1, inv2k = _footprint(gx, gy)
-    a = np.abs(e)
-    if bool((A <= hw).all()):  # then F((hw + |e|) / A) = 1: one edge at a time
-        u = np.subtract(hw, a, out=a)
-        u *= inv_a
-        return _cdf(u, k, c1, inv2k)
-    a *= inv_a
-    h = hw * inv_a
-    c = _cdf(h - a, k, c1, inv2k)
-    c += _cdf(h + a, k, c1, inv2k)
-    c -= np.float32(1.0)
-    return np.maximum(c, 0.0, out=c)
-
-
 def _draw_ambient(out, amb, p, half, psi, H, W, corners) -> None:
     """The six faces' ambient into out (H, 3W) float32: per column a wall colour between the
     ceiling and floor boundary curves, each boundary box-filtered as a straight edge across the
-    pixel given its slope (`_cdf` on the few rows within its footprint's reach, 1 or 0 beyond).
+    pixel given its slope (`cuboid_render_jit._cdf` on the few rows within its footprint's reach,
+    1 or 0 beyond).
     p, half: the point and half extents (Python floats, local metres); psi (W,) the columns'
     local azimuths; corners: `_corner_positions`, or None when two wall corners share a column
     (the walls are then mixed by azimuth overlap, `_wall_colours`).
@@ -254,16 +204,6 @@ _FACE_XMIN, _FACE_XMAX, _FACE_YMIN, _FACE_YMAX = (cv.FACE_NAMES.index(f) for f i
                                                   ("wall_xmin", "wall_xmax", "wall_ymin", "wall_ymax"))
 
 
-def _box_overlap(e, fw, half_ext):
-    """Coverage in [0, 1] of the interval [e - fw/2, e + fw/2] by [-half_ext, half_ext] / fw."""
-    hi = np.minimum(e + 0.5 * fw, half_ext)
-    lo = np.maximum(e - 0.5 * fw, -half_ext)
-    hi -= lo
-    hi /= fw
-    np.maximum(hi, 0.0, out=hi)
-    return np.minimum(hi, 1.0, out=hi)
-
-
 def _light_region(lt: Light, p, half, rot, H, W):
     """Pixel rows (i0, i1) and column slices [(j0, j1), ...] (one, or two across the seam)
     that can see the light, padded by two pixels. Plain float math: ten points."""
@@ -352,80 +292,21 @@ def _draw_light(out, lt: Light, p, half, rot, ux, uy, H, W, rgb, drgb, touched: 
     0, so the block gets only those cheap tests and the coverage formulas run on the few pixels
     near an edge (gathered flat); the polar cap wholly inside a ceiling / floor light is filled."""
     (i0, i1), slices = _light_region(lt, p, half, rot, H, W)
+    n, sgn = FACE_NORMAL[lt.face]
+    if n != 2:
+        raise AssertionError(f"{lt.face}: wall lights are drawn by _draw_wall_lights")
+    # only rows on the face's side of the horizon
+    i0, i1 = (i0, min(i1, H // 2)) if sgn > 0 else (max(i0, (H + 1) // 2), i1)
     if i1 <= i0:
         return
-    n, sgn = FACE_NORMAL[lt.face]
     delta = sgn * float(half[n]) - float(p[n])  # signed distance from p to the face plane
-    ad = abs(delta)
-    _, sin_t, cos_t, tan_t, _ = _rows(H)
-    dpsi, dth = 2 * np.pi / W, np.pi / H  # radians per pixel, across and down
-    cs, ct = lt.center
-    hs, ht = lt.extent[0] / 2, lt.extent[1] / 2
-    f32 = np.float32
-    # a footprint's half extent along an axis is c1 A = (max + max(min, KMIN max)) / 2 <=
-    # (gx + gy) (1 + KMIN) / 2 (_footprint); the slack keeps float32 rounding on the safe side
-    grow = 0.5 * (1.0 + _KMIN) * (1.0 + 1e-4)
-    if n == 2:  # only rows on the face's side of the horizon
-        i0, i1 = (i0, min(i1, H // 2)) if sgn > 0 else (max(i0, (H + 1) // 2), i1)
-        if i1 <= i0:
-            return
-        st, ctt = sin_t[i0:i1], cos_t[i0:i1]
-        cot = ctt / st
-        rho = np.abs(delta * cot)                      # horizontal distance to the hit, per row
-        ra = np.abs(cot) * (ad * dpsi)                 # |d hit / d column| per unit |u'|
-        rb = ad * dth / (st * st)                      # |d hit / d row| per unit |u|
-        full = 0  # rows (from the pole) whose whole ring lies inside the rectangle
-        d_edge = min(hs - abs(float(p[0]) - cs), ht - abs(float(p[1]) - ct))
-        if d_edge > 0:
-            inside = rho + ra + rb <= d_edge
-            run = inside if sgn > 0 else inside[::-1]
-            full = int(np.argmin(run)) if not run.all() else run.size
-        e0, e1 = (full, i1 - i0) if sgn > 0 else (0, i1 - i0 - full)  # rows needing pixel work
-        cap = (i0, i0 + full) if sgn > 0 else (i1 - full, i1)
-        rc = (delta * cot[e0:e1]).astype(f32)
-        # the footprint's sides along s and t are ra |u_y| + rb |u_x| and ra |u_x| + rb |u_y|,
-        # both at most hypot(ra, rb): one bound per row
-        hf = (np.hypot(ra[e0:e1], rb[e0:e1]) * grow).astype(f32)[:, None]
-        for j0, j1 in slices:
-            if cap[1] > cap[0]:
-                out[cap[0]:cap[1], 3 * j0:3 * j1] = rgb[None, :].repeat(j1 - j0, 0).reshape(-1)
-            if e1 <= e0:
-                continue
-            touched.append((i0 + e0, i0 + e1, j0, j1))
-            cx, cy = ux[j0:j1].astype(f32), uy[j0:j1].astype(f32)
-            es = np.multiply.outer(rc, cx)
-            es += f32(p[0] - cs)
-            et = np.multiply.outer(rc, cy)
-            et += f32(p[1] - ct)
-            aes, aet = np.abs(es), np.abs(et)
-            cov = ((aes <= hs - hf) & (aet <= ht - hf)).astype(f32)  # wholly inside: 1
-            near = (aes < hs + hf) & (aet < ht + hf)
-            near &= cov == 0                                          # neither 1 nor surely 0
-            flat_near = np.flatnonzero(near)  # flat indices: 2-D nonzero / indexing cost several times more
-            if flat_near.size:
-                ri, cj = np.divmod(flat_near, j1 - j0)
-                a_, b_ = ra[e0 + ri].astype(f32), rb[e0 + ri].astype(f32)
-                ax, ay = np.abs(cx[cj]), np.abs(cy[cj])
-                es_e, et_e = es.reshape(-1)[flat_near], et.reshape(-1)[flat_near]
-                # both axes in one call (a call's fixed cost is most of its time here)
-                m = ri.size
-                hw = np.empty(2 * m, f32)
-                hw[:m], hw[m:] = hs, ht
-                c_st = _interval_cov(np.concatenate([es_e, et_e]), hw, np.concatenate([a_ * ay, a_ * ax]),
-                                     np.concatenate([b_ * ax, b_ * ay]))
-                c_s, c_t = c_st[:m], c_st[m:]
-                both = _both_fractional(c_s, c_t)
-                c_s *= c_t
-                if both is not None:  # footprints over edges of both axes: the exact area there
-                    (k,) = both
-                    rk, ck = e0 + ri[k], j0 + cj[k]
-                    c_s[k] = _jit.exact_cover(es_e[k].astype(np.float64), et_e[k].astype(np.float64),
-                                              ra[rk] * -uy[ck], ra[rk] * ux[ck], rb[rk] * ux[ck], rb[rk] * uy[ck],
-                                              np.full(k.size, hs), np.full(k.size, ht))
-                cov.reshape(-1)[flat_near] = c_s
-            _add_light(out[i0 + e0:i0 + e1, 3 * j0:3 * j1], drgb, cov)
-        return
-    raise AssertionError(f"{lt.face}: wall lights are drawn by _draw_wall_lights")
+    _, sin_t, cos_t, _, _ = _rows(H)
+    grow = 0.5 * (1.0 + _KMIN) * (1.0 + 1e-4)  # a bound on a footprint's c1 A per unit (gx + gy)
+    e0, e1 = _jit.horizontal_light(out, i0, i1, np.array(slices, np.int64), ux, uy, sin_t, cos_t, H, W, delta,
+                                   sgn, float(p[0]) - lt.center[0], float(p[1]) - lt.center[1], lt.extent[0] / 2,
+                                   lt.extent[1] / 2, rgb, drgb, _KMIN, _EDGE_EPS, grow)
+    if e1 > e0:
+        touched.extend((i0 + e0, i0 + e1, j0, j1) for j0, j1 in slices)
 
 
 def _draw_wall_lights(out, lights, p, half, rot, ux, uy, H, W, touched: list) -> None:
@@ -565,37 +446,6 @@ def _face_pieces(cmap: CuboidMap) -> tuple[Light, ...]:
 
 #: A 1-D coverage within this of 0 or 1 counts as not crossing an edge of that axis.
 _EDGE_EPS = 1e-6
-
-
-def _both_fractional(cov_a, cov_b, b_is_mask: bool = False):
-    """Indices (np.nonzero's tuple) of the pixels whose coverages along both axes lie strictly
-    inside (0, 1) (cov_a, cov_b float32 broadcasting together; with b_is_mask, cov_b is already
-    a 0 / 1 mask of the pixels over an edge of its axis), or None: where the footprint crosses edges of both
-    axes, a product of the two 1-D coverages is not the area."""
-    x = cov_a * cov_a
-    np.subtract(cov_a, x, out=x)       # c (1 - c): 0 exactly at 0 and 1
-    x *= cov_b if b_is_mask else cov_b - cov_b * cov_b
-    nz = np.nonzero(x > np.float32(_EDGE_EPS * _EDGE_EPS))
-    return nz if nz[0].size else None
-
-
-def _add_light(view, drgb, cov) -> None:
-    """view (rows, 3 cols) += cov * drgb in place; cov (rows, cols) in [0, 1], drgb (3,) the
-    light's strength minus its face's ambient. The colour is tiled along the row (3 cols,) so
-    that every loop runs over contiguous rows: a trailing axis of 3 is 3-5x slower in numpy."""
-    tmp = _tile3(cov)
-    tmp *= drgb[None, :].repeat(cov.shape[1], 0).reshape(-1)
-    view += tmp
-
-
-def _tile3(a: np.ndarray) -> np.ndarray:
-    """(R, C) float32 -> (R, 3C) float32, each value three times along the row (the flat map
-    layout's channels): three strided copies, several times faster than np.repeat(a, 3, axis=1)."""
-    t = np.empty(a.shape + (3,), np.float32)
-    t[..., 0] = a
-    t[..., 1] = a
-    t[..., 2] = a
-    return t.reshape(a.shape[0], -1)
 
 
 # ---------------------------------------------------------------- reference (slow) rendering

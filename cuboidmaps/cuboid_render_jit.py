@@ -1,13 +1,15 @@
 """Compiled loops of `cuboidmaps.cuboid_render` (numba, cached on disk, no threads, no fast-math):
-the per-pixel passes whose numpy form costs mostly per-call overhead at 128 x 256 (about 1.5 us
-a call, a few hundred calls a map). Each follows the numpy formula it replaces operation for
-operation in the same precision (float32 where the map is float32), so the two agree to a unit
-in the last place; tests/test_cuboidmap_exact.py checks them against the supersampled reference.
+the per-pixel passes whose numpy form cost mostly per-call overhead at 128 x 256 (about 1.5 us a
+call, a few hundred calls a map). Each follows the numpy formula it replaced operation for
+operation in the same precision (float32 where the map is float32; they agreed to 3e-5 of the
+range over random boxes, points and lights, commits 2e7e577..c9077d4); tests/test_cuboidmap_exact.py
+checks them against the supersampled reference.
 
 - `ambient`: the six faces' ambient into a map (`cuboid_render._draw_ambient`'s kernel).
 - `exact_cover`: the exact area of pixel footprints and light rectangles, for the pixels whose
   footprint crosses edges of both axes (a product of two 1-D coverages is not the area there).
-- `wall_lights`: the wall lights' pass (`cuboid_render._draw_wall_lights`' kernel).
+- `wall_lights`, `horizontal_light`: the lights' passes (`cuboid_render._draw_wall_lights`,
+  `_draw_light`).
 """
 from __future__ import annotations
 
@@ -23,7 +25,10 @@ _F0 = np.float32(0.0)
 
 @njit(cache=True)
 def _cdf(u, k, c1, inv2k):
-    """`cuboid_render._cdf` for float32 scalars: P(X + k Y < u), X, Y uniform on [-1/2, 1/2]."""
+    """P(X + k Y < u) for X, Y uniform on [-1/2, 1/2] (float32 scalars): the box filter of a
+    straight edge whose footprint is a parallelogram of sides 1 and k (0 < k <= 1; c1 = (1 + k)
+    / 2, inv2k = 1 / (2 k)), u the distance to the edge in units of the long side. Piecewise
+    quadratic, exact."""
     q = c1 - abs(u)
     if q < _F0:
         q = _F0
@@ -262,8 +267,10 @@ def _exact1(es, et, g1s, g1t, g2s, g2t, hs, ht, a, b, x):
 
 @njit(cache=True)
 def _interval_cov1(e, hw, gx, gy, kmin):
-    """`cuboid_render._interval_cov` of one pixel (float32 scalars): the coverage of |e| <= hw
-    by a footprint with sides gx, gy along the axis."""
+    """Coverage in [0, 1] of |e| <= hw by a pixel whose footprint has sides gx, gy along the axis
+    (e: the pixel centre's offset from the interval's centre; float32 scalars): F((hw - e) / A) +
+    F((hw + e) / A) - 1 with A the long side and k = short / long floored at kmin, one term when
+    the footprint is narrower than hw."""
     A = max(gx, gy)
     k = min(gx, gy)
     A = max(A, np.float32(1e-30))
@@ -352,3 +359,79 @@ def wall_lights(out, spans, rows, par, rgb, ux, uy, tan_t, cos_t, px, py, pz, H,
                     continue
                 for ch in range(3):
                     out[i, 3 * j + ch] += cov * rgb[k, ch]
+
+
+@njit(cache=True)
+def horizontal_light(out, i0, i1, slices, ux, uy, sin_t, cos_t, H, W, delta, sgn, ds, dt, hs, ht, rgb, drgb,
+                     kmin, edge_eps, grow):
+    """Add one ceiling (sgn 1) or floor (sgn -1) light to out (H, 3W) float32 in place, as
+    `cuboid_render._draw_light` defines the coverage, over rows [i0, i1) (already on the face's
+    side of the horizon) and the column runs slices (S, 2) int64. delta: signed distance from
+    the point to the face's plane; (ds, dt) = the point's (x, y) - the light's centre; hs, ht its
+    half extents (metres); rgb (3,) float32 its strength, drgb its strength - the face's
+    ambient. Returns (e0, e1): rows [i0 + e0, i0 + e1) got per-pixel work (the rows between
+    them and the pole, the polar cap wholly inside the light, were set to rgb).
+
+    Per pixel: the hit point (s, t) of the centre ray and its footprint (a parallelogram from the
+    analytic derivatives along the column and the row); wholly inside along both axes 1, surely
+    outside 0; else the 1-D coverage per axis (`_interval_cov1`), their product, or where both
+    are fractional (a corner, or a light smaller than a pixel) the exact area `_exact1`."""
+    f32 = np.float32
+    dpsi = 2 * np.pi / W
+    dth = np.pi / H
+    ad = abs(delta)
+    m = i1 - i0
+    # rows (from the pole) whose whole ring of footprints lies inside the rectangle
+    full = 0
+    d_edge = min(hs - abs(ds), ht - abs(dt))
+    if d_edge > 0:
+        for r in range(m):
+            i = i0 + r if sgn > 0 else i1 - 1 - r
+            st = sin_t[i]
+            cot = cos_t[i] / st
+            if abs(delta * cot) + abs(cot) * (ad * dpsi) + ad * dth / (st * st) <= d_edge:
+                full += 1
+            else:
+                break
+    e0, e1 = (full, m) if sgn > 0 else (0, m - full)
+    c0, c1 = (i0, i0 + full) if sgn > 0 else (i1 - full, i1)
+    hs32, ht32 = f32(hs), f32(ht)
+    off_s, off_t = f32(ds), f32(dt)
+    a = np.empty(4)
+    b = np.empty(4)
+    x = np.empty(14)
+    for q in range(slices.shape[0]):
+        for i in range(c0, c1):
+            for j in range(slices[q, 0], slices[q, 1]):
+                for ch in range(3):
+                    out[i, 3 * j + ch] = rgb[ch]
+        for i in range(i0 + e0, i0 + e1):
+            st = sin_t[i]
+            cot = cos_t[i] / st
+            ra = abs(cot) * (ad * dpsi)   # |d hit / d column| per unit |u'|
+            rb = ad * dth / (st * st)     # |d hit / d row| per unit |u|
+            rc = f32(delta * cot)
+            # the footprint's sides along s and t are at most hypot(ra, rb): one bound per row
+            hf = f32(math.hypot(ra, rb) * grow)
+            ra32, rb32 = f32(ra), f32(rb)
+            for j in range(slices[q, 0], slices[q, 1]):
+                cx, cy = f32(ux[j]), f32(uy[j])
+                es = rc * cx + off_s
+                et = rc * cy + off_t
+                aes, aet = abs(es), abs(et)
+                if aes <= hs32 - hf and aet <= ht32 - hf:
+                    cov = _F1
+                elif aes < hs32 + hf and aet < ht32 + hf:
+                    ax, ay = abs(cx), abs(cy)
+                    c_s = _interval_cov1(es, hs32, ra32 * ay, rb32 * ax, kmin)
+                    c_t = _interval_cov1(et, ht32, ra32 * ax, rb32 * ay, kmin)
+                    if (c_s - c_s * c_s) * (c_t - c_t * c_t) > f32(edge_eps * edge_eps):
+                        cov = _exact1(np.float64(es), np.float64(et), ra * -uy[j], ra * ux[j], rb * ux[j], rb * uy[j],
+                                      hs, ht, a, b, x)
+                    else:
+                        cov = c_s * c_t
+                else:
+                    continue
+                for ch in range(3):
+                    out[i, 3 * j + ch] += cov * drgb[ch]
+    return e0, e1
