@@ -16,7 +16,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-from . import blender_job, errors_catalogue
+from . import blender_job
 from . import conventions as cv
 from .errors import CuboidmapsError
 
@@ -36,11 +36,14 @@ def run_job(target: str, kwargs: dict, *, timeout: float | None = None, threads:
         args_p.write_text(json.dumps({"target": target, "kwargs": kwargs}), encoding="utf-8")
         env = dict(os.environ, CUBOIDMAPS_THREADS=str(threads), PYTHONHASHSEED="0",
                    CUBOIDMAPS_PARENT_PID=str(os.getpid()))
-        # the errors catalogue's recorder (the test session) counts the child's raises too
+        # the errors catalogue's recorder (the test session) counts the child's raises too. A
+        # recorder is installed only where the catalogue is loaded: looked up, not imported, so
+        # that test tooling stays out of the generator's source identity (provenance follows imports)
+        catalogue = sys.modules.get("cuboidmaps.errors_catalogue")
         sites_p = Path(tmp) / "errors-raised.json"
-        env.pop(errors_catalogue.CHILD_SITES_ENV, None)
-        if errors_catalogue.recording():
-            env[errors_catalogue.CHILD_SITES_ENV] = str(sites_p)
+        env.pop(blender_job.CHILD_SITES_ENV, None)
+        if catalogue is not None and catalogue.recording():
+            env[blender_job.CHILD_SITES_ENV] = str(sites_p)
         cmd = [sys.executable, "-m", "cuboidmaps.blender_job", str(args_p), str(res_p)]
         log = open(log_path, "ab") if log_path else subprocess.PIPE
         try:
@@ -51,8 +54,8 @@ def run_job(target: str, kwargs: dict, *, timeout: float | None = None, threads:
         finally:
             if log_path:
                 log.close()
-            if sites_p.is_file():
-                errors_catalogue.add_raised(json.loads(sites_p.read_text(encoding="utf-8")))
+            if catalogue is not None and sites_p.is_file():
+                catalogue.add_raised(json.loads(sites_p.read_text(encoding="utf-8")))
         out = proc.stdout.decode("utf-8", "replace") if proc.stdout else ""
         if proc.returncode == blender_job.FAILED and res_p.exists():
             err = json.loads(res_p.read_text(encoding="utf-8")).get(blender_job.ERROR_KEY, {})

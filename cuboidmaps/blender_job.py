@@ -7,7 +7,7 @@ reports the tail).
 On Linux the child asks the kernel to kill it when the process that started it dies, so a
 driver killed with SIGKILL leaves no orphan render running.
 While the parent records raise sites (the errors catalogue's recorder: the environment names a
-file in errors_catalogue.CHILD_SITES_ENV), the child records its own and writes them there when
+file in CHILD_SITES_ENV), the child records its own and writes them there when
 it exits, so an error raised only inside a Blender job counts as covered too.
 """
 import importlib
@@ -15,6 +15,9 @@ import json
 import os
 import sys
 
+#: set by the parent while its errors catalogue records (the test session): the file where the
+#: child writes the raise sites it recorded, JSON [[file, line], ...]
+CHILD_SITES_ENV = "CUBOIDMAPS_ERRORS_SITES"
 #: a job that raised OSError or CuboidmapsError exits FAILED with {ERROR_KEY: {"kind",
 #: "message"}} as its result: the parent reports that one line instead of a traceback
 ERROR_KEY = "__cuboidmaps_error__"
@@ -49,12 +52,12 @@ def _fail(result_path: str, message: str, kind: str) -> int:
 def _record_errors():
     """While the parent records raise sites (the test session's errors catalogue: it names a
     file in CHILD_SITES_ENV), record this process's; returns (recorder, file) or None."""
-    from cuboidmaps import errors_catalogue
-
-    sites_path = os.environ.get(errors_catalogue.CHILD_SITES_ENV)
+    sites_path = os.environ.get(CHILD_SITES_ENV)
     if not sites_path:
         return None
-    rec = errors_catalogue.Recorder()
+    # imported by name, not by an import statement: the catalogue is test tooling that makes no
+    # bytes, and provenance.source_digest (the synthetic dataset's identity) follows imports
+    rec = importlib.import_module("cuboidmaps.errors_catalogue").Recorder()
     rec.install()
     return rec, sites_path
 

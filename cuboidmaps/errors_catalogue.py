@@ -18,9 +18,11 @@ source text only (`ast`): it imports no stage.
 
 The recorder also counts errors raised in child processes: `cuboidmaps.blender.run_job` asks
 its child (`cuboidmaps.blender_job`) to record while a Recorder is installed in the parent (the
-child installs one when CHILD_SITES_ENV names a file, and writes the sites it raised there at
-exit), then hands them to the parent's recorders (`add_raised`). Ray tasks run their jobs in
-Ray's worker processes, where nothing records: the tests use the serial and local executors.
+child installs one when blender_job.CHILD_SITES_ENV names a file, and writes the sites it raised
+there at exit), then hands them to the parent's recorders (`add_raised`). Neither imports this
+module by an import statement (it would enter the synthetic dataset's source identity). Ray
+tasks run their jobs in Ray's worker processes, where nothing records: the tests use the serial
+and local executors.
 """
 from __future__ import annotations
 
@@ -37,9 +39,6 @@ ROOT = Path(__file__).resolve().parent.parent
 DOC = ROOT / "docs" / "errors.md"
 BASE_ERRORS = ("CuboidmapsError",)
 EXIT_CODE = {"UsageError": 2}  # every other class exits 1 (cuboidmaps.cli)
-#: Set by `cuboidmaps.blender.run_job` for its child: the file where the child writes the raise
-#: sites it recorded (JSON [[file, line], ...]).
-CHILD_SITES_ENV = "CUBOIDMAPS_ERRORS_SITES"
 
 
 @dataclass(frozen=True)

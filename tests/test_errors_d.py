@@ -10,7 +10,7 @@ import math
 import numpy as np
 import pytest
 
-from cuboidmaps import blender, errors_catalogue as ec, hdrio, insertion
+from cuboidmaps import blender, blender_job, errors_catalogue as ec, hdrio, insertion
 from cuboidmaps.errors import CuboidmapsError
 
 
@@ -30,13 +30,23 @@ def test_a_child_records_only_while_the_parent_does(monkeypatch, tmp_path):
     real_run = blender.subprocess.run
 
     def run(cmd, **kw):
-        seen.append(kw["env"].get(ec.CHILD_SITES_ENV))
+        seen.append(kw["env"].get(blender_job.CHILD_SITES_ENV))
         return real_run(cmd, **kw)
 
     monkeypatch.setattr(blender.subprocess, "run", run)
-    monkeypatch.setenv(ec.CHILD_SITES_ENV, str(tmp_path / "inherited.json"))  # never passed on as it is
+    monkeypatch.setenv(blender_job.CHILD_SITES_ENV, str(tmp_path / "inherited.json"))  # never passed on as it is
     assert blender.run_job("cuboidmaps.executor:echo", {"x": 1}) == {"x": 1}
     assert seen == [None] and not (tmp_path / "inherited.json").exists()
+
+
+def test_the_catalogue_stays_out_of_the_generators_source_identity():
+    """blender and blender_job reach the catalogue by name only: editing the test tooling does
+    not change the synthetic dataset's identity (provenance.source_digest follows imports)."""
+    from cuboidmaps.datasets.synthetic import generate
+
+    files = generate.generator_source()["files"]
+    assert "cuboidmaps/blender.py" in files and "cuboidmaps/blender_job.py" in files
+    assert "cuboidmaps/errors_catalogue.py" not in files
 
 
 @pytest.mark.slow
