@@ -511,12 +511,11 @@ def _label_pano(home, room, cuboid, heights, ref, pd, pose, depth, th, odir, wri
     except CuboidmapsError as e:
         problems.extend(e.problems)
         return {"problems": problems, "used": False}
-    seg = sg.segment_panorama(home, room.id, depth, pose, heights=heights)
+    seg = sg.segment_panorama(home, room.id, depth, pose, heights=heights, model_distance=False)
     n_invalid = depth_invalid(depth)
     del depth
     seg_mask, legend = seg.mask, seg.legend
-    del seg  # its model distance (4 bytes a pixel) is not a label
-    masks = face_masks(sg.Segmentation(seg_mask, legend, None), room, cuboid)
+    masks = face_masks(seg, room, cuboid)
     prep = lt.prepare(rgb, path=where)
     pth = th
     if _looks_like_float_ldr(prep, th):

@@ -43,7 +43,8 @@ LEGEND_KINDS = {UNKNOWN: "unknown", FLOOR: "floor", CEILING: "ceiling", OCCLUDED
 class Segmentation:
     """mask: (H, W) int16 face indices; legend: [{"index", "kind", "room", "edge"|"id"}];
     model_distance: (H, W) float32 metres to the room's own surface along each ray (inf where
-    the ray leaves the room's height range without a hit, which cannot happen inside it)."""
+    the ray leaves the room's height range without a hit, which cannot happen inside it), or
+    None where segment_panorama was asked not to keep it."""
 
     mask: np.ndarray
     legend: list[dict]
@@ -266,13 +267,15 @@ def _add_counts(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def segment_panorama(home: Home, room_id: str, depth: np.ndarray, camera_to_world, *,
-                     tol_abs: float = 0.05, tol_rel: float = 0.02, heights=None) -> Segmentation:
+                     tol_abs: float = 0.05, tol_rel: float = 0.02, heights=None,
+                     model_distance: bool = True) -> Segmentation:
     """Segment one panorama taken inside room `room_id` of `home`.
 
     depth: (H, W) metres along the ray (inf = no hit; NaN, 0 or negative = invalid);
     camera_to_world: (4, 4). Tolerance for "the depth agrees with the surface": max(tol_abs m,
     tol_rel x distance). heights: (floor_z, ceiling_z) metres measured from depth, used instead
-    of the plan's (module doc); None keeps the plan's.
+    of the plan's (module doc); None keeps the plan's. model_distance=False leaves the
+    Segmentation's model_distance None (labelling does not use it: 128 MB less at 8K).
     """
     rooms = home.rooms()
     if room_id not in rooms:
@@ -290,7 +293,7 @@ def segment_panorama(home: Home, room_id: str, depth: np.ndarray, camera_to_worl
     openings = _openings_on_wall(home, plan_room, None if heights is None else (room.floor_z, room.ceiling_z))
     v = room.vertices
     mask = np.empty((h, w), np.int16)
-    model = np.empty((h, w), np.float32)
+    model = np.empty((h, w), np.float32) if model_distance else None
     # row bands bound the memory: an 8K panorama's float64 rays alone would take 800 MB
     band = max(1, (1 << 21) // w)
     convex = upright = None
@@ -309,8 +312,13 @@ def segment_panorama(home: Home, room_id: str, depth: np.ndarray, camera_to_worl
         if bufs is None or bufs[0].shape[0] != n:
             bufs = [None, np.empty((n, w), np.int16), np.empty((n, w), bool),
                     np.empty((n, w), np.float32), np.empty((n, w), np.float32), np.empty((n, w), bool), None]
-        # the band's distances and labels are written straight into the outputs
-        bufs[0], bufs[6] = model[r0:r1], mask[r0:r1]
+        # the band's distances and labels are written straight into the outputs (the distances
+        # into a band buffer when the caller does not want them)
+        if model is not None:
+            bufs[0] = model[r0:r1]
+        elif bufs[0] is None:
+            bufs[0] = np.empty((n, w), np.float32)
+        bufs[6] = mask[r0:r1]
         if upright is not None:
             t, surface = upright.exit(r0, r1, out=bufs[:3])
         elif convex is not None:
@@ -369,7 +377,7 @@ def segment_panorama(home: Home, room_id: str, depth: np.ndarray, camera_to_worl
             mb.reshape(-1)[sel[keep]] = value
         if mb is not bufs[6]:
             mask[r0:r1] = mb
-        if t is not bufs[0]:
+        if model is not None and t is not bufs[0]:
             model[r0:r1] = t
         # the values used, counted per band (a whole 8K mask as intp would be 256 MB)
         bc = np.bincount(mask[r0:r1].ravel(), minlength=1)

@@ -77,6 +77,12 @@ def test_segmentation_is_the_same_whatever_the_row_band(bench_home, monkeypatch)
         assert np.array_equal(s.mask, got[0].mask)
         assert np.array_equal(s.model_distance, got[0].model_distance)
         assert s.legend == got[0].legend
+    # labelling's call: the same mask without the model distance
+    for pixels in (depth.shape[1], 1 << 30):
+        monkeypatch.setattr(sg, "UPRIGHT_BAND_PIXELS", pixels)
+        s = sg.segment_panorama(home, "r0", depth, pose, heights=(0.01, 2.79), model_distance=False)
+        assert s.model_distance is None
+        assert np.array_equal(s.mask, got[0].mask) and s.legend == got[0].legend
 
 
 def test_label_threads_follow_the_job_runner_then_the_cpu_affinity(monkeypatch):
