@@ -294,8 +294,8 @@ def _looks_like_float_ldr(prep, th) -> bool:
 
 
 def _with_label_resources(fn):
-    """label_home's threads (label_threads(): a room's panoramas side by side, and EXR decoding)
-    and glibc's freed memory kept (_freed_memory_kept) around the call; both put back after."""
+    """label_home's EXR decoding on label_threads() threads and glibc's freed memory kept
+    (_freed_memory_kept) around the call; both put back after."""
     import functools
 
     @functools.wraps(fn)
@@ -311,11 +311,15 @@ def _with_label_resources(fn):
 
 
 @_with_label_resources
-def label_home(dataset: str, home_id: str, out: str, write_masks: bool = True) -> dict:
+def label_home(dataset: str, home_id: str, out: str, write_masks: bool = True,
+               panorama_threads: int = 1) -> dict:
     """Label one home (module doc, steps 1-4); writes out/homes/<home>/labels.json and the
-    masks; returns that JSON. Problems are recorded in it, never raised for bad data. A room's
-    panoramas run on label_threads() threads; the result does not depend on their number."""
-    threads = label_threads()
+    masks; returns that JSON. Problems are recorded in it, never raised for bad data. EXRs decode
+    on label_threads() threads; `panorama_threads` > 1 labels that many of a room's panoramas
+    side by side. The result does not depend on either. One at a time is the default: on the
+    2-core VM two at once cost 1.6 CPU-s more per 8K panorama (twice the memory, whose first
+    touch the kernel pays for) and were slower at load 3 (docs/labeling.md)."""
+    threads = max(1, int(panorama_threads))
     root = Path(dataset)
     hdir = root / schema.HOMES_DIR / home_id
     odir = Path(out) / "homes" / home_id
@@ -477,7 +481,7 @@ def _room_depths(rviews, problems, cache: _DepthCache) -> list[tuple]:
 
 
 def label_threads() -> int:
-    """Threads label_home gives a room's panoramas: CUBOIDMAPS_THREADS where a job runner set it
+    """Threads label_home decodes EXRs on: CUBOIDMAPS_THREADS where a job runner set it
     (the executor's children: one per job, several jobs side by side), else the cores this
     process may run on (its CPU affinity: `taskset -c 0` gives 1)."""
     env = os.environ.get("CUBOIDMAPS_THREADS")

@@ -29,18 +29,18 @@ def _files(root: Path) -> list[Path]:
     return sorted(p.relative_to(root) for p in root.rglob("*") if p.is_file())
 
 
-def _label(root: Path, out: Path, monkeypatch, threads: str, allocator: bool = True) -> dict:
+def _label(root: Path, out: Path, monkeypatch, threads: int, allocator: bool = True) -> dict:
     with monkeypatch.context() as m:
-        m.setenv("CUBOIDMAPS_THREADS", threads)
+        m.setenv("CUBOIDMAPS_THREADS", str(threads))  # EXR decoding
         if not allocator:
             m.setattr(lb, "_glibc", lambda: None)
-        return lb.label_home(str(root), "bench", str(out))
+        return lb.label_home(str(root), "bench", str(out), panorama_threads=threads)
 
 
 def test_label_home_writes_the_same_bytes_on_one_or_two_threads_with_or_without_the_allocator(
         bench_home, tmp_path, monkeypatch):
-    one = _label(bench_home, tmp_path / "one", monkeypatch, "1", allocator=False)
-    two = _label(bench_home, tmp_path / "two", monkeypatch, "2")
+    one = _label(bench_home, tmp_path / "one", monkeypatch, 1, allocator=False)
+    two = _label(bench_home, tmp_path / "two", monkeypatch, 2)
     assert one == two
     room = two["rooms"]["r0"]
     assert room["panoramas"] == ["k0", "k1"] and len(two["panoramas"]) == BENCH_PANOS
