@@ -391,8 +391,8 @@ def _freed_memory_kept():
     and step; glibc serves each one with a fresh mmap, whose pages the kernel zeroes on first
     touch, and on the shared VM that zeroing took a third of labelling's CPU (sys time, 4.6 of
     14 s for the bench home; `perf`: clear_page_erms). Kept, they are reused: no fault, no
-    zeroing. The peak stays the peak (ru_maxrss 1.39 -> 1.44 GB on one thread). A no-op where
-    the C library is not glibc."""
+    zeroing. The peak stays about the peak (bench home: 1.42 GB before the speed-ups, 1.37
+    after). A no-op where the C library is not glibc."""
     libc = _glibc()
     if libc is None:
         yield

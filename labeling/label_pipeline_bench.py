@@ -9,7 +9,7 @@ the label stage's own per-home job, and throughput against the number of homes.
   with BENCH_PANOS panoramas at 8192x4096. The room is 6 x 4.5 x 2.8 m with a window; each
   panorama is the light-detection bench's (lights, windows, highlights) over the exact depth of
   the room seen from its camera. label_8k_s = the job's wall time / panoramas (best of 3 runs,
-  the child on all the process's cores: a room's panoramas side by side); label_8k_pinned_s the
+  the child on all the process's cores: EXRs decoded on them); label_8k_pinned_s the
   same with the child pinned to one core (as `taskset -c 0`), run alternately with the unpinned
   ones so both see the same load (label_load_average: before and after); label_home_s the whole;
   label_cpu_per_panorama_s the child's CPU seconds per panorama (imports included; what a shared
