@@ -8,7 +8,9 @@ in a temporary folder, no Blender; the same data as the tests' `tiny_pairs`):
   queries, and the slowest;
 - training seconds per epoch, for methods that train: the median of the epochs' wall seconds
   the training loop records in the run's checkpoint (`training.read_checkpoint`), with each
-  method's tiny demo options and 2 epochs (1 with --quick).
+  method's tiny demo options and 2 epochs (1 with --quick);
+- ni_pp_over_cuboid: Neural Illumination++'s ms per query over the cuboid model's (both whole
+  predictions, network and map), the thesis's speed comparison; null if either did not run.
 `ground-truth` needs a generator scene, which the analytic dataset has not: without --quick it
 is measured on one home of the tiny synth preset instead (Blender), at its panoramas' camera
 centres, with its default settings (256 wide, 64 spp); `prepare_s_per_query` is the Cycles time
@@ -143,8 +145,10 @@ def run(args) -> dict:
             rows.append(measure(name, root, pairs, queries, work, epochs,
                                 None if getattr(args, "quick", False) else synthetic))
     ok = [r for r in rows if str(r.get("status", "")).startswith("ok")]
+    ms = {r["method"]: r["ms_per_query"] for r in ok}
+    ratio = ms["ni++"] / ms["cuboid"] if ms.get("ni++") and ms.get("cuboid") else None
     return {"table": rows,
-            "ms_per_query": {r["method"]: r["ms_per_query"] for r in ok},
+            "ms_per_query": ms, "ni_pp_over_cuboid": ratio,
             "train_s_per_epoch": {r["method"]: r["train_s_per_epoch"] for r in ok if "train_s_per_epoch" in r},
             "dataset": "analytic tiny (6 homes, every pair, 2 queries per pair)", "queries": len(queries),
             "epochs_trained": epochs, "torch_threads": torch.get_num_threads(),

@@ -24,8 +24,9 @@ after) for the whole run: `pinned_core` says which.
   loops built from nothing, then loaded from numba's on-disk cache), measured in child processes
   with a private cache folder; the timed calls above come after it (warm-up), so it is reported
   here and not inside any figure above.
-- ni_pp_ratio: the ratio to Neural Illumination++'s per-query inference at the same
-  resolution, once that baseline exists (a later issue); null until then.
+- Neural Illumination++'s cost per query against the cuboid model's is a method-level figure:
+  `cuboidmaps bench methods` reports it (`ni_pp_over_cuboid`), since the kernel imports no
+  method; `ni_pp_ratio_note` says so.
 """
 from __future__ import annotations
 
@@ -175,7 +176,7 @@ def _run(args) -> dict:
         "cpu_over_wall": cpu,
         "jit_compile_s": jit_compile,
         "jit_load_s": jit_load,
-        "ni_pp_ratio": None,
-        "ni_pp_ratio_note": "not yet available: Neural Illumination++ is a later issue",
+        "ni_pp_ratio_note": "per query, NI++ against the cuboid model: `cuboidmaps bench methods` "
+                            "(ni_pp_over_cuboid; the kernel imports no method)",
         "table": table,
     }

@@ -117,7 +117,7 @@ def test_bench_envmap_quick(capsys):
     out = json.loads(capsys.readouterr().out)
     for k in ("envmap_128x256_ms", "envmap_512x1024_ms"):
         assert out[k] > 0 and out[k + "_target"] > 0
-    assert out["ni_pp_ratio"] is None and "not yet available" in out["ni_pp_ratio_note"]
+    assert "ni_pp_ratio" not in out and "bench methods" in out["ni_pp_ratio_note"]
 
 
 def test_demo_stage_without_truth(tiny_dataset, tmp_path):
