@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import math
 import os
+import threading
 from contextlib import contextmanager
 from dataclasses import replace
 from pathlib import Path
@@ -249,15 +250,25 @@ def panorama_warnings(prep) -> list[str]:
 OVERLAY_MAX_WIDTH = 2048
 
 
+def _overlay_reduced(rgb: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(rgb, mask) at the overlay's size: reduced by an integer factor to at most
+    OVERLAY_MAX_WIDTH wide (rgb by area, mask by sampling); the inputs themselves when they fit.
+    _overlay of the reduced pair is _overlay of the full one (it reduces nothing further), so
+    label_home reduces on its own thread and lets the writer thread hold 8 MB, not the 400 MB
+    panorama."""
+    step = max(1, mask.shape[1] // OVERLAY_MAX_WIDTH)  # a picture to look at, not data
+    if step == 1:
+        return rgb, mask
+    mask = np.ascontiguousarray(mask[step // 2::step, step // 2::step])
+    return cv2.resize(rgb, (mask.shape[1], mask.shape[0]), interpolation=cv2.INTER_AREA), mask
+
+
 def _overlay(rgb: np.ndarray, mask: np.ndarray, white: float) -> np.ndarray:
     """A picture to eyeball a segmentation: tone-mapped panorama blended with a colour per
     index (BGR uint8, as cv2 writes), at most OVERLAY_MAX_WIDTH wide."""
     from .model_inputs import tone_map
 
-    step = max(1, mask.shape[1] // OVERLAY_MAX_WIDTH)  # a picture to look at, not data
-    if step > 1:
-        mask = mask[step // 2::step, step // 2::step]
-        rgb = cv2.resize(rgb, (mask.shape[1], mask.shape[0]), interpolation=cv2.INTER_AREA)
+    rgb, mask = _overlay_reduced(rgb, mask)
     base = tone_map(rgb, white)[..., ::-1].astype(np.float32)
     rng = np.random.default_rng(7)
     ids = np.flatnonzero(np.bincount(mask.ravel()))  # np.unique's values (>= 0), without its sort
@@ -312,14 +323,18 @@ def _with_label_resources(fn):
 
 @_with_label_resources
 def label_home(dataset: str, home_id: str, out: str, write_masks: bool = True,
-               panorama_threads: int = 1) -> dict:
+               panorama_threads: int = 1, background: bool | None = None) -> dict:
     """Label one home (module doc, steps 1-4); writes out/homes/<home>/labels.json and the
     masks; returns that JSON. Problems are recorded in it, never raised for bad data. EXRs decode
     on label_threads() threads; `panorama_threads` > 1 labels that many of a room's panoramas
-    side by side. The result does not depend on either. One at a time is the default: on the
-    2-core VM two at once cost 1.6 CPU-s more per 8K panorama (twice the memory, whose first
-    touch the kernel pays for) and were slower at load 3 (docs/labeling.md)."""
+    side by side. One at a time is the default: on the 2-core VM two at once cost 1.6 CPU-s more
+    per 8K panorama (twice the memory, whose first touch the kernel pays for) and were slower at
+    load 3 (docs/labeling.md). `background` (default: label_threads() > 1, a second core):
+    the next RGB panorama decoded and each panorama's files written on background threads
+    while the labelling goes on (_PanoramaIO). The result does not depend on any of these."""
     threads = max(1, int(panorama_threads))
+    if background is None:
+        background = label_threads() > 1
     root = Path(dataset)
     hdir = root / schema.HOMES_DIR / home_id
     odir = Path(out) / "homes" / home_id
@@ -349,6 +364,27 @@ def label_home(dataset: str, home_id: str, out: str, write_masks: bool = True,
     alignments = {}
     pano_info: dict[str, dict] = {}
     cache, unreadable = _DepthCache(), set()
+    # the order _label_pano reads the RGB panoramas in (floors, rooms, panoramas), to read ahead
+    order = [(v[0].id, v[1] / schema.RGB_EXR, f"homes/{home.id}/panos/{v[0].id}/rgb.exr")
+             for floor in home.floors for room in floor.rooms for v in views.values() if v[0].room == room.id]
+    io = _PanoramaIO(order, background)
+    try:
+        _label_floors(home, hdir, views, th, meta, odir, write_masks, problems, rooms_out, alignments, pano_info,
+                      cache, unreadable, threads, io)
+        io.flush()  # every panorama's files are written (or their error raised) before labels.json
+    finally:
+        io.close()
+    result = {"format_version": LABELS_FORMAT_VERSION, "home": home_id, "rooms": rooms_out,
+              "alignment": alignments, "panoramas": dict(sorted(pano_info.items())),
+              "problems": [p.to_json() for p in problems]}
+    schema.write_json(odir / HOME_LABELS, result)
+    return result
+
+
+def _label_floors(home, hdir, views, th, meta, odir, write_masks, problems, rooms_out, alignments, pano_info,
+                  cache, unreadable, threads, io) -> None:
+    """label_home's floors (module doc, steps 1-4), into rooms_out, alignments, pano_info and
+    problems."""
     for floor in home.floors:
         fviews = [v for v in views.values() if v[0].floor == floor.id]
         try:
@@ -368,12 +404,109 @@ def label_home(dataset: str, home_id: str, out: str, write_masks: bool = True,
         for room in floor.rooms:
             rviews = [v for v in views.values() if v[0].room == room.id and v[0].id not in unreadable]
             rooms_out[room.id] = _label_room(fhome, room, rviews, th, meta, odir, write_masks, problems, pano_info,
-                                             cache, threads)
-    result = {"format_version": LABELS_FORMAT_VERSION, "home": home_id, "rooms": rooms_out,
-              "alignment": alignments, "panoramas": dict(sorted(pano_info.items())),
-              "problems": [p.to_json() for p in problems]}
-    schema.write_json(odir / HOME_LABELS, result)
-    return result
+                                             cache, threads, io)
+
+
+def _read_prepared(path: Path, where: str) -> tuple[np.ndarray, lt.Prepared]:
+    """(rgb (H, W, 3) float32 as read, non-finite allowed; lights.prepare of it for detection,
+    `where` naming it in messages)."""
+    rgb = hdrio.read_rgb(path, allow_nonfinite=True)
+    return rgb, lt.prepare(rgb, path=where)
+
+
+class _PanoramaIO:
+    """label_home's RGB reads and per-panorama file writes, on two background threads where
+    `background` (a second core), else in place. Why: on the 2-core VM labelling is one thread
+    of numpy for most of a panorama, while the RGB decode and its preparation for detection
+    (lights.prepare; 1.6 + 0.4 CPU-s per 8K panorama on one core) and the mask / overlay PNGs
+    (0.6 CPU-s) need nothing from it; OpenEXR's decoder, cv2's transforms and its encoder release
+    the GIL, so they run on the other core meanwhile.
+
+    Reads: `order` [(panorama id, rgb.exr path, name in messages)] is the order label_home asks
+    for them; the first one is decoded from the start (beside the depth reads and the floor's
+    fusion), the next one once the labelling releases the one before (`released`: its pixels are
+    no longer used). Not earlier: a second 8K panorama alive at once is 0.5 GB more memory, whose
+    first touch the kernel pays for (docs/labeling.md), while a decode into the pages just freed
+    costs none of that. A
+    panorama asked for out of order (a floor that does not align, two panorama threads), or one
+    whose read ahead was dropped, is read in place. A read's error is raised by read_rgb, as
+    reading in place would.
+    Writes: write(fn) runs fn on the writer thread after waiting for the writes before it (one
+    panorama's files wait at most); flush() waits for all and raises the first error. The bytes
+    written and read are the same either way."""
+
+    def __init__(self, order: list[tuple[str, Path, str]], background: bool):
+        self.order = list(order)
+        self.index = {k: i for i, (k, *_) in enumerate(self.order)}
+        self.pending: dict[str, tuple[Path, object]] = {}
+        self.taken: set[str] = set()
+        self.writes: list = []
+        self.lock = threading.Lock()
+        self.reader = self.writer = None
+        if background:
+            from concurrent.futures import ThreadPoolExecutor
+
+            self.reader = ThreadPoolExecutor(1, thread_name_prefix="label-read")
+            self.writer = ThreadPoolExecutor(1, thread_name_prefix="label-write")
+            with self.lock:
+                self._ahead(0)
+
+    def _ahead(self, i: int) -> None:
+        """Start decoding order[i] (lock held)."""
+        if i < len(self.order):
+            key, path, where = self.order[i]
+            if key not in self.pending and key not in self.taken:
+                self.pending[key] = ((path, where), self.reader.submit(_read_prepared, path, where))
+
+    def read_rgb(self, key: str, path: Path, where: str) -> tuple[np.ndarray, lt.Prepared]:
+        """_read_prepared(path, where) of panorama `key`."""
+        if self.reader is None:
+            return _read_prepared(path, where)
+        with self.lock:
+            self.taken.add(key)
+            got = self.pending.pop(key, None)
+            i = self.index.get(key)
+            if i is not None:
+                for k in [k for k in self.pending if self.index[k] < i]:  # passed over: dropped
+                    self.pending.pop(k)[1].cancel()
+        if got is None or got[0] != (path, where):
+            if got is not None:
+                got[1].cancel()  # read ahead for another path: dropped
+            return _read_prepared(path, where)
+        return got[1].result()
+
+    def released(self, key: str) -> None:
+        """Panorama `key`'s pixels are no longer used: start decoding the one after it."""
+        if self.reader is None or key not in self.index:
+            return
+        with self.lock:
+            self._ahead(self.index[key] + 1)
+
+    def write(self, fn) -> None:
+        if self.writer is None:
+            fn()
+            return
+        with self.lock:
+            earlier, self.writes = self.writes, [self.writer.submit(fn)]
+        for f in earlier:
+            f.result()
+
+    def flush(self) -> None:
+        with self.lock:
+            earlier, self.writes = self.writes, []
+        for f in earlier:
+            f.result()
+
+    def close(self) -> None:
+        """Drop what was read ahead and not asked for; wait for both threads to stop."""
+        if self.reader is None:
+            return
+        with self.lock:
+            for _, f in self.pending.values():
+                f.cancel()
+            self.pending.clear()
+        self.reader.shutdown(wait=True)
+        self.writer.shutdown(wait=True)
 
 
 #: glibc's mallopt parameters (malloc.h) and the defaults they are put back to.
@@ -502,14 +635,16 @@ def _map_in_order(fn, n: int, threads: int):
         return list(pool.map(fn, range(n)))
 
 
-def _label_pano(home, room, cuboid, heights, ref, pd, pose, depth, th, odir, write_masks) -> dict | None:
+def _label_pano(home, room, cuboid, heights, ref, pd, pose, depth, th, odir, write_masks, io) -> dict | None:
     """One panorama of a room (module doc, steps 2 and 4): its problems, and unless its RGB does
     not read, pano_info's entry and per face (pano id, pixels, Detection, pose, emitters on the
-    face). Touches nothing shared: panoramas of a room run side by side (_map_in_order)."""
+    face). Its RGB comes from `io` (_PanoramaIO: decoded ahead where it runs in the background)
+    and its files go to io's writer. Touches nothing else shared: panoramas of a room run side by
+    side (_map_in_order)."""
     problems: list[Problem] = []
     where = f"homes/{home.id}/panos/{ref.id}/rgb.exr"
     try:
-        rgb = hdrio.read_rgb(pd / schema.RGB_EXR, allow_nonfinite=True)
+        rgb, prep = io.read_rgb(ref.id, pd / schema.RGB_EXR, where)
         if rgb.shape[:2] != depth.shape:
             raise CuboidmapsError(pd / schema.DEPTH_EXR, "size", f"depth {depth.shape} differs from rgb {rgb.shape[:2]}")
     except CuboidmapsError as e:
@@ -520,7 +655,6 @@ def _label_pano(home, room, cuboid, heights, ref, pd, pose, depth, th, odir, wri
     del depth
     seg_mask, legend = seg.mask, seg.legend
     masks = face_masks(seg, room, cuboid)
-    prep = lt.prepare(rgb, path=where)
     pth = th
     if _looks_like_float_ldr(prep, th):
         pth = lt.RELATIVE_THRESHOLDS
@@ -532,7 +666,10 @@ def _label_pano(home, room, cuboid, heights, ref, pd, pose, depth, th, odir, wri
     emitters = lt.detect_emitters(prep, no_emitter_mask=masks["floor"])  # no emitter on the floor
     for msg in panorama_warnings(prep):
         problems.append(Problem(where, "RGB", msg))
-    del prep
+    if write_masks:
+        small_rgb, small_mask = _overlay_reduced(rgb, seg_mask)  # the writer holds these, not the panorama
+    del prep, rgb
+    io.released(ref.id)  # its pixels are free: the next panorama's decode can reuse them
     used = next((d.thresholds for d in dets.values() if d.thresholds is not None), None)
     info = {"room": room.id, "profile": pth.name,
             "light_min": None if used is None else round(float(used.light_min), 6),
@@ -545,17 +682,22 @@ def _label_pano(home, room, cuboid, heights, ref, pd, pose, depth, th, odir, wri
     del masks
     if write_masks:
         pdir = odir / "panos" / ref.id
-        pdir.mkdir(parents=True, exist_ok=True)
-        _write_png(pdir / "mask.png", seg_mask.view(np.uint16), level=1)  # values >= 0: the same bytes
         names = cb.edge_faces(room, cuboid)
-        schema.write_json(pdir / "legend.json", {"legend": legend, "faces": {
+        legend_json = {"legend": legend, "faces": {
             name: [e["index"] for e in legend if e["kind"] == "wall" and names[e["edge"]] == name]
-            for name in cb.WALL_FACES}})
-        _write_png(pdir / "overlay.png", _overlay(rgb, seg_mask, used.light_min if used else th.light_min))
+            for name in cb.WALL_FACES}}
+        white = used.light_min if used else th.light_min
+
+        def write():
+            pdir.mkdir(parents=True, exist_ok=True)
+            _write_png(pdir / "mask.png", seg_mask.view(np.uint16), level=1)  # values >= 0: the same bytes
+            schema.write_json(pdir / "legend.json", legend_json)
+            _write_png(pdir / "overlay.png", _overlay(small_rgb, small_mask, white))
+        io.write(write)
     return {"problems": problems, "used": True, "info": info, "per_face": per_face}
 
 
-def _label_room(home, room, rviews, th, meta, odir, write_masks, problems, pano_info, cache, threads) -> dict:
+def _label_room(home, room, rviews, th, meta, odir, write_masks, problems, pano_info, cache, threads, io) -> dict:
     depths = _room_depths(rviews, problems, cache)
     cuboid = cb.room_cuboid(room, [(v[3], v[2]) for v in depths]) if depths else cb.plan_cuboid(room)
     heights = (cuboid.floor_z, cuboid.floor_z + cuboid.height)  # measured where depth saw them
@@ -567,7 +709,7 @@ def _label_room(home, room, rviews, th, meta, odir, write_masks, problems, pano_
     def one(i):
         ref, pd, pose, depth = slots[i]
         slots[i] = None  # each panorama's pixels are dropped once it is labelled
-        return _label_pano(home, room, cuboid, heights, ref, pd, pose, depth, th, odir, write_masks)
+        return _label_pano(home, room, cuboid, heights, ref, pd, pose, depth, th, odir, write_masks, io)
 
     # results in panorama order whatever the threads: the same labels and problems, byte for byte
     for (ref, *_), got in zip(list(slots), _map_in_order(one, len(slots), threads)):

@@ -708,10 +708,17 @@ def _detect_fast(s_map: np.ndarray, allowed: np.ndarray | None, th: Thresholds, 
 
 # ---------------------------------------------------------------- ambient
 def _ambient(prep: Prepared, allowed: np.ndarray | None, n_region: int, amax: float,
-             lights: list[Light], bright=None, floor=None) -> Ambient | None:
+             lights: list[Light], bright=None, floor=None, rows: tuple[int, int] | None = None) -> Ambient | None:
     """Mean over the region's pixels with scalar <= ambient_max that are not light pixels.
     Sums over the whole region once, then subtracts the few pixels above ambient_max (taken from
-    the bright set when it holds them all) and the light pixels not above it."""
+    the bright set when it holds them all) and the light pixels not above it. rows: [r0, r1),
+    the rows that hold every pixel of `allowed` (its region box), where the caller has them.
+
+    The region's sums are cv2.mean's over the rows [r0, r1) only: a face of a panorama spans a
+    band of its rows (the floor the bottom third, a wall the middle), and the rows outside add
+    nothing to a masked sum, which OpenCV accumulates pixel by pixel in row-major order in
+    float64; so the sums are the same bits and six faces cost about one pass over the panorama's
+    400 MB (8K), not six. Whole rows keep the band contiguous (OpenCV's fast path)."""
     if n_region == 0:
         return None
     s = prep.scalar
@@ -720,9 +727,10 @@ def _ambient(prep: Prepared, allowed: np.ndarray | None, n_region: int, amax: fl
         tot = prep.channel_sums().copy()
         tot_s = float(cv2.sumElems(s)[0])
     else:
-        m8 = allowed.view(np.uint8)
-        tot = np.array(cv2.mean(prep.rgb, mask=m8)[:3], dtype=np.float64) * n_region
-        tot_s = float(cv2.mean(s, mask=m8)[0]) * n_region
+        r0, r1 = (0, s.shape[0]) if rows is None else rows
+        m8 = allowed[r0:r1].view(np.uint8)
+        tot = np.array(cv2.mean(prep.rgb[r0:r1], mask=m8)[:3], dtype=np.float64) * n_region
+        tot_s = float(cv2.mean(s[r0:r1], mask=m8)[0]) * n_region
     above = _f32_above(amax)
     if bright is not None and floor is not None and above >= floor:
         keep = bright[1] >= above
@@ -841,7 +849,7 @@ def detect_lights(image, region=None, thresholds: Thresholds = THESIS_THRESHOLDS
                     (lights if _is_light(flat.size, n_region, th_search.min_light_fraction)
                      else rejected).append(lt)
         amb = _ambient(prep, allowed, n_region, th.ambient_max if th is not None else math.inf, lights,
-                       bright=bright, floor=floor)
+                       bright=bright, floor=floor, rows=(rbox[1], rbox[3]))
         if amb is None:
             warnings.append(f"no pixel of the {where} is left for the ambient (all above ambient_max or "
                             f"light): ambient undefined")

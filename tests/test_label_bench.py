@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 from cuboidmaps import hdrio, schema
+from cuboidmaps.errors import CuboidmapsError
 from cuboidmaps.labeling import floorplan as fp
 from cuboidmaps.labeling import label as lb
 from cuboidmaps.labeling import segmentation as sg
@@ -29,12 +30,14 @@ def _files(root: Path) -> list[Path]:
     return sorted(p.relative_to(root) for p in root.rglob("*") if p.is_file())
 
 
-def _label(root: Path, out: Path, monkeypatch, threads: int, allocator: bool = True) -> dict:
+def _label(root: Path, out: Path, monkeypatch, threads: int, allocator: bool = True,
+           panorama_threads: int | None = None, background: bool | None = None) -> dict:
     with monkeypatch.context() as m:
-        m.setenv("CUBOIDMAPS_THREADS", str(threads))  # EXR decoding
+        m.setenv("CUBOIDMAPS_THREADS", str(threads))  # EXR decoding; background I/O when > 1
         if not allocator:
             m.setattr(lb, "_glibc", lambda: None)
-        return lb.label_home(str(root), "bench", str(out), panorama_threads=threads)
+        return lb.label_home(str(root), "bench", str(out), background=background,
+                             panorama_threads=threads if panorama_threads is None else panorama_threads)
 
 
 def test_label_home_writes_the_same_bytes_on_one_or_two_threads_with_or_without_the_allocator(
@@ -42,6 +45,11 @@ def test_label_home_writes_the_same_bytes_on_one_or_two_threads_with_or_without_
     one = _label(bench_home, tmp_path / "one", monkeypatch, 1, allocator=False)
     two = _label(bench_home, tmp_path / "two", monkeypatch, 2)
     assert one == two
+    # the default on two cores: one panorama at a time, reads ahead and writes in the background
+    ahead = _label(bench_home, tmp_path / "ahead", monkeypatch, 2, panorama_threads=1)
+    assert ahead == one
+    for rel in _files(tmp_path / "one"):
+        assert filecmp.cmp(tmp_path / "one" / rel, tmp_path / "ahead" / rel, shallow=False), rel
     room = two["rooms"]["r0"]
     assert room["panoramas"] == ["k0", "k1"] and len(two["panoramas"]) == BENCH_PANOS
     # not a vacuous comparison: the bench panoramas' lights are labelled
@@ -146,3 +154,87 @@ def test_set_decode_threads_returns_the_previous_count_and_label_home_restores_i
         assert hdrio.set_decode_threads(0) == 0
     finally:
         hdrio.set_decode_threads(before)
+
+
+def test_panorama_io_reads_ahead_what_was_released_and_in_place_out_of_order(monkeypatch):
+    import threading
+
+    calls = []
+
+    def fake_read(path, where):
+        calls.append((path.name, threading.current_thread().name))
+        return path.name, where
+
+    monkeypatch.setattr(lb, "_read_prepared", fake_read)
+    order = [(k, Path(f"{k}.exr"), f"w/{k}") for k in ("a", "b", "c")]
+    io = lb._PanoramaIO(order, background=True)
+    try:
+        assert io.read_rgb("a", Path("a.exr"), "w/a") == ("a.exr", "w/a")
+        io.released("a")  # b is decoded ahead now
+        io.reader.submit(lambda: None).result()  # the reader thread is done with b
+        assert io.read_rgb("b", Path("b.exr"), "w/b") == ("b.exr", "w/b")
+        io.released("b")  # c ahead, but a caller asks for another path: read in place
+        assert io.read_rgb("c", Path("other.exr"), "w/c") == ("other.exr", "w/c")
+    finally:
+        io.close()
+    by_thread = {name: t.startswith("label-read") for name, t in calls}
+    by_thread.pop("c.exr", None)  # read ahead, then dropped (cancelled, or read and let go)
+    assert by_thread == {"a.exr": True, "b.exr": True, "other.exr": False}
+    assert [n for n, _ in calls if n != "c.exr"] == ["a.exr", "b.exr", "other.exr"]
+    # in place: no thread, the same values
+    calls.clear()
+    io = lb._PanoramaIO(order, background=False)
+    assert io.read_rgb("b", Path("b.exr"), "w/b") == ("b.exr", "w/b") and io.reader is None
+    io.released("b")
+    assert [t for _, t in calls] == [threading.current_thread().name]
+
+
+def test_panorama_io_raises_a_read_error_at_the_read_and_a_write_error_at_flush(monkeypatch):
+    def broken(path, where):
+        raise CuboidmapsError(path, "", "cannot be decoded")
+
+    monkeypatch.setattr(lb, "_read_prepared", broken)
+    io = lb._PanoramaIO([("a", Path("a.exr"), "w/a")], background=True)
+    try:
+        with pytest.raises(CuboidmapsError, match="cannot be decoded"):
+            io.read_rgb("a", Path("a.exr"), "w/a")
+        done = []
+        io.write(lambda: done.append(1))
+
+        def failing():
+            raise CuboidmapsError("mask.png", "", "could not be written")
+
+        io.write(failing)  # waits for the first write, queues the second
+        assert done == [1]
+        with pytest.raises(CuboidmapsError, match="could not be written"):
+            io.flush()
+        io.flush()  # reported once
+    finally:
+        io.close()
+
+
+def test_ambient_over_the_region_rows_is_the_same_bits_as_over_the_whole_panorama():
+    from cuboidmaps.labeling import lights as lt
+
+    rng = np.random.default_rng(3)
+    h, w = 96, 192
+    rgb = (rng.random((h, w, 3), dtype=np.float32) * 3).astype(np.float32)
+    rgb[10:25, 20:80] = 40000.0  # a light (thesis light_min 15000)
+    prep = lt.prepare(rgb)
+    faces = np.zeros((h, w), np.int8)
+    faces[:30] = 1
+    faces[30:70, : w // 2] = 2
+    faces[30:70, w // 2:] = 3
+    faces[60:64, 170:192] = 1  # a face in two bands: its rows span both
+    faces[0, 5] = 3  # one stray pixel far from its face
+    for k in range(4):
+        region = faces == k
+        det = lt.detect_lights(prep, region)
+        x0, y0, x1, y1 = det.region_bbox
+        n = int(np.count_nonzero(region))
+        whole = lt._ambient(prep, region, n, lt.THESIS_THRESHOLDS.ambient_max, det.lights)
+        band = lt._ambient(prep, region, n, lt.THESIS_THRESHOLDS.ambient_max, det.lights, rows=(y0, y1))
+        assert det.ambient == whole == band  # exact: float64 sums in the same order
+        assert whole.pixels > 0
+        if k == 1:
+            assert det.lights  # the light is left out of the ambient
