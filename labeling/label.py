@@ -431,8 +431,9 @@ class _PanoramaIO:
     panorama asked for out of order (a floor that does not align, two panorama threads), or one
     whose read ahead was dropped, is read in place. A read's error is raised by read_rgb, as
     reading in place would.
-    Writes: write(fn) runs fn on the writer thread after waiting for the writes before it (one
-    panorama's files wait at most); flush() waits for all and raises the first error. The bytes
+    Writes: write(fn) runs fn on the writer thread, in order; at most WRITES_QUEUED wait (write
+    waits for older ones, raising their error); flush() waits for all and raises the first error.
+    The bytes
     written and read are the same either way."""
 
     def __init__(self, order: list[tuple[str, Path, str]], background: bool):
@@ -482,13 +483,17 @@ class _PanoramaIO:
         with self.lock:
             self._ahead(self.index[key] + 1)
 
+    #: writes queued at most (a panorama's mask and overlay): write() waits for older ones
+    WRITES_QUEUED = 2
+
     def write(self, fn) -> None:
         if self.writer is None:
             fn()
             return
         with self.lock:
-            earlier, self.writes = self.writes, [self.writer.submit(fn)]
-        for f in earlier:
+            self.writes.append(self.writer.submit(fn))
+            older, self.writes = self.writes[:-self.WRITES_QUEUED], self.writes[-self.WRITES_QUEUED:]
+        for f in older:
             f.result()
 
     def flush(self) -> None:
@@ -643,17 +648,31 @@ def _label_pano(home, room, cuboid, heights, ref, pd, pose, depth, th, odir, wri
     side (_map_in_order)."""
     problems: list[Problem] = []
     where = f"homes/{home.id}/panos/{ref.id}/rgb.exr"
+    # segmented before the RGB is asked for: a decode in the background finishes meanwhile
+    seg = sg.segment_panorama(home, room.id, depth, pose, heights=heights, model_distance=False)
+    n_invalid = depth_invalid(depth)
+    depth_shape = depth.shape
+    del depth
     try:
         rgb, prep = io.read_rgb(ref.id, pd / schema.RGB_EXR, where)
-        if rgb.shape[:2] != depth.shape:
-            raise CuboidmapsError(pd / schema.DEPTH_EXR, "size", f"depth {depth.shape} differs from rgb {rgb.shape[:2]}")
+        if rgb.shape[:2] != depth_shape:
+            raise CuboidmapsError(pd / schema.DEPTH_EXR, "size", f"depth {depth_shape} differs from rgb {rgb.shape[:2]}")
     except CuboidmapsError as e:
         problems.extend(e.problems)
         return {"problems": problems, "used": False}
-    seg = sg.segment_panorama(home, room.id, depth, pose, heights=heights, model_distance=False)
-    n_invalid = depth_invalid(depth)
-    del depth
     seg_mask, legend = seg.mask, seg.legend
+    if write_masks:
+        pdir = odir / "panos" / ref.id
+        names = cb.edge_faces(room, cuboid)
+        legend_json = {"legend": legend, "faces": {
+            name: [e["index"] for e in legend if e["kind"] == "wall" and names[e["edge"]] == name]
+            for name in cb.WALL_FACES}}
+
+        def write_mask():  # written while the lights are detected
+            pdir.mkdir(parents=True, exist_ok=True)
+            _write_png(pdir / "mask.png", seg_mask.view(np.uint16), level=1)  # values >= 0: the same bytes
+            schema.write_json(pdir / "legend.json", legend_json)
+        io.write(write_mask)
     masks = face_masks(seg, room, cuboid)
     pth = th
     if _looks_like_float_ldr(prep, th):
@@ -681,19 +700,8 @@ def _label_pano(home, room, cuboid, heights, ref, pd, pose, depth, th, odir, wri
         per_face[f] = (ref.id, n, dets[f], pose, on_face)
     del masks
     if write_masks:
-        pdir = odir / "panos" / ref.id
-        names = cb.edge_faces(room, cuboid)
-        legend_json = {"legend": legend, "faces": {
-            name: [e["index"] for e in legend if e["kind"] == "wall" and names[e["edge"]] == name]
-            for name in cb.WALL_FACES}}
         white = used.light_min if used else th.light_min
-
-        def write():
-            pdir.mkdir(parents=True, exist_ok=True)
-            _write_png(pdir / "mask.png", seg_mask.view(np.uint16), level=1)  # values >= 0: the same bytes
-            schema.write_json(pdir / "legend.json", legend_json)
-            _write_png(pdir / "overlay.png", _overlay(small_rgb, small_mask, white))
-        io.write(write)
+        io.write(lambda: _write_png(pdir / "overlay.png", _overlay(small_rgb, small_mask, white)))
     return {"problems": problems, "used": True, "info": info, "per_face": per_face}
 
 

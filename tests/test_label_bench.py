@@ -204,11 +204,18 @@ def test_panorama_io_raises_a_read_error_at_the_read_and_a_write_error_at_flush(
         def failing():
             raise CuboidmapsError("mask.png", "", "could not be written")
 
-        io.write(failing)  # waits for the first write, queues the second
-        assert done == [1]
+        io.write(failing)  # queued behind the first
         with pytest.raises(CuboidmapsError, match="could not be written"):
             io.flush()
+        assert done == [1]
         io.flush()  # reported once
+        for _ in range(io.WRITES_QUEUED):
+            io.write(failing)
+        with pytest.raises(CuboidmapsError, match="could not be written"):
+            io.write(lambda: done.append(2))  # one more than may wait: the oldest's error
+        with pytest.raises(CuboidmapsError, match="could not be written"):
+            io.flush()  # the other queued one
+        assert done == [1, 2]
     finally:
         io.close()
 
