@@ -476,6 +476,15 @@ class _PanoramaIO:
             return _read_prepared(path, where)
         return got[1].result()
 
+    def beside(self, fn):
+        """Run fn() on the reader thread (in place without one); returns a call that gives its
+        result (or raises its error). For work that reads what the labelling reads and writes
+        nothing it shares (the emitters of a panorama, while its faces are detected)."""
+        if self.reader is None:
+            got = fn()
+            return lambda: got
+        return self.reader.submit(fn).result
+
     def released(self, key: str) -> None:
         """Panorama `key`'s pixels are no longer used: start decoding the one after it."""
         if self.reader is None or key not in self.index:
@@ -681,8 +690,10 @@ def _label_pano(home, room, cuboid, heights, ref, pd, pose, depth, th, odir, wri
                                               f"{th.light_min:g}: display-referred (LDR) input, not HDR; "
                                               f"labelled with the relative profile (set dataset.json "
                                               f"thresholds to it to silence this)"))
+    # the emitters on the reader's thread (idle until this panorama is released), beside the faces
+    emitters = io.beside(lambda: lt.detect_emitters(prep, no_emitter_mask=masks["floor"]))  # none on the floor
     dets = lt.detect_faces(prep, masks, pth)
-    emitters = lt.detect_emitters(prep, no_emitter_mask=masks["floor"])  # no emitter on the floor
+    emitters = emitters()
     for msg in panorama_warnings(prep):
         problems.append(Problem(where, "RGB", msg))
     if write_masks:

@@ -175,6 +175,11 @@ def test_panorama_io_reads_ahead_what_was_released_and_in_place_out_of_order(mon
         assert io.read_rgb("b", Path("b.exr"), "w/b") == ("b.exr", "w/b")
         io.released("b")  # c ahead, but a caller asks for another path: read in place
         assert io.read_rgb("c", Path("other.exr"), "w/c") == ("other.exr", "w/c")
+        # work beside the labelling runs on the reader's thread, its error raised to the caller
+        assert io.beside(lambda: threading.current_thread().name)().startswith("label-read")
+        failed = io.beside(lambda: 1 // 0)
+        with pytest.raises(ZeroDivisionError):
+            failed()
     finally:
         io.close()
     by_thread = {name: t.startswith("label-read") for name, t in calls}
@@ -187,6 +192,7 @@ def test_panorama_io_reads_ahead_what_was_released_and_in_place_out_of_order(mon
     assert io.read_rgb("b", Path("b.exr"), "w/b") == ("b.exr", "w/b") and io.reader is None
     io.released("b")
     assert [t for _, t in calls] == [threading.current_thread().name]
+    assert io.beside(lambda: threading.current_thread().name)() == threading.current_thread().name
 
 
 def test_panorama_io_raises_a_read_error_at_the_read_and_a_write_error_at_flush(monkeypatch):
