@@ -330,8 +330,8 @@ def label_home(dataset: str, home_id: str, out: str, write_masks: bool = True,
     side by side. One at a time is the default: on the 2-core VM two at once cost 1.6 CPU-s more
     per 8K panorama (twice the memory, whose first touch the kernel pays for) and were slower at
     load 3 (docs/labeling.md). `background` (default: label_threads() > 1, a second core):
-    the next RGB panorama decoded and each panorama's files written on background threads
-    while the labelling goes on (_PanoramaIO). The result does not depend on any of these."""
+    the next RGB panorama decoded and prepared, each panorama's emitters detected and its files
+    written on background threads while the labelling goes on (_PanoramaIO). The result does not depend on any of these."""
     threads = max(1, int(panorama_threads))
     if background is None:
         background = label_threads() > 1
@@ -427,14 +427,12 @@ class _PanoramaIO:
     fusion), the next one once the labelling releases the one before (`released`: its pixels are
     no longer used). Not earlier: a second 8K panorama alive at once is 0.5 GB more memory, whose
     first touch the kernel pays for (docs/labeling.md), while a decode into the pages just freed
-    costs none of that. A
-    panorama asked for out of order (a floor that does not align, two panorama threads), or one
-    whose read ahead was dropped, is read in place. A read's error is raised by read_rgb, as
-    reading in place would.
+    costs none of that. A panorama asked for out of order (a floor that does not align, two
+    panorama threads), or one whose read ahead was dropped, is read in place. A read's error is
+    raised by read_rgb, as reading in place would. `beside` runs other work on the reader thread.
     Writes: write(fn) runs fn on the writer thread, in order; at most WRITES_QUEUED wait (write
     waits for older ones, raising their error); flush() waits for all and raises the first error.
-    The bytes
-    written and read are the same either way."""
+    The bytes written and read are the same either way."""
 
     def __init__(self, order: list[tuple[str, Path, str]], background: bool):
         self.order = list(order)
