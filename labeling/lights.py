@@ -1006,9 +1006,11 @@ class EmitterDetection:
                 "stray_pixels": self.stray.to_json(), "warnings": list(self.warnings)}
 
 
-def _wrap_union(labels: np.ndarray, n: int) -> np.ndarray:
-    """Map (n,) of component ids after joining components that touch across the seam (the first
-    and last columns of one row): a tiny union-find over the pairs found there."""
+def seam_union(labels: np.ndarray, n: int, diagonal: bool = False) -> np.ndarray:
+    """Map (n,) of component ids after joining components that touch across the equirect seam
+    (column W-1 next to column 0; 0 is the background and stays 0): a tiny union-find over the
+    pairs found there, each joined to the smaller id. `diagonal`: also right[r] with left[r +- 1]
+    (8-connected across the seam); else the same row only. Apply as seam_union(labels, n)[labels]."""
     parent = np.arange(n)
 
     def root(i):
@@ -1017,8 +1019,13 @@ def _wrap_union(labels: np.ndarray, n: int) -> np.ndarray:
             i = parent[i]
         return i
 
-    a, b = labels[:, 0], labels[:, -1]
-    for x, y in set(zip(a[(a > 0) & (b > 0)].tolist(), b[(a > 0) & (b > 0)].tolist())):
+    h = labels.shape[0]
+    touches = set()
+    for dr in ((-1, 0, 1) if diagonal else (0,)):  # left[r] touches right[r + dr]
+        a, b = labels[max(0, -dr):h - max(0, dr), 0], labels[max(0, dr):h - max(0, -dr), -1]
+        both = (a > 0) & (b > 0)
+        touches.update(zip(a[both].tolist(), b[both].tolist()))
+    for x, y in touches:
         rx, ry = root(x), root(y)
         if rx != ry:
             parent[max(rx, ry)] = min(rx, ry)
@@ -1051,7 +1058,7 @@ def _cell_components(seed_cells: np.ndarray, extent_cells: np.ndarray):
     grown = cv2.dilate(grid, np.ones((3, 3), np.uint8))[:, 1:gw + 1]
     grown = np.ascontiguousarray(grown | extent_cells)
     n, labels = cv2.connectedComponents(grown, connectivity=8, ltype=cv2.CV_32S)
-    return _wrap_union(labels, n)[labels], n
+    return seam_union(labels, n)[labels], n
 
 
 def _rim_energy(lum: np.ndarray, rows: np.ndarray, cols: np.ndarray, bbox, omega_rows: np.ndarray,

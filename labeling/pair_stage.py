@@ -36,8 +36,6 @@ import cv2
 import numpy as np
 import pandas as pd
 from matplotlib.path import Path as MplPath
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import connected_components
 from tqdm import tqdm
 
 from cuboidmaps import durable
@@ -50,7 +48,7 @@ from . import label as lb
 from . import label_stage
 from . import model_inputs as mi
 from . import splits
-from .lights import LUMINANCE_WEIGHTS
+from .lights import LUMINANCE_WEIGHTS, seam_union
 from .pairs import PanoView, find_pairs
 
 DEFAULT_OUT = Path("derived") / "pairs"
@@ -263,24 +261,9 @@ def bright_pixels(rgb: np.ndarray, depth: np.ndarray, pose: np.ndarray, light_mi
     with np.errstate(invalid="ignore"):
         bright = (_luminance(rgb) >= light_min) & np.isfinite(depth) & (depth > 0)
     n, labels = cv2.connectedComponents(bright.astype(np.uint8), connectivity=8)
-    labels = _join_across_seam(labels, n)
+    labels = seam_union(labels, n, diagonal=True)[labels]  # regions touching across the seam are one
     flat = np.flatnonzero(bright)
     return BrightPixels(flat, labels.ravel()[flat], depth, np.asarray(pose, dtype=np.float64))
-
-
-def _join_across_seam(labels: np.ndarray, n: int) -> np.ndarray:
-    """Component labels (H, W) of n components (0: background) with those that touch across the
-    seam (column W-1 next to column 0, 8-connected) given one label (scipy's connected
-    components of the graph of those touches)."""
-    h = labels.shape[0]
-    right, left = labels[:, -1], labels[:, 0]
-    pairs = [np.stack([right[max(0, -dr):h - max(0, dr)], left[max(0, dr):h - max(0, -dr)]])
-             for dr in (-1, 0, 1)]  # right[r] touches left[r + dr]
-    x, y = np.concatenate(pairs, axis=1)
-    both = (x > 0) & (y > 0)
-    graph = coo_matrix((np.ones(int(both.sum())), (x[both], y[both])), shape=(n, n))
-    _, joined = connected_components(graph, directed=False)
-    return joined.astype(labels.dtype)[labels]
 
 
 def crop_pixels(yaw: float, pitch: float, fov: float, size: int, h: int, w: int) -> np.ndarray:
