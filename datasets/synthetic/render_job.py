@@ -290,11 +290,7 @@ def pilot_noise(rgb_a: np.ndarray, rgb_b: np.ndarray, index_a: np.ndarray, index
             mean = (a.sum() + b.sum()) / (2 * n) if n else 0.0
             if n >= min_pixels and mean > 0:
                 items[f"{prefix}{int(i)}"] = float(np.sqrt(((a - b) ** 2).sum() / 4.0) / n / mean)
-    groups: dict[str, list] = {}
-    for k, v in items.items():
-        groups.setdefault(k[0], []).append(v * v)
-    err = max(float(np.sqrt(np.mean(v))) for v in groups.values()) if groups else None
-    return {"error": err, "items": items}
+    return {"error": settings_mod.group_rms(items), "items": items}
 
 
 def noise_target_samples(scene, plan: HomePlan, k: int, settings: dict, seed: int, scratch: Path,

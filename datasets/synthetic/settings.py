@@ -425,10 +425,16 @@ def label_error(values: dict, ref: dict, min_value: float = 1e-6) -> float | Non
     "l<id>" fixtures' strengths), per group (the key's first letter), the larger group's, so
     that the nearly noise-free fixtures do not dilute the faces: what the noise target bounds,
     measured against a reference."""
+    return group_rms({k: (values[k] - ref[k]) / ref[k] for k in ref if k in values and ref[k] > min_value})
+
+
+def group_rms(relative: dict) -> float | None:
+    """The RMS of relative errors {key: float} per group (the key's first letter: "f" faces'
+    ambient, "l" fixtures' strengths), the larger group's; None without keys. Shared by
+    label_error (against a reference) and render_job.pilot_noise (the pilots' own noise)."""
     groups: dict[str, list] = {}
-    for k in ref:
-        if k in values and ref[k] > min_value:
-            groups.setdefault(k[0], []).append(((values[k] - ref[k]) / ref[k]) ** 2)
+    for k, v in relative.items():
+        groups.setdefault(k[0], []).append(v * v)
     return max(math.sqrt(sum(v) / len(v)) for v in groups.values()) if groups else None
 
 
