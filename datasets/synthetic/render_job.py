@@ -298,9 +298,11 @@ def noise_target_samples(scene, plan: HomePlan, k: int, settings: dict, seed: in
     """Two pilot renders of panorama k (settings.pilot_settings at 1 / PILOT_DOWNSCALE of the
     width and height, seeds seed + 1 and seed + 2), the relative standard error of their mean
     over the faces' ambient and fixtures' strengths from their pixel-wise difference
-    (`pilot_noise`), and the samples that bring it to `target` at full size
+    (`pilot_noise`), scaled by settings.PILOT_NOISE_FACTOR (the pilots' measured
+    under-estimate), and the samples that bring it to `target` at full size
     (settings.noise_samples, at most `max_samples`). Returns {"samples", "pilot_samples" (both
-    pilots), "pilot_resolution", "pilot_error", "predicted_error", "pilot_seconds", "target"}."""
+    pilots), "pilot_resolution", "pilot_error" (unscaled), "noise_factor", "predicted_error"
+    (scaled), "pilot_seconds", "target"}."""
     faces, lights = label_items(plan, k)
     w, h = scene.render.resolution_x, scene.render.resolution_y
     pilot = settings_mod.pilot_settings(settings)
@@ -319,12 +321,13 @@ def noise_target_samples(scene, plan: HomePlan, k: int, settings: dict, seed: in
     finally:
         scene.render.resolution_x, scene.render.resolution_y = w, h
     err = pilot_noise(rgbs[0], rgbs[1], idxs[0], idxs[1], faces, lights, min_pixels=max(20 // (d * d), 5))["error"]
+    scaled = None if err is None else err * settings_mod.PILOT_NOISE_FACTOR
     n_pilot = 2 * pilot["cycles"]["samples"]
-    n = settings_mod.noise_samples(err, n_pilot, target, pixel_fraction=frac, hi=max_samples)
-    pred = settings_mod.predicted_error(err, n_pilot, n, frac)
+    n = settings_mod.noise_samples(scaled, n_pilot, target, pixel_fraction=frac, hi=max_samples)
+    pred = settings_mod.predicted_error(scaled, n_pilot, n, frac)
     return {"target": target, "pilot_samples": n_pilot, "pilot_resolution": [w // d, h // d],
-            "pilot_error": None if err is None else round(err, 5), "samples": n,
-            "predicted_error": None if pred is None else round(pred, 5), "pilot_seconds": round(secs, 4)}
+            "pilot_error": None if err is None else round(err, 5), "noise_factor": settings_mod.PILOT_NOISE_FACTOR,
+            "samples": n, "predicted_error": None if pred is None else round(pred, 5), "pilot_seconds": round(secs, 4)}
 
 
 def panorama_settings(plan: HomePlan, k: int, resolution: int, samples: int,

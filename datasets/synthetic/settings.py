@@ -24,17 +24,23 @@ The scene facts (`scene_facts`) are properties of the plan and of the camera's s
 - windows -> transparent bounces (panes and open frames are transparent surfaces; at most 2 on
   any path here, 4 allowed);
 - volumes -> volume bounces (never);
-- passageways between the camera's space and the nearest lit space (a fixture or a window: the
-  sky) -> diffuse bounce depth: DIFFUSE_BASE + DIFFUSE_PER_HOP per passageway, capped at the
-  reference's 16 (light from a neighbour arrives by longer paths: measured 6.5 % off with 8);
+- the camera's space's albedo (area-weighted, openings counting 0: `space_albedo`) and the
+  passageways between it and the nearest lit space (a fixture or a window: the sky) -> diffuse
+  bounce depth: the fewest bounces k >= DIFFUSE_BASE whose truncated series rho^(k+1) is under
+  DIFFUSE_TAIL_BOUND, plus DIFFUSE_PER_HOP per passageway, capped at the reference's 16 (a
+  bright room keeps light in longer paths: 8 bounces left a rho = 0.61 room 1.2-2.4 % dark;
+  light from a neighbour arrives by longer paths: measured 6.5 % off with 8);
 - a space with no fixture and no window (lit only through a passageway) -> path guiding, where
   the bench measured that it lowers the error per second (`GUIDING_WHERE_INDIRECT`);
 - samples -> adaptive sampling (>= ADAPTIVE_FROM_SAMPLES) and the denoiser (below
-  DENOISE_BELOW_SAMPLES, with or without a noise target; with one at quality BALANCED, for
-  0.15 CPU-s less per 128 x 64 render); emitters -> the light tree (only from
+  DENOISE_BELOW_SAMPLES, with or without a noise target; with one and under
+  ACCURATE_PREFILTER_FROM_WIDTH wide at quality BALANCED with the FAST prefilter, for 0.15
+  CPU-s less per 128 x 64 render; from that width the ACCURATE prefilter, measured better per
+  CPU-s there); emitters -> the light tree (only from
   LIGHT_TREE_MIN_LIGHTS at fixed samples: with a home's 13 it doubled the error and cost more;
-  with a noise target from LIGHT_TREE_NOISE_TARGET_MIN outside spaces lit only through a
-  passageway, where it lowered the error per CPU-second on the demo homes).
+  with a noise target the same count, LIGHT_TREE_NOISE_TARGET_MIN, outside spaces lit only
+  through a passageway: on the demo homes' 19-33 emitters the labels' error per CPU-second was
+  lower without it, `cuboidmaps bench synth-paired`).
 Kept for every render: no glossy filter (blur_glossy 0: the filter raised the faces' ambient
 error from 2.5 % to 4.2 % on 8 glossy-floor panoramas and saved no time, docs/synthetic.md);
 the indirect clamp at twice the brightest fixture (bit-identical to unclamped on the bench's
@@ -48,15 +54,27 @@ from collections import deque
 from dataclasses import dataclass
 from typing import Callable
 
-from .plan import HDR_SCALE, LIGHT_STRENGTH, HomePlan
+from .plan import HDR_SCALE, LIGHT_STRENGTH, WALL_FACES, HomePlan
 
 GLOSSY_BOUNCES = 2
 TRANSMISSION_BOUNCES = 2
 TRANSPARENT_BOUNCES = 4
 VOLUME_BOUNCES = 2
 #: Diffuse depth of a space with a fixture or a window: 4 left the faces' ambient 4.6 % dark
-#: against 8 (bench synth, plain home, 256 x 128); 8 against 16 is 0.5 % (docs/synthetic.md).
+#: against 8 (bench synth, plain home, 256 x 128); 8 against 16 is 0.5 % in a room of albedo 0.60
+#: (docs/synthetic.md), the least any room takes.
 DIFFUSE_BASE = 8
+#: A bright room keeps its light in longer paths: in a closed room of albedo rho the radiance
+#: carried by paths of more than k diffuse bounces is rho^(k+1) of the total (the truncated
+#: Neumann series). rho is `space_albedo`, openings counting 0. Measured (6 seeds a side, the
+#: same seeds, 128 x 64, 16 spp, demo homes, docs/accuracy_time.md): 8 -> 16 bounces moved the
+#: faces' ambient by +1.2..+2.4 % in home0002 r0 and r1 (rho 0.61, 0.59; rho^9 1.2 %, 0.8 %), by
+#: +0.5..+0.8 % in home0000 r0 (0.53; 0.3 %), by at most 0.4 % in four rooms of 0.41..0.52, for
+#: 4 % more CPU; 12 bounces gave 16's values within 0.1 %. The series understates the loss about
+#: 1.7 times (light that leaves through an opening partly comes back from the neighbour), so the
+#: depth is the fewest k >= DIFFUSE_BASE with rho^(k+1) <= DIFFUSE_TAIL_BOUND = 0.003 (about
+#: 0.5 % measured): 11 at 0.61, 10 at 0.59, 9 at 0.53, 8 from 0.52 down.
+DIFFUSE_TAIL_BOUND = 0.003
 #: A space lit only through a passageway: its light arrives by longer paths. With 8 bounces its
 #: labels were 6.5 % off, with 16 2.3 %, for 1.4 % more CPU (bench accuracy-time, knob
 #: diffuse_bounces, 128 x 64, 16 spp): such spaces take the reference's 16.
@@ -69,25 +87,38 @@ DENOISE_BELOW_SAMPLES = 512
 #: denoised 2.2 %; on one lit room, 16 spp undenoised was closer, 1.2 % against 1.4 %).
 ADAPTIVE_FROM_SAMPLES = 16
 ADAPTIVE_THRESHOLD = 0.01
-#: The denoiser of a render with a noise target: OIDN at quality BALANCED with the FAST prefilter.
+#: The denoiser of a render with a noise target under ACCURATE_PREFILTER_FROM_WIDTH wide: OIDN at
+#: quality BALANCED with the FAST prefilter.
 #: HIGH with the ACCURATE prefilter (the fixed preset's) costs about 0.15 CPU-s per 128 x 64 render
 #: whatever the samples (8 spp: 0.57 CPU-s against 0.42, tree on), a sixth of a 16-spp render, and
 #: lowers the faces' ambient error no further (8 spp, 6 demo panoramas x 4 seeds, medians: 4.9 %
 #: against 4.8 %, noise 3.1 % against 3.3 %; FAST quality 5.7 %; bench notes in docs/accuracy_time.md).
+#: From ACCURATE_PREFILTER_FROM_WIDTH wide the ACCURATE prefilter pays for itself (same seeds a
+#: side, 16 spp, tree on, errors against 256-spp references): at 256 x 128, 1.9, 1.6, 1.1 % in
+#: 3.0-3.7 CPU-s against FAST's 2.6, 1.8, 1.2 % in 2.7-3.2 (error^2 x CPU lower on 3 of 3 demo
+#: panoramas; FAST's bias on small faces dominates once the noise is low); at 512 x 256, 1.6 and
+#: 1.0 % against 2.0 and 1.0 % for 15 % more CPU (lower on 1, 9 % higher on the other). Quality
+#: HIGH and BALANCED were bit-identical with the FAST prefilter (docs/accuracy_time.md).
 NOISE_TARGET_DENOISER = {"denoising_quality": "BALANCED", "denoising_prefilter": "FAST"}
 FIXED_DENOISER = {"denoising_quality": "HIGH", "denoising_prefilter": "ACCURATE"}
+ACCURATE_PREFILTER_FROM_WIDTH = 256
 #: The light tree is for many emitters. On a glossy glazed home with 13 (fixtures, windows' portals,
 #: the sun) it doubled the labels' error and cost 28 % more CPU at 128 x 64 (16 spp: 1.4 % in
 #: 1.04 CPU-s against 0.7 % in 0.81 without; 64 spp: 1.07 % against 0.48 %; bench accuracy-time,
 #: knob light_tree; other widths not measured): the tree from 64 emitters, more than any home here.
 LIGHT_TREE_MIN_LIGHTS = 64
-#: With a noise target the error per CPU-second decides: on the demo homes (19-33 emitters in
-#: 5-9 rooms) the denoised faces' ambient was less noisy per CPU-s with the tree (6 panoramas x
-#: 4 seeds, 128 x 64, medians: 16 spp with the tree 2.3 % noise in 0.78 CPU-s, without 3.4 % in
-#: 0.51 CPU-s), except in a space lit only through a passageway (home0001 pano00: 3.9 % without
-#: against 7.4 % with, at 16 spp), where the tree picks lights behind walls. So with a noise target
-#: the tree is on from LIGHT_TREE_NOISE_TARGET_MIN emitters outside such spaces.
-LIGHT_TREE_NOISE_TARGET_MIN = 16
+#: With a noise target the labels' error per CPU-second decides. Measured first on the faces'
+#: noise (the spread over 4 seeds, denoised: the tree ahead, 2.3 % in 0.78 CPU-s against 3.4 % in
+#: 0.51), which leaves out what the denoiser takes from a noisier image; then on the error itself
+#: (`cuboidmaps bench synth-paired`, 6 seeds a side, the same seeds): error^2 x CPU over the fixed
+#: preset's, median over the 6 demo panoramas at 128 x 64, 0.74 with the tree off against 0.85
+#: with it on (off lower on 3 of the 4 lit rooms, 1.6 times higher on home0000 pano00); at
+#: 256 x 128 over the 4 lit panoramas 0.69 against 0.79 (ACCURATE prefilter both; 2026-12-15
+#: 11:20 run, docs/accuracy_time.md). So with a
+#: noise target the tree follows the same rule as at fixed samples (from 64 emitters), and is off
+#: in a space lit only through a passageway whatever the count (home0001 pano00: 3.9 % without
+#: against 7.4 % with, at 16 spp: the tree picks lights behind walls).
+LIGHT_TREE_NOISE_TARGET_MIN = LIGHT_TREE_MIN_LIGHTS
 #: Path guiding in spaces lit only through a passageway, if it lowered the error per second. It did
 #: not: at 16 spp 9.9 % in 1.14 CPU-s against 4.1 % in 0.92 without, at 64 spp 5.0 % against 2.0 %
 #: (bench accuracy-time, knob path_guiding, 128 x 64; the same in a lit room). Deterministic
@@ -102,6 +133,12 @@ PILOT_SAMPLES = 2
 #: with 1 / sqrt(pixels x samples), so a quarter of the pixels measures it at a quarter of the cost.
 PILOT_DOWNSCALE = 2
 MIN_SAMPLES = 4
+#: The pilots' estimate is low where the light arrives by rare bright paths (without the light
+#: tree most of all): two 2-sample pilots on a quarter of the pixels see fewer of them than the
+#: final render. Measured noise over predicted in bench synth's selected section (6 demo
+#: panoramas x 6 renders, tree off, 2026-12-15): 1.78, 1.19, 1.10, 0.97, 0.68, 1.97; the pilots'
+#: error is scaled by the median before the samples are chosen.
+PILOT_NOISE_FACTOR = 1.15
 
 
 # ---------------------------------------------------------------- scene facts
@@ -126,6 +163,37 @@ def passage_hops(plan: HomePlan) -> dict[str, int]:
     return hops
 
 
+def space_albedo(plan: HomePlan, space_id: str) -> float:
+    """Area-weighted mean albedo (channel mean) of a space's floor, ceiling and walls, its
+    passageways and windows counting 0 (light leaves through them): what the diffuse depth
+    reads. Walls are the outline's perimeter x the height; emissive and transparent materials
+    count 0; furniture is left out. A number in [0, 1], rounded to 3 decimals."""
+    s = plan.space(space_id)
+
+    def albedo(key: str) -> float:
+        m = plan.materials.get(key)
+        return float(sum(m.albedo) / 3.0) if m is not None and m.kind in ("diffuse", "glossy") else 0.0
+
+    poly = s.polygon()
+    perimeter = sum(math.dist(poly[i], poly[(i + 1) % len(poly)]) for i in range(len(poly)))
+    floor, walls = s.area, perimeter * s.height
+    holes = sum((o.hi - o.lo) * (o.top - o.bottom) for o in plan.passageways + plan.windows if space_id in o.spaces)
+    wall_albedo = sum(albedo(f"{space_id}/{f}") for f in WALL_FACES) / len(WALL_FACES)
+    total = 2.0 * floor + walls
+    lit = floor * (albedo(f"{space_id}/floor") + albedo(f"{space_id}/ceiling")) + max(walls - holes, 0.0) * wall_albedo
+    return round(lit / total, 3) if total > 0 else 0.0
+
+
+def tail_depth(rho: float, bound: float = DIFFUSE_TAIL_BOUND) -> int:
+    """The fewest diffuse bounces k >= DIFFUSE_BASE with rho^(k+1) <= bound (at most
+    REFERENCE_DIFFUSE): the depth whose truncated series leaves under `bound` of a closed room's
+    radiance out."""
+    if not 0.0 < rho < 1.0:
+        return DIFFUSE_BASE if rho <= 0.0 else REFERENCE_DIFFUSE
+    k = math.ceil(math.log(bound) / math.log(rho) - 1.0 - 1e-9)
+    return int(min(max(k, DIFFUSE_BASE), REFERENCE_DIFFUSE))
+
+
 def scene_facts(plan: HomePlan, camera: int | None = None, resolution: int | None = None,
                 samples: int = 16, noise_target: float | None = None) -> dict:
     """What the effect tests read: material kinds, windows, emitters, and for the camera's space
@@ -136,10 +204,12 @@ def scene_facts(plan: HomePlan, camera: int | None = None, resolution: int | Non
     spaces = [plan.cameras[camera].space] if camera is not None else sorted({c.space for c in plan.cameras})
     far = max((hops.get(s, REFERENCE_DIFFUSE) for s in spaces), default=0)
     direct = {li.space for li in plan.lights} | {w.spaces[0] for w in plan.windows}
+    albedo = max(space_albedo(plan, s) for s in spaces) if spaces else 0.0
     return {"material_kinds": kinds, "glossy_lobe": [k for k in kinds if k in ("glossy", "thin_glass")],
             "refractive": plan.has_refractive, "windows": len(plan.windows), "volumes": 0,
             "emitters": len(plan.lights) + len(plan.windows) + (1 if plan.sky.sun_irradiance > 0 else 0),
             "camera_space": spaces[0] if camera is not None else None, "passageways_to_light": int(far),
+            "space_albedo": albedo,
             "lit_only_indirectly": any(s not in direct for s in spaces),
             "resolution": resolution, "samples": int(samples), "noise_target": noise_target}
 
@@ -163,7 +233,8 @@ class Effect:
 
 
 def _diffuse_depth(f: dict) -> dict:
-    return {"diffuse_bounces": min(REFERENCE_DIFFUSE, DIFFUSE_BASE + DIFFUSE_PER_HOP * f["passageways_to_light"])}
+    return {"diffuse_bounces": min(REFERENCE_DIFFUSE,
+                                   tail_depth(f["space_albedo"]) + DIFFUSE_PER_HOP * f["passageways_to_light"])}
 
 
 def _adaptive(f: dict) -> dict:
@@ -177,13 +248,24 @@ def _denoise_needed(f: dict) -> tuple[bool, str]:
     why = (f"samples {f['samples']} < {DENOISE_BELOW_SAMPLES}: denoised (the thesis rule's face ambient "
            f"cuts noisy pixels at ambient_max; undenoised it was further off, bench synth)")
     if f.get("noise_target") is not None:
-        why += "; quality BALANCED, prefilter FAST: HIGH / ACCURATE cost 0.15 CPU-s more at 128 x 64 for no lower error"
+        if _fast_prefilter(f):
+            why += (f"; {f['resolution']} wide (< {ACCURATE_PREFILTER_FROM_WIDTH}): quality BALANCED, prefilter "
+                    f"FAST (HIGH / ACCURATE cost 0.15 CPU-s more at 128 x 64 for no lower error)")
+        else:
+            why += (f"; {f['resolution'] or 'unknown'} wide: quality HIGH, prefilter ACCURATE (from "
+                    f"{ACCURATE_PREFILTER_FROM_WIDTH} wide its lower bias on small faces outweighs its cost)")
     return True, why
 
 
+def _fast_prefilter(f: dict) -> bool:
+    """With a noise target, the FAST prefilter below ACCURATE_PREFILTER_FROM_WIDTH wide (a known
+    width only); ACCURATE at and above it."""
+    return f.get("resolution") is not None and int(f["resolution"]) < ACCURATE_PREFILTER_FROM_WIDTH
+
+
 def _denoiser_on(f: dict) -> dict:
-    return {"use_denoising": True,
-            **(NOISE_TARGET_DENOISER if f.get("noise_target") is not None else FIXED_DENOISER)}
+    fast = f.get("noise_target") is not None and _fast_prefilter(f)
+    return {"use_denoising": True, **(NOISE_TARGET_DENOISER if fast else FIXED_DENOISER)}
 
 
 def _light_tree_needed(f: dict) -> tuple[bool, str]:
@@ -192,7 +274,8 @@ def _light_tree_needed(f: dict) -> tuple[bool, str]:
     if f["lit_only_indirectly"]:
         return False, "noise target, a space lit only through a passageway: the tree picks lights behind walls"
     return (f["emitters"] >= LIGHT_TREE_NOISE_TARGET_MIN,
-            f"noise target: {f['emitters']} emitters (tree from {LIGHT_TREE_NOISE_TARGET_MIN}: less noise per CPU-s)")
+            f"noise target: {f['emitters']} emitters (tree from {LIGHT_TREE_NOISE_TARGET_MIN}: below that the "
+            f"labels' error per CPU-s was lower without it, bench synth-paired)")
 
 
 def _const(d: dict) -> Callable[[dict], dict]:
@@ -224,9 +307,11 @@ EFFECT_TABLE: tuple[Effect, ...] = (
            lambda f: (True, "volumes present") if f["volumes"] else (False, "no volumes"),
            _const({"volume_bounces": VOLUME_BOUNCES}), {"volume_bounces": 0}, {"volume_bounces": 2}),
     Effect("deep_diffuse", ("diffuse_bounces",),
-           lambda f: (True, f"{f['passageways_to_light']} passageway(s) to the nearest light: "
-                            f"{_diffuse_depth(f)['diffuse_bounces']} = {DIFFUSE_BASE} + {DIFFUSE_PER_HOP} per "
-                            f"passageway (reference {REFERENCE_DIFFUSE})"),
+           lambda f: (True, f"albedo {f['space_albedo']:.3f} (rho^(k+1) <= {DIFFUSE_TAIL_BOUND}: "
+                            f"{tail_depth(f['space_albedo'])}) and {f['passageways_to_light']} passageway(s) to "
+                            f"the nearest light: {_diffuse_depth(f)['diffuse_bounces']} = "
+                            f"{tail_depth(f['space_albedo'])} + {DIFFUSE_PER_HOP} per passageway "
+                            f"(reference {REFERENCE_DIFFUSE})"),
            _diffuse_depth, {"diffuse_bounces": DIFFUSE_BASE}, {"diffuse_bounces": REFERENCE_DIFFUSE},
            kind="approximation"),
     Effect("unclamped", ("sample_clamp_indirect",),
@@ -288,17 +373,21 @@ CALIBRATION = {
         "transparent": {"face_ambient_bias_when_off": 0.0, "time_saved_fraction": 0.0,
                         "note": "bit-identical without windows"},
         "volume": {"face_ambient_bias_when_off": 0.0, "time_saved_fraction": 0.0, "note": "bit-identical"},
-        "deep_diffuse": {"face_ambient_bias": 0.005, "time_saved_fraction": 0.0,
-                         "note": "8 against 16 diffuse bounces in a lit room: 0.5 % (bench synth); 1.4 % against "
-                                 "1.5 % at 16 spp, within the noise, for 1 % of the CPU (bench accuracy-time)"},
+        "deep_diffuse": {"face_ambient_bias": 0.005, "time_saved_fraction": 0.04,
+                         "note": "depth from the room's albedo (rho^(k+1) <= 0.003, openings counting 0): 8 "
+                                 "against 16 bounces was 0.5..0.8 % at albedo 0.53 and 1.2..2.4 % at 0.59..0.61 "
+                                 "(the rule takes 9 and 10..11; 12 gave 16's values within 0.1 %); 16 costs 4 % "
+                                 "more CPU than 8 (docs/accuracy_time.md)"},
         "unclamped": {"face_ambient_bias": 0.0, "time_saved_fraction": 0.0, "note": "bit-identical"},
     },
-    #: bench synth, section "selected" (6 demo panoramas, 128 x 64, 2026-12-15, 2 renders a side):
-    #: the selection's labels' bias against the full-effects reference (median, less the 256-spp
-    #: renders' noise), its CPU time with the fixed preset's error as its noise target over the
+    #: bench synth, section "selected" (6 demo panoramas, 128 x 64, 2026-12-15, 6 renders a side):
+    #: the selection's labels' bias against the full-effects reference (median; paired_bias of two
+    #: seed-sharing pairs), its CPU time with the fixed preset's error as its noise target over the
     #: fixed preset's (median), and its error over the fixed preset's (median).
-    "selection": {"label_error_vs_reference": 0.0017, "time_fraction_at_the_fixed_error_as_target": 0.84,
-                  "error_over_fixed": 1.11, "source": "cuboidmaps bench synth (selected), docs/accuracy_time.md"},
+    #: held_out: the same on demo homes 3-5 (docs/accuracy_time.md).
+    "selection": {"label_error_vs_reference": 0.0007, "time_fraction_at_the_fixed_error_as_target": 0.61,
+                  "error_over_fixed": 0.97, "held_out": {"time_fraction": 0.71, "error_over_fixed": 0.89},
+                  "source": "cuboidmaps bench synth (selected), docs/accuracy_time.md"},
 }
 
 
@@ -371,12 +460,15 @@ def reference(samples: int) -> dict:
 
 
 def _copy_effect(settings: dict, effect: str, source: dict) -> dict:
+    return with_cycles(settings, **{k: source["cycles"][k] for k in EFFECT_KEYS[effect] if k in source["cycles"]})
+
+
+def with_cycles(settings: dict, **cycles) -> dict:
+    """A copy of `settings` with some Cycles properties set (max_bounces recomputed): the
+    benches' one-knob variants of a selection."""
     s = copy.deepcopy(settings)
-    c = s["cycles"]
-    for k in EFFECT_KEYS[effect]:
-        if k in source["cycles"]:
-            c[k] = source["cycles"][k]
-    _max_bounces(c)
+    s["cycles"].update(cycles)
+    _max_bounces(s["cycles"])
     return s
 
 
@@ -426,6 +518,23 @@ def label_error(values: dict, ref: dict, min_value: float = 1e-6) -> float | Non
     that the nearly noise-free fixtures do not dilute the faces: what the noise target bounds,
     measured against a reference."""
     return group_rms({k: (values[k] - ref[k]) / ref[k] for k in ref if k in values and ref[k] > min_value})
+
+
+def paired_bias(values1: dict, ref1: dict, values2: dict, ref2: dict, min_value: float = 1e-6) -> float | None:
+    """The RMS bias of a configuration against the reference, from two pairs of renders, each
+    pair sharing a seed ((values1, ref1) and (values2, ref2), label values as in label_error):
+    with d_j = (values_j - ref_j) / ref_j per key, E[d1 d2] = bias^2 when the two pairs' noise is
+    independent, whatever the pairs share within (common random numbers cancel in each d, which
+    a noise floor subtracted afterwards would over-correct). Per group (faces, fixtures) the mean
+    of d1 d2, the larger group's, square-rooted (0 where noise leaves it negative). None
+    without keys."""
+    groups: dict[str, list] = {}
+    for k in ref1:
+        if k in ref2 and k in values1 and k in values2 and ref1[k] > min_value and ref2[k] > min_value:
+            groups.setdefault(k[0], []).append((values1[k] - ref1[k]) / ref1[k] * (values2[k] - ref2[k]) / ref2[k])
+    if not groups:
+        return None
+    return math.sqrt(max(max(sum(v) / len(v) for v in groups.values()), 0.0))
 
 
 def group_rms(relative: dict) -> float | None:
