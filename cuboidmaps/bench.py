@@ -16,6 +16,7 @@ from .errors import UsageError
 BENCHES = {
     "io": "cuboidmaps.io_bench:run",
     "synth": "cuboidmaps.datasets.synthetic.bench:run",
+    "synth-paired": "cuboidmaps.datasets.synthetic.paired_bench:run",
     "retry": "cuboidmaps.datasets.synthetic.retry_bench:run",
     "envmap": "cuboidmaps.envmap_bench:run",
     "label": "cuboidmaps.labeling.label_bench:run",

@@ -56,13 +56,66 @@ def test_room_lit_only_through_a_passageway_gets_deeper_diffuse_and_guiding(monk
     f = ST.scene_facts(p, k)
     assert f["lit_only_indirectly"] and f["passageways_to_light"] >= 1
     s = ST.select(p, 16, camera=k)
-    assert s["cycles"]["diffuse_bounces"] == ST.DIFFUSE_BASE + ST.DIFFUSE_PER_HOP * f["passageways_to_light"]
+    assert s["cycles"]["diffuse_bounces"] == min(ST.REFERENCE_DIFFUSE, ST.tail_depth(f["space_albedo"])
+                                                 + ST.DIFFUSE_PER_HOP * f["passageways_to_light"])
+    assert s["cycles"]["diffuse_bounces"] >= ST.DIFFUSE_BASE + ST.DIFFUSE_PER_HOP
     assert "passageway" in s["reasons"]["deep_diffuse"]
     k_lit = next(j for j, c in enumerate(p.cameras) if c.space in lit(p))
-    assert ST.select(p, 16, camera=k_lit)["cycles"]["diffuse_bounces"] == ST.DIFFUSE_BASE
+    f_lit = ST.scene_facts(p, k_lit)
+    assert ST.select(p, 16, camera=k_lit)["cycles"]["diffuse_bounces"] == ST.tail_depth(f_lit["space_albedo"])
     monkeypatch.setattr(ST, "GUIDING_WHERE_INDIRECT", True)
     assert ST.select(p, 16, camera=k)["cycles"]["use_guiding"]
     assert not ST.select(p, 16, camera=k_lit)["cycles"]["use_guiding"]
+
+
+def test_noise_target_denoiser_follows_the_width():
+    p = STD[0]
+    pre = lambda w, t=0.02: ST.select(p, 16, camera=0, resolution=w, noise_target=t)["cycles"]  # noqa: E731
+    assert pre(128)["denoising_prefilter"] == "FAST" and pre(128)["denoising_quality"] == "BALANCED"
+    assert pre(ST.ACCURATE_PREFILTER_FROM_WIDTH - 2)["denoising_prefilter"] == "FAST"
+    for w in (ST.ACCURATE_PREFILTER_FROM_WIDTH, 512, None):
+        assert pre(w)["denoising_prefilter"] == "ACCURATE" and pre(w)["denoising_quality"] == "HIGH"
+    # without a noise target every width keeps the fixed preset's denoiser
+    for w in (64, 128, 512):
+        c = ST.select(p, 16, camera=0, resolution=w)["cycles"]
+        assert (c["denoising_quality"], c["denoising_prefilter"]) == ("HIGH", "ACCURATE")
+    assert "FAST" in ST.select(p, 16, camera=0, resolution=128, noise_target=0.02)["reasons"]["denoiser"]
+    assert "ACCURATE" in ST.select(p, 16, camera=0, resolution=256, noise_target=0.02)["reasons"]["denoiser"]
+
+
+def test_tail_depth_known_answers():
+    # the fewest k >= 8 with rho^(k+1) <= 0.003: ln(0.003) / ln(rho) - 1, rounded up
+    assert ST.tail_depth(0.5) == 8          # 0.5^9 = 0.00195
+    assert ST.tail_depth(0.53) == 9         # 0.53^9 = 0.0033 > 0.003, 0.53^10 = 0.0018
+    assert ST.tail_depth(0.614) == 11       # 0.614^11 = 0.0047, 0.614^12 = 0.0029
+    assert ST.tail_depth(0.75) == 16        # 20 wanted, the reference's 16 at most
+    assert ST.tail_depth(0.0) == ST.DIFFUSE_BASE and ST.tail_depth(1.0) == ST.REFERENCE_DIFFUSE
+    for rho in np.linspace(0.05, 0.7, 27):
+        k = ST.tail_depth(float(rho))
+        assert k == ST.DIFFUSE_BASE or rho ** (k + 1) <= ST.DIFFUSE_TAIL_BOUND < rho ** k
+        assert k == ST.REFERENCE_DIFFUSE or rho ** (k + 1) <= ST.DIFFUSE_TAIL_BOUND
+
+
+def test_space_albedo_is_area_weighted_and_a_bright_room_gets_deeper_diffuse():
+    p = STD[0]
+    s = p.spaces[0]
+    x, y, h = s.size
+    grey = {k: (dataclasses.replace(m, albedo=(0.4, 0.4, 0.4)) if k.startswith(f"{s.id}/") and m.kind in ("diffuse", "glossy")
+                else m) for k, m in p.materials.items()}
+    q = dataclasses.replace(p, materials=grey)
+    poly = s.polygon()
+    perim = sum(math.dist(poly[i], poly[(i + 1) % len(poly)]) for i in range(len(poly)))
+    holes = sum((o.hi - o.lo) * (o.top - o.bottom) for o in p.passageways + p.windows if s.id in o.spaces)
+    want = 0.4 * (2 * s.area + perim * h - holes) / (2 * s.area + perim * h)
+    assert ST.space_albedo(q, s.id) == pytest.approx(want, abs=1e-3)
+    bright = dataclasses.replace(p, materials={k: (dataclasses.replace(m, albedo=(0.75, 0.75, 0.75))
+                                                   if k.startswith(f"{s.id}/") and m.kind in ("diffuse", "glossy") else m)
+                                               for k, m in p.materials.items()})
+    k = next(j for j, c in enumerate(p.cameras) if c.space == s.id)
+    dark_d = ST.select(q, 16, camera=k)["cycles"]["diffuse_bounces"]
+    bright_d = ST.select(bright, 16, camera=k)["cycles"]["diffuse_bounces"]
+    assert bright_d > dark_d
+    assert "albedo" in ST.select(bright, 16, camera=k)["reasons"]["deep_diffuse"]
 
 
 def test_passage_hops_is_the_breadth_first_distance():
@@ -133,6 +186,43 @@ def test_label_error_known_answers():
     assert ST.label_error({"f1": 1.0}, {"f2": 1.0}) is None
 
 
+def test_paired_bias_known_answers():
+    # a 2 % bias on both faces, the same in both pairs: sqrt(mean(0.02 * 0.02)) = 2 %
+    r1, r2 = {"f1": 100.0, "f2": 200.0}, {"f1": 110.0, "f2": 190.0}
+    v1 = {k: v * 1.02 for k, v in r1.items()}
+    v2 = {k: v * 1.02 for k, v in r2.items()}
+    assert math.isclose(ST.paired_bias(v1, r1, v2, r2), 0.02)
+    # noise of opposite signs in the two pairs and no bias: E[d1 d2] < 0 here, floored at 0
+    assert ST.paired_bias({"f1": 103.0}, {"f1": 100.0}, {"f1": 97.0}, {"f1": 100.0}) == 0.0
+    # +3 % and +1 % on one face: sqrt(0.03 * 0.01); per group the larger (fixtures 10 %)
+    assert math.isclose(ST.paired_bias({"f1": 103.0}, {"f1": 100.0}, {"f1": 101.0}, {"f1": 100.0}),
+                        math.sqrt(0.0003))
+    assert math.isclose(ST.paired_bias({"f1": 103.0, "l2": 11.0}, {"f1": 100.0, "l2": 10.0},
+                                       {"f1": 101.0, "l2": 11.0}, {"f1": 100.0, "l2": 10.0}), 0.1)
+    assert ST.paired_bias({"f1": 1.0}, {"f2": 1.0}, {"f1": 1.0}, {"f2": 1.0}) is None
+
+
+def test_paired_bench_config_stats_known_answers():
+    from cuboidmaps.datasets.synthetic.paired_bench import config_stats, summarise
+
+    ref = {"f1": 100.0, "f2": 200.0, "l3": 10.0}
+    runs = [{"f1": 102.0, "f2": 196.0, "l3": 10.0}, {"f1": 98.0, "f2": 204.0, "l3": 10.0}]
+    st = config_stats(runs, ref)
+    # errors per render: faces sqrt((2 %^2 + 2 %^2) / 2) = 2 % both times; the mean is exact
+    assert math.isclose(st["error"], 0.02) and st["mean_bias"] == 0.0
+    # noise: relative sd over the two seeds, sqrt(8) / 100 and sqrt(32) / 200, RMS over faces
+    assert math.isclose(st["noise"], math.sqrt(8) / 100)
+    biased = config_stats([{"f1": 103.0, "f2": 206.0}, {"f1": 103.0, "f2": 206.0}], {"f1": 100.0, "f2": 200.0})
+    assert math.isclose(biased["error"], 0.03) and math.isclose(biased["mean_bias"], 0.03) and biased["noise"] == 0.0
+    rows = [{"width": 128, "home": "h", "camera": "c", "config": "fixed", "error": 0.04, "cpu_s": 1.0},
+            {"width": 128, "home": "h", "camera": "c", "config": "x", "error": 0.02, "cpu_s": 2.0},
+            {"width": 128, "home": "g", "camera": "c", "config": "fixed", "error": 0.02, "cpu_s": 1.0},
+            {"width": 128, "home": "g", "camera": "c", "config": "x", "error": 0.04, "cpu_s": 0.5}]
+    x = summarise(rows)["128"]["x"]
+    # per panorama error^2 x CPU over the fixed's: 0.5 and 2.0 -> median 1.25; CPU 2 and 0.5; error 0.5 and 2
+    assert x == {"error2_cpu_over_fixed": 1.25, "cpu_over_fixed": 1.25, "error_over_fixed": 1.25, "panoramas": 2}
+
+
 def test_pilot_noise_known_answers():
     """The pixel-wise estimate: the pilots' mean's standard error per face, sqrt(sum d^2 / 4) / N
     relative to the face's mean; pixels over ambient_max and pixels whose face differs between
@@ -170,19 +260,22 @@ def test_pilot_noise_known_answers():
 
 def test_noise_target_selects_the_tree_and_a_cheaper_denoiser():
     """With a noise target: the light tree from LIGHT_TREE_NOISE_TARGET_MIN emitters, off in a
-    space lit only through a passageway; the denoiser at BALANCED / FAST. Without one the
-    settings (and so a dataset's bytes) are as before."""
+    space lit only through a passageway whatever the count; the denoiser at BALANCED / FAST
+    under 256 wide. Without one the settings (and so a dataset's bytes) are as before."""
     lit = lambda p: {li.space for li in p.lights} | {w.spaces[0] for w in p.windows}  # noqa: E731
     p, k = _cam_where(lambda p, k, c: c.space not in lit(p))
     k_lit = next(j for j, c in enumerate(p.cameras) if c.space in lit(p))
-    assert ST.scene_facts(p, k_lit)["emitters"] >= ST.LIGHT_TREE_NOISE_TARGET_MIN
+    assert ST.scene_facts(p, k_lit)["emitters"] < ST.LIGHT_TREE_NOISE_TARGET_MIN
     plain = ST.select(p, 16, camera=k_lit, resolution=128)
     target = ST.select(p, 16, camera=k_lit, resolution=128, noise_target=0.02)
-    assert not plain["cycles"]["use_light_tree"] and target["cycles"]["use_light_tree"]
+    assert not plain["cycles"]["use_light_tree"] and not target["cycles"]["use_light_tree"]
     assert (plain["cycles"]["denoising_quality"], plain["cycles"]["denoising_prefilter"]) == ("HIGH", "ACCURATE")
     assert (target["cycles"]["denoising_quality"], target["cycles"]["denoising_prefilter"]) == ("BALANCED", "FAST")
     assert "BALANCED" in target["reasons"]["denoiser"] and "noise target" in target["reasons"]["light_tree"]
-    passage = ST.select(p, 16, camera=k, resolution=128, noise_target=0.02)
+    many = dataclasses.replace(p, lights=p.lights * (ST.LIGHT_TREE_NOISE_TARGET_MIN // len(p.lights) + 1))
+    assert ST.scene_facts(many, k_lit)["emitters"] >= ST.LIGHT_TREE_NOISE_TARGET_MIN
+    assert ST.select(many, 16, camera=k_lit, resolution=128, noise_target=0.02)["cycles"]["use_light_tree"]
+    passage = ST.select(many, 16, camera=k, resolution=128, noise_target=0.02)
     assert not passage["cycles"]["use_light_tree"] and "passageway" in passage["reasons"]["light_tree"]
     few = dataclasses.replace(p, lights=p.lights[:1], windows=())
     assert not ST.select(few, 16, camera=0, noise_target=0.02)["cycles"]["use_light_tree"]
@@ -219,7 +312,7 @@ def test_render_json_records_the_selection_and_noise_target(tmp_path):
         assert n["target"] == 0.05 and rec["cycles"]["samples"] == n["samples"] <= 64
         assert n["pilot_resolution"] == [32, 16] and n["samples"] >= ST.MIN_SAMPLES and n["pilot_samples"] == 4
         assert n["predicted_error"] <= 0.05 or n["samples"] == 64
-        assert rec["cycles"]["denoising_quality"] == ST.NOISE_TARGET_DENOISER["denoising_quality"]
+        assert rec["cycles"]["denoising_prefilter"] == ST.NOISE_TARGET_DENOISER["denoising_prefilter"]  # 64 wide
 
 
 def test_dataset_knobs_change_one_knob_at_a_time():
@@ -255,3 +348,23 @@ def test_synth_noise_target_flag_reaches_the_job_and_the_identity():
     for bad in (0, 1.5, True, "x"):
         with pytest.raises(UsageError, match="--noise-target"):
             gen.resolve_config("tiny", noise_target=bad)
+
+
+@pytest.mark.slow
+def test_paired_bench_quick_run():
+    """bench synth-paired --quick: one 64 x 32 panorama, every configuration with the same two
+    seeds; the fixed preset's ratios are 1 and the rows carry what the summary reads."""
+    import argparse
+
+    from cuboidmaps.datasets.synthetic.paired_bench import run
+
+    out = run(argparse.Namespace(quick=True))
+    s = out["summary"]["64"]
+    assert set(s) == {"fixed", "selection", "selection_8_bounces", "tree_on", "tree_off", "prefilter_fast",
+                      "prefilter_accurate"}
+    assert s["fixed"] == {"error2_cpu_over_fixed": 1.0, "cpu_over_fixed": 1.0, "error_over_fixed": 1.0, "panoramas": 1}
+    rows = {r["config"]: r for r in out["table"]}
+    assert rows["selection_8_bounces"]["diffuse_bounces"] == ST.DIFFUSE_BASE
+    assert rows["tree_on"]["light_tree"] and not rows["tree_off"]["light_tree"]
+    assert rows["prefilter_fast"]["prefilter"] == "FAST"
+    assert all(r["error"] > 0 and r["cpu_s"] > 0 and r["seeds"] == 2 for r in out["table"])

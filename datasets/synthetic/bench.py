@@ -40,7 +40,7 @@ from cuboidmaps import schema
 from . import settings as settings_mod
 from .generate import generate, resolve_config
 from .plan import STANDARD, generate_home
-from .render_job import FACES_CHANNEL, FACES_EXR
+from .render_job import FACES_CHANNEL, FACES_EXR, panorama_seed
 from .scene import legend
 
 JOB = "cuboidmaps.datasets.synthetic.render_job:render_variants"
@@ -231,52 +231,68 @@ def fixed_preset(plan, samples: int) -> dict:
     return s
 
 
-#: Seeds of the second render of the fixed preset and of the selection: each side's error is the
-#: RMS over two renders with independent seeds (one render's error over six faces scatters by
-#: about a third from seed to seed).
-SECOND_SEED_OFFSET = 7919
+#: Renders a side (the fixed preset and the selection) with independent seeds, the j-th seed
+#: the panorama's + j x SEED_STEP: each side's error is the RMS over them. One render's error
+#: over six faces scatters by about a third from seed to seed, and a 63-pixel face by +-11..18 %
+#: per render; with two a side the error ratio itself scattered by a fifth. They are cheap
+#: beside the 256-spp references (about 1 CPU-s against 10 each at 128 x 64).
+RENDERS_PER_SIDE = 6
+QUICK_RENDERS_PER_SIDE = 2
+SEED_STEP = 7919
+#: The seeds of the full-effects references (and of the high-sample renders paired with them).
+REFERENCE_SEEDS = (12345, 54321)
 
 
-def _rms(values) -> float:
+def side_seeds(index: int, camera: int, n: int) -> list[int]:
+    """The n seeds a side renders panorama `camera` of demo home `index` with: the panorama's
+    own seed, then + j x SEED_STEP."""
+    return [(panorama_seed(0, index, camera) + j * SEED_STEP) & 0x7FFFFFFF for j in range(n)]
+
+
+def rms(values) -> float:
+    """Root mean square of `values` (the RMS of per-render errors a side reports)."""
     return float(np.sqrt(np.mean(np.square(values))))
 
 
-def _selected(tmp: Path, quick: bool, samples: int) -> dict:
+def _selected(tmp: Path, quick: bool, samples: int, first_home: int = 0) -> dict:
     """The scene-selected settings against the fixed preset, per panorama of the demo homes.
 
-    Per panorama (first SELECTED_CAMERAS cameras of each demo home, seed 0): a full-effects
-    reference (settings.reference at `high` spp, its own seed); the fixed preset
-    (`fixed_preset` at the preset's `samples`) rendered with two seeds, its error against the
-    reference (settings.label_error, RMS over the two); then the selection with that error as
-    its noise target, twice (the same two panorama seeds; its pilots take seed + 1 and + 2):
+    Per panorama (first SELECTED_CAMERAS cameras of SELECTED_HOMES demo homes from `first_home`,
+    seed 0; other homes than the default 0.. give a held-out check of what was calibrated on
+    these): a full-effects reference (settings.reference at `high` spp, its own seed); the fixed preset
+    (`fixed_preset` at the preset's `samples`) rendered with RENDERS_PER_SIDE seeds, its error
+    against the reference (settings.label_error, RMS over them); then the selection with that
+    error as its noise target, as many times (the same panorama seeds; its pilots take seed + 1
+    and + 2):
     its pilots choose the samples (pixel-wise estimate, render_job.pilot_noise), capped at 2 x
     the preset's. Time fraction = the selection's CPU seconds (the Blender child's, every
-    thread, pilots included; mean of the two) over the fixed render's (mean of the two); wall
+    thread, pilots included; mean over its renders) over the fixed render's (the same); wall
     seconds beside them. The selection's bias against the reference: the selection's settings
-    at `high` spp, undenoised, with the reference's seed, against the reference (raw), less
-    the noise of two such renders (the reference against itself with another seed):
-    sqrt(raw^2 - noise^2), floored at 0. The selection's measured noise, to set beside the
-    pilots' prediction: sqrt(error^2 - raw^2), floored at 0 (raw holds the bias and the
+    at `high` spp, undenoised, rendered with each of the two references' seeds, and
+    settings.paired_bias of the two (selection, reference) pairs (raw: the first pair's error;
+    the reference against itself with another seed beside it). The selection's measured noise,
+    to set beside the pilots' prediction: sqrt(error^2 - raw^2), floored at 0 (raw holds the bias and the
     reference's noise that the error against the reference also holds)."""
-    from .render_job import label_items, panorama_seed
+    from .render_job import label_items
     width, high = (64, 128) if quick else (128, 256)
     homes = 1 if quick else SELECTED_HOMES
     demo = resolve_config("demo")
     rows = []
-    for index in range(homes):
+    for index in range(first_home, first_home + homes):
         plan = generate_home(demo.seed, index, demo.plan)
         for cam in range(min(SELECTED_CAMERAS, len(plan.cameras))):
             d = tmp / f"selected_{index}_{cam}"
-            seeds = [panorama_seed(0, index, cam)]
-            seeds.append((seeds[0] + SECOND_SEED_OFFSET) & 0x7FFFFFFF)
+            seeds = side_seeds(index, cam, QUICK_RENDERS_PER_SIDE if quick else RENDERS_PER_SIDE)
             # the settings a noise target selects (the target's value does not change them)
             sel_hi = settings_mod.select(plan, high, camera=cam, resolution=width,
                                          noise_target=settings_mod.NOISE_TARGET)
             sel_hi["cycles"].update(use_denoising=False, use_adaptive_sampling=False)
             fixed = fixed_preset(plan, samples)
-            v1 = [{"name": "ref", "settings": settings_mod.reference(high), "seed": 12345},
-                  {"name": "ref_seed2", "settings": settings_mod.reference(high), "seed": 54321},
-                  {"name": "selected_hi", "settings": sel_hi, "seed": 12345}]
+            seed1, seed2 = REFERENCE_SEEDS
+            v1 = [{"name": "ref", "settings": settings_mod.reference(high), "seed": seed1},
+                  {"name": "ref_seed2", "settings": settings_mod.reference(high), "seed": seed2},
+                  {"name": "selected_hi", "settings": sel_hi, "seed": seed1},
+                  {"name": "selected_hi_seed2", "settings": sel_hi, "seed": seed2}]
             v1 += [{"name": f"fixed{j}", "settings": fixed, "seed": sd} for j, sd in enumerate(seeds)]
             job = {"index": index, "seed": 0, "plan_config": demo.plan.to_json(), "camera": cam, "resolution": width,
                    "out_dir": str(d)}
@@ -285,19 +301,24 @@ def _selected(tmp: Path, quick: bool, samples: int) -> dict:
             ref = label_values_of(d, "ref", faces, lights)
             fixed_errs = [settings_mod.label_error(label_values_of(d, f"fixed{j}", faces, lights), ref)
                           for j in range(len(seeds))]
-            fixed_err = _rms(fixed_errs)
-            raw_bias = settings_mod.label_error(label_values_of(d, "selected_hi", faces, lights), ref)
-            floor = settings_mod.label_error(label_values_of(d, "ref_seed2", faces, lights), ref)
-            # both high-sample renders' noise is in raw_bias (the selection's other light sampling
-            # decorrelates them); the reference against itself with another seed measures it
-            bias = float(np.sqrt(max(raw_bias ** 2 - floor ** 2, 0.0)))
+            fixed_err = rms(fixed_errs)
+            hi1 = label_values_of(d, "selected_hi", faces, lights)
+            ref2 = label_values_of(d, "ref_seed2", faces, lights)
+            raw_bias = settings_mod.label_error(hi1, ref)
+            floor = settings_mod.label_error(ref2, ref)
+            # two (selection, reference) pairs, each sharing a seed: E[d1 d2] = bias^2. Where the
+            # selection samples like the reference (the light tree on), a pair's common random
+            # numbers cancel in d, and subtracting an independent noise floor from raw_bias (the
+            # earlier estimate) over-corrected it to 0 (home0002 r0: 0.0 % against 1.2..2.4 %
+            # measured with 6 seeds a side)
+            bias = settings_mod.paired_bias(hi1, ref, label_values_of(d, "selected_hi_seed2", faces, lights), ref2)
             cap = settings_mod.select(plan, 2 * samples, camera=cam, resolution=width, noise_target=fixed_err)
             r = blender.run_job(JOB, {**job, "variants": [
                 {"name": f"selected{j}", "settings": cap, "noise_target": fixed_err, "seed": sd}
                 for j, sd in enumerate(seeds)]}, threads=2)
             sel_errs = [settings_mod.label_error(label_values_of(d, f"selected{j}", faces, lights), ref)
                         for j in range(len(seeds))]
-            sel_err = _rms(sel_errs)
+            sel_err = rms(sel_errs)
             noise = [r["noise"][f"selected{j}"] for j in range(len(seeds))]
             mean = lambda res, pre: float(np.mean([res[f"{pre}{j}"] for j in range(len(seeds))]))  # noqa: E731
             fixed_cpu, sel_cpu = mean(r1["cpu_seconds"], "fixed"), mean(r["cpu_seconds"], "selected")
@@ -309,7 +330,7 @@ def _selected(tmp: Path, quick: bool, samples: int) -> dict:
                          "selected_errors": [round(x, 5) for x in sel_errs],
                          "selected_samples": [x["samples"] for x in noise],
                          "pilot_error": [x["pilot_error"] for x in noise],
-                         "predicted_noise": round(_rms(predicted), 5) if predicted else None,
+                         "predicted_noise": round(rms(predicted), 5) if predicted else None,
                          "measured_noise": round(float(np.sqrt(max(sel_err ** 2 - raw_bias ** 2, 0.0))), 5),
                          "light_tree": bool(cap["cycles"]["use_light_tree"]),
                          "diffuse_bounces": cap["cycles"]["diffuse_bounces"],
@@ -319,7 +340,7 @@ def _selected(tmp: Path, quick: bool, samples: int) -> dict:
                          "time_fraction": round(sel_cpu / fixed_cpu, 4),
                          "wall_time_fraction": round(sel_wall / fixed_wall, 4),
                          "error_ratio": round(sel_err / fixed_err, 4),
-                         "selected_bias": round(bias, 5), "selected_vs_reference_raw": round(raw_bias, 5),
+                         "selected_bias": None if bias is None else round(bias, 5), "selected_vs_reference_raw": round(raw_bias, 5),
                          "reference_noise": round(floor, 5), "reference_seconds": round(r1["seconds"]["ref"], 3)})
     med = lambda k: round(float(np.median([x[k] for x in rows])), 4)  # noqa: E731
     return {"rows": rows, "selected_time_fraction": med("time_fraction"), "time_fraction_target": 0.6,
@@ -328,7 +349,7 @@ def _selected(tmp: Path, quick: bool, samples: int) -> dict:
             "reference_noise": med("reference_noise"), "median_error_ratio": med("error_ratio"),
             "median_fixed_error": med("fixed_error"), "median_selected_error": med("selected_error"),
             "panoramas": len(rows), "resolution": [width, width // 2], "reference_samples": high,
-            "fixed_samples": samples, "renders_per_side": 2}
+            "fixed_samples": samples, "renders_per_side": len(seeds)}
 
 
 def _tree_hash(root: Path) -> dict:

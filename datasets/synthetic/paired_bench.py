@@ -1,0 +1,138 @@
+"""`cuboidmaps bench synth-paired`: configurations of the dataset renders compared with the same
+seeds, to say which knob buys what on the labels (issue 16's second pass).
+
+For each panorama of `bench synth`'s selected section (the first 2 cameras of the first 3 demo
+homes) and each configuration below, the panorama is rendered with the same SEEDS seeds
+(common random numbers: a difference between two configurations is sharper than either's
+error); the labels' values (`render_job.label_values`) are scored against one full-effects
+reference (`settings.reference` at REFERENCE_SAMPLES spp, its own seed):
+- error: the RMS over the seeds of one render's `settings.label_error` (what the noise target
+  and the fixed preset's comparison use);
+- noise: the faces' RMS of the relative standard deviation over the seeds (one render's);
+- mean_bias: `settings.label_error` of the mean over the seeds (what averaging renders keeps:
+  bias, plus the reference's own noise and noise / sqrt(seeds));
+- cpu_s: the Blender child's CPU seconds of one render (mean; every thread).
+Configurations (16 spp): `fixed` (bench.fixed_preset), `selection` (the selection with a
+noise target, its samples fixed here), `selection_8_bounces` (its diffuse depth at the old 8),
+`tree_on` / `tree_off` (its light tree either way: one of them is the selection),
+`prefilter_fast` / `prefilter_accurate` (its denoiser with the FAST prefilter at quality
+BALANCED / the ACCURATE one at HIGH). At the demo's width (WIDE_WIDTH) the panoramas whose
+camera space has its own fixture or window take `fixed`, both prefilters and the tree either
+way, with WIDE_SEEDS seeds. Per configuration the summary gives the median over panoramas of
+error^2 x CPU over the fixed preset's (below 1: a better use of the time), of the CPU fraction
+and of the error ratio.
+"""
+from __future__ import annotations
+
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from cuboidmaps import blender
+
+from . import settings as settings_mod
+from .bench import (JOB, REFERENCE_SEEDS, SELECTED_CAMERAS, SELECTED_HOMES, fixed_preset, label_values_of, rms,
+                    side_seeds)
+from .generate import resolve_config
+from .plan import generate_home
+from .render_job import label_items
+
+SEEDS, WIDE_SEEDS = 6, 4
+WIDTH, WIDE_WIDTH = 128, 256
+REFERENCE_SAMPLES = 256
+
+
+def configurations(plan, camera: int, width: int, samples: int, wide: bool) -> dict[str, dict]:
+    """{name: settings} of one panorama (see the module docstring)."""
+    sel = settings_mod.select(plan, samples, camera=camera, resolution=width, noise_target=settings_mod.NOISE_TARGET)
+    out = {"fixed": fixed_preset(plan, samples)}
+    if not wide:
+        out["selection"] = sel
+        out["selection_8_bounces"] = settings_mod.with_cycles(sel, diffuse_bounces=settings_mod.DIFFUSE_BASE)
+    out["tree_on"] = settings_mod.with_cycles(sel, use_light_tree=True)
+    out["tree_off"] = settings_mod.with_cycles(sel, use_light_tree=False)
+    out["prefilter_fast"] = settings_mod.with_cycles(sel, **settings_mod.NOISE_TARGET_DENOISER)
+    out["prefilter_accurate"] = settings_mod.with_cycles(sel, **settings_mod.FIXED_DENOISER)
+    return out
+
+
+def config_stats(runs: list[dict], ref: dict) -> dict:
+    """error / noise / mean_bias (module docstring) of label values `runs` (one dict per seed,
+    keys "f<id>" / "l<id>") against `ref`. Known answers in tests/test_accuracy_time.py."""
+    errs = [settings_mod.label_error(v, ref) for v in runs]
+    keys = [k for k in ref if all(k in v for v in runs)]
+    mean = {k: float(np.mean([v[k] for v in runs])) for k in keys}
+    faces = [k for k in keys if k.startswith("f") and mean[k] > 0]
+    noise = None
+    if faces and len(runs) > 1:
+        rel_sd = [np.std([v[k] for v in runs], ddof=1) / mean[k] for k in faces]
+        noise = float(np.sqrt(np.mean(np.square(rel_sd))))
+    return {"error": rms(errs) if None not in errs else None,
+            "noise": noise, "mean_bias": settings_mod.label_error(mean, ref)}
+
+
+def _panorama(tmp: Path, demo, index: int, cam: int, width: int, n_seeds: int, wide: bool,
+              ref_samples: int = REFERENCE_SAMPLES) -> list[dict]:
+    plan = generate_home(demo.seed, index, demo.plan)
+    configs = configurations(plan, cam, width, demo.samples, wide)
+    seeds = side_seeds(index, cam, n_seeds)
+    variants = [{"name": "ref", "settings": settings_mod.reference(ref_samples), "seed": REFERENCE_SEEDS[0]}]
+    variants += [{"name": f"{c}_{j}", "settings": s, "seed": sd} for c, s in configs.items() for j, sd in enumerate(seeds)]
+    d = tmp / f"paired_{width}_{index}_{cam}"
+    r = blender.run_job(JOB, {"index": index, "seed": 0, "plan_config": demo.plan.to_json(), "camera": cam,
+                              "resolution": width, "variants": variants, "out_dir": str(d)}, threads=2)
+    faces, lights = label_items(plan, cam)
+    ref = label_values_of(d, "ref", faces, lights)
+    rows = []
+    for c, s in configs.items():
+        st = config_stats([label_values_of(d, f"{c}_{j}", faces, lights) for j in range(n_seeds)], ref)
+        cpu = float(np.mean([r["cpu_seconds"][f"{c}_{j}"] for j in range(n_seeds)]))
+        rows.append({"section": "paired", "width": width, "home": plan.id, "camera": plan.cameras[cam].id,
+                     "config": c, "seeds": n_seeds, "samples": s["cycles"]["samples"],
+                     "diffuse_bounces": s["cycles"]["diffuse_bounces"], "light_tree": bool(s["cycles"]["use_light_tree"]),
+                     "prefilter": s["cycles"]["denoising_prefilter"],
+                     **{k: None if v is None else round(v, 5) for k, v in st.items()}, "cpu_s": round(cpu, 3)})
+    return rows
+
+
+def summarise(rows: list[dict]) -> dict:
+    """Per width and configuration: medians over panoramas of error^2 x CPU over the fixed
+    preset's, of CPU over the fixed preset's and of error over the fixed preset's."""
+    out: dict = {}
+    for width in sorted({r["width"] for r in rows}):
+        at = [r for r in rows if r["width"] == width]
+        fixed = {(r["home"], r["camera"]): r for r in at if r["config"] == "fixed"}
+        per: dict = {}
+        for r in at:
+            f = fixed[(r["home"], r["camera"])]
+            if r["error"] is None or not f["error"]:
+                continue
+            per.setdefault(r["config"], []).append(
+                ((r["error"] ** 2 * r["cpu_s"]) / (f["error"] ** 2 * f["cpu_s"]), r["cpu_s"] / f["cpu_s"],
+                 r["error"] / f["error"]))
+        out[str(width)] = {c: {"error2_cpu_over_fixed": round(float(np.median([x[0] for x in v])), 3),
+                               "cpu_over_fixed": round(float(np.median([x[1] for x in v])), 3),
+                               "error_over_fixed": round(float(np.median([x[2] for x in v])), 3),
+                               "panoramas": len(v)} for c, v in per.items()}
+    return out
+
+
+def run(args) -> dict:
+    """The bench (module docstring); --quick: one panorama at 64 x 32, two seeds, 64-spp reference."""
+    quick = bool(getattr(args, "quick", False))
+    demo = resolve_config("demo")
+    t0 = time.perf_counter()
+    rows: list[dict] = []
+    ref_samples = 64 if quick else REFERENCE_SAMPLES
+    pans = [(0, 0)] if quick else [(i, c) for i in range(SELECTED_HOMES) for c in range(SELECTED_CAMERAS)]
+    with tempfile.TemporaryDirectory(prefix="cuboidmaps-bench-paired-") as tmp:
+        tmp = Path(tmp)
+        for index, cam in pans:
+            rows += _panorama(tmp, demo, index, cam, 64 if quick else WIDTH, 2 if quick else SEEDS, False, ref_samples)
+        for index, cam in ([] if quick else pans):
+            if not settings_mod.scene_facts(generate_home(demo.seed, index, demo.plan), cam)["lit_only_indirectly"]:
+                rows += _panorama(tmp, demo, index, cam, WIDE_WIDTH, WIDE_SEEDS, True, ref_samples)
+    return {"quick": quick, "summary": summarise(rows), "reference_samples": ref_samples,
+            "bench_seconds": round(time.perf_counter() - t0, 1), "table": rows}
