@@ -71,15 +71,15 @@ def test_room_lit_only_through_a_passageway_gets_deeper_diffuse_and_guiding(monk
 def test_noise_target_denoiser_follows_the_width():
     p = STD[0]
     pre = lambda w, t=0.02: ST.select(p, 16, camera=0, resolution=w, noise_target=t)["cycles"]  # noqa: E731
-    assert pre(128)["denoising_prefilter"] == "FAST" and pre(128)["denoising_quality"] == "BALANCED"
-    assert pre(ST.ACCURATE_PREFILTER_FROM_WIDTH - 2)["denoising_prefilter"] == "FAST"
+    assert pre(128)["denoising_prefilter"] == "NONE" and pre(128)["denoising_quality"] == "BALANCED"
+    assert pre(ST.ACCURATE_PREFILTER_FROM_WIDTH - 2)["denoising_prefilter"] == "NONE"
     for w in (ST.ACCURATE_PREFILTER_FROM_WIDTH, 512, None):
         assert pre(w)["denoising_prefilter"] == "ACCURATE" and pre(w)["denoising_quality"] == "HIGH"
     # without a noise target every width keeps the fixed preset's denoiser
     for w in (64, 128, 512):
         c = ST.select(p, 16, camera=0, resolution=w)["cycles"]
         assert (c["denoising_quality"], c["denoising_prefilter"]) == ("HIGH", "ACCURATE")
-    assert "FAST" in ST.select(p, 16, camera=0, resolution=128, noise_target=0.02)["reasons"]["denoiser"]
+    assert "no prefilter" in ST.select(p, 16, camera=0, resolution=128, noise_target=0.02)["reasons"]["denoiser"]
     assert "ACCURATE" in ST.select(p, 16, camera=0, resolution=256, noise_target=0.02)["reasons"]["denoiser"]
 
 
@@ -221,6 +221,22 @@ def test_paired_bench_config_stats_known_answers():
     x = summarise(rows)["128"]["x"]
     # per panorama error^2 x CPU over the fixed's: 0.5 and 2.0 -> median 1.25; CPU 2 and 0.5; error 0.5 and 2
     assert x == {"error2_cpu_over_fixed": 1.25, "cpu_over_fixed": 1.25, "error_over_fixed": 1.25, "panoramas": 2}
+    # the pilots section: predicted over measured 0.5 and 2.0 -> median 1.25, log-sd ln 2
+    pil = summarise(rows + [{"section": "pilots", "predicted_over_measured": [0.5, 2.0]}])["pilots"]
+    assert pil["median_predicted_over_measured"] == 1.25 and pil["pairs"] == 2 and pil["panoramas"] == 1
+    assert math.isclose(pil["log_sd"], math.log(2), abs_tol=1e-3)
+    assert summarise(rows)["128"]["x"] == x and "pilots" not in summarise(rows)
+
+
+def test_pilot_prediction_carries_the_pilots_error_to_the_final_render():
+    """paired_bench.pilot_prediction: two pilots of 2 samples on a quarter of the pixels (4 x
+    1/4 = 1 sample's worth at full size) predict error / sqrt(16) at 16 spp."""
+    from cuboidmaps.datasets.synthetic.paired_bench import pilot_prediction
+
+    rec = {"pilot_error": 0.08, "pilot_samples": 4, "pilot_resolution": [64, 32]}
+    assert math.isclose(pilot_prediction(rec, 128, 16), 0.02)
+    assert math.isclose(pilot_prediction(rec, 128, 4), 0.04)
+    assert pilot_prediction({**rec, "pilot_error": None}, 128, 16) is None
 
 
 def test_pilot_noise_known_answers():
@@ -260,8 +276,8 @@ def test_pilot_noise_known_answers():
 
 def test_noise_target_selects_the_tree_and_a_cheaper_denoiser():
     """With a noise target: the light tree from LIGHT_TREE_NOISE_TARGET_MIN emitters, off in a
-    space lit only through a passageway whatever the count; the denoiser at BALANCED / FAST
-    under 256 wide. Without one the settings (and so a dataset's bytes) are as before."""
+    space lit only through a passageway whatever the count; the denoiser at BALANCED without a
+    prefilter under 256 wide. Without one the settings (and so a dataset's bytes) are as before."""
     lit = lambda p: {li.space for li in p.lights} | {w.spaces[0] for w in p.windows}  # noqa: E731
     p, k = _cam_where(lambda p, k, c: c.space not in lit(p))
     k_lit = next(j for j, c in enumerate(p.cameras) if c.space in lit(p))
@@ -270,7 +286,7 @@ def test_noise_target_selects_the_tree_and_a_cheaper_denoiser():
     target = ST.select(p, 16, camera=k_lit, resolution=128, noise_target=0.02)
     assert not plain["cycles"]["use_light_tree"] and not target["cycles"]["use_light_tree"]
     assert (plain["cycles"]["denoising_quality"], plain["cycles"]["denoising_prefilter"]) == ("HIGH", "ACCURATE")
-    assert (target["cycles"]["denoising_quality"], target["cycles"]["denoising_prefilter"]) == ("BALANCED", "FAST")
+    assert (target["cycles"]["denoising_quality"], target["cycles"]["denoising_prefilter"]) == ("BALANCED", "NONE")
     assert "BALANCED" in target["reasons"]["denoiser"] and "noise target" in target["reasons"]["light_tree"]
     many = dataclasses.replace(p, lights=p.lights * (ST.LIGHT_TREE_NOISE_TARGET_MIN // len(p.lights) + 1))
     assert ST.scene_facts(many, k_lit)["emitters"] >= ST.LIGHT_TREE_NOISE_TARGET_MIN
@@ -360,11 +376,16 @@ def test_paired_bench_quick_run():
 
     out = run(argparse.Namespace(quick=True))
     s = out["summary"]["64"]
-    assert set(s) == {"fixed", "selection", "selection_8_bounces", "tree_on", "tree_off", "prefilter_fast",
-                      "prefilter_accurate"}
+    assert set(s) == {"fixed", "selection", "selection_8_bounces", "tree_on", "tree_off", "prefilter_none",
+                      "prefilter_fast", "prefilter_accurate"}
     assert s["fixed"] == {"error2_cpu_over_fixed": 1.0, "cpu_over_fixed": 1.0, "error_over_fixed": 1.0, "panoramas": 1}
-    rows = {r["config"]: r for r in out["table"]}
+    rows = {r["config"]: r for r in out["table"] if r["section"] == "paired"}
     assert rows["selection_8_bounces"]["diffuse_bounces"] == ST.DIFFUSE_BASE
     assert rows["tree_on"]["light_tree"] and not rows["tree_off"]["light_tree"]
-    assert rows["prefilter_fast"]["prefilter"] == "FAST"
-    assert all(r["error"] > 0 and r["cpu_s"] > 0 and r["seeds"] == 2 for r in out["table"])
+    assert rows["prefilter_fast"]["prefilter"] == "FAST" and rows["prefilter_none"]["prefilter"] == "NONE"
+    assert all(r["error"] > 0 and r["cpu_s"] > 0 and r["seeds"] == 2 for r in rows.values())
+    from cuboidmaps.datasets.synthetic.paired_bench import PILOT_REPS
+    (pil,) = [r for r in out["table"] if r["section"] == "pilots"]
+    assert pil["pilot_pairs"] == PILOT_REPS and len(pil["predicted_noise"]) == PILOT_REPS
+    assert all(p > 0 for p in pil["predicted_noise"]) and pil["measured_noise"] == rows["selection"]["noise"]
+    assert out["summary"]["pilots"]["pairs"] == PILOT_REPS

@@ -15,12 +15,22 @@ reference (`settings.reference` at REFERENCE_SAMPLES spp, its own seed):
 Configurations (16 spp): `fixed` (bench.fixed_preset), `selection` (the selection with a
 noise target, its samples fixed here), `selection_8_bounces` (its diffuse depth at the old 8),
 `tree_on` / `tree_off` (its light tree either way: one of them is the selection),
-`prefilter_fast` / `prefilter_accurate` (its denoiser with the FAST prefilter at quality
-BALANCED / the ACCURATE one at HIGH). At the demo's width (WIDE_WIDTH) the panoramas whose
-camera space has its own fixture or window take `fixed`, both prefilters and the tree either
-way, with WIDE_SEEDS seeds. Per configuration the summary gives the median over panoramas of
+`prefilter_none` / `prefilter_fast` / `prefilter_accurate` (its denoiser at quality BALANCED
+without a prefilter / with the FAST one, the ACCURATE one at HIGH). At the demo's width
+(WIDE_WIDTH) the panoramas whose camera space has its own fixture or window take `fixed`, the
+three prefilters and the tree either way, with WIDE_SEEDS seeds. Per configuration the summary gives the median over panoramas of
 error^2 x CPU over the fixed preset's (below 1: a better use of the time), of the CPU fraction
 and of the error ratio.
+
+Section `pilots` (at WIDTH): what the noise target's pilots predict against what they are
+meant to predict. PILOT_REPS pilot pairs per panorama with their own seeds
+(`render_job.noise_target_samples`, the selection's own pilots; the render after them capped
+at MIN_SAMPLES so that it costs little), each pair's unscaled estimate carried to the
+selection's 16 spp (`settings.predicted_error`), against the `selection` configuration's
+measured noise (its faces' spread over the same SEEDS seeds, not its error against the
+reference, which also holds the denoiser's bias). The summary gives the median of predicted
+over measured over every pair and panorama, and the standard deviation of its logarithm (the
+pilots' scatter, the measured noise's own uncertainty with SEEDS seeds included).
 """
 from __future__ import annotations
 
@@ -40,6 +50,10 @@ from .plan import generate_home
 from .render_job import label_items
 
 SEEDS, WIDE_SEEDS = 6, 4
+#: Pilot pairs per panorama in section `pilots`, and their seeds' offset from the panorama's
+#: (each pair takes seed + 1, + 2 as the dataset's renders do).
+PILOT_REPS = 8
+PILOT_SEED_OFFSET = 104729
 WIDTH, WIDE_WIDTH = 128, 256
 REFERENCE_SAMPLES = 256
 
@@ -53,7 +67,8 @@ def configurations(plan, camera: int, width: int, samples: int, wide: bool) -> d
         out["selection_8_bounces"] = settings_mod.with_cycles(sel, diffuse_bounces=settings_mod.DIFFUSE_BASE)
     out["tree_on"] = settings_mod.with_cycles(sel, use_light_tree=True)
     out["tree_off"] = settings_mod.with_cycles(sel, use_light_tree=False)
-    out["prefilter_fast"] = settings_mod.with_cycles(sel, **settings_mod.NOISE_TARGET_DENOISER)
+    out["prefilter_none"] = settings_mod.with_cycles(sel, **settings_mod.NOISE_TARGET_DENOISER)
+    out["prefilter_fast"] = settings_mod.with_cycles(sel, denoising_quality="BALANCED", denoising_prefilter="FAST")
     out["prefilter_accurate"] = settings_mod.with_cycles(sel, **settings_mod.FIXED_DENOISER)
     return out
 
@@ -80,6 +95,12 @@ def _panorama(tmp: Path, demo, index: int, cam: int, width: int, n_seeds: int, w
     seeds = side_seeds(index, cam, n_seeds)
     variants = [{"name": "ref", "settings": settings_mod.reference(ref_samples), "seed": REFERENCE_SEEDS[0]}]
     variants += [{"name": f"{c}_{j}", "settings": s, "seed": sd} for c, s in configs.items() for j, sd in enumerate(seeds)]
+    pilot_seeds = [] if wide else [s + PILOT_SEED_OFFSET for s in side_seeds(index, cam, PILOT_REPS)]
+    if pilot_seeds:  # the selection's pilots; the render after them capped at MIN_SAMPLES (cheap)
+        cheap = settings_mod.select(plan, settings_mod.MIN_SAMPLES, camera=cam, resolution=width,
+                                    noise_target=settings_mod.NOISE_TARGET)
+        variants += [{"name": f"pilot_{j}", "settings": cheap, "noise_target": settings_mod.NOISE_TARGET, "seed": sd}
+                     for j, sd in enumerate(pilot_seeds)]
     d = tmp / f"paired_{width}_{index}_{cam}"
     r = blender.run_job(JOB, {"index": index, "seed": 0, "plan_config": demo.plan.to_json(), "camera": cam,
                               "resolution": width, "variants": variants, "out_dir": str(d)}, threads=2)
@@ -94,13 +115,39 @@ def _panorama(tmp: Path, demo, index: int, cam: int, width: int, n_seeds: int, w
                      "diffuse_bounces": s["cycles"]["diffuse_bounces"], "light_tree": bool(s["cycles"]["use_light_tree"]),
                      "prefilter": s["cycles"]["denoising_prefilter"],
                      **{k: None if v is None else round(v, 5) for k, v in st.items()}, "cpu_s": round(cpu, 3)})
+    if pilot_seeds:
+        measured = next(x["noise"] for x in rows if x["config"] == "selection")
+        pred = [pilot_prediction(r["noise"][f"pilot_{j}"], width, demo.samples) for j in range(len(pilot_seeds))]
+        pred = [p for p in pred if p is not None]
+        rows.append({"section": "pilots", "width": width, "home": plan.id, "camera": plan.cameras[cam].id,
+                     "pilot_pairs": len(pilot_seeds), "samples": demo.samples, "measured_noise": measured,
+                     "predicted_noise": [round(p, 5) for p in pred],
+                     "predicted_over_measured": [round(p / measured, 4) for p in pred] if measured else []})
     return rows
+
+
+def pilot_prediction(record: dict, width: int, samples: int) -> float | None:
+    """The noise one pilot pair predicts at `samples` spp and `width` (unscaled, as
+    settings.noise_samples reads it before PILOT_NOISE_FACTOR), from a
+    `render_job.noise_target_samples` record."""
+    if record["pilot_error"] is None:
+        return None
+    w, h = record["pilot_resolution"]
+    frac = (w * h) / (width * (width // 2))
+    return settings_mod.predicted_error(record["pilot_error"], record["pilot_samples"], samples, frac)
 
 
 def summarise(rows: list[dict]) -> dict:
     """Per width and configuration: medians over panoramas of error^2 x CPU over the fixed
-    preset's, of CPU over the fixed preset's and of error over the fixed preset's."""
+    preset's, of CPU over the fixed preset's and of error over the fixed preset's; under
+    "pilots" (where the section ran) the median and log-sd of predicted over measured noise."""
     out: dict = {}
+    pilots = [x for r in rows if r.get("section") == "pilots" for x in r["predicted_over_measured"]]
+    if pilots:
+        out["pilots"] = {"median_predicted_over_measured": round(float(np.median(pilots)), 3),
+                         "log_sd": round(float(np.std(np.log(pilots))), 3), "pairs": len(pilots),
+                         "panoramas": sum(r.get("section") == "pilots" for r in rows)}
+    rows = [r for r in rows if r.get("section") != "pilots"]
     for width in sorted({r["width"] for r in rows}):
         at = [r for r in rows if r["width"] == width]
         fixed = {(r["home"], r["camera"]): r for r in at if r["config"] == "fixed"}

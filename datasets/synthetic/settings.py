@@ -34,7 +34,7 @@ The scene facts (`scene_facts`) are properties of the plan and of the camera's s
   the bench measured that it lowers the error per second (`GUIDING_WHERE_INDIRECT`);
 - samples -> adaptive sampling (>= ADAPTIVE_FROM_SAMPLES) and the denoiser (below
   DENOISE_BELOW_SAMPLES, with or without a noise target; with one and under
-  ACCURATE_PREFILTER_FROM_WIDTH wide at quality BALANCED with the FAST prefilter, for 0.15
+  ACCURATE_PREFILTER_FROM_WIDTH wide at quality BALANCED with no prefilter, for 0.15
   CPU-s less per 128 x 64 render; from that width the ACCURATE prefilter, measured better per
   CPU-s there); emitters -> the light tree (only from
   LIGHT_TREE_MIN_LIGHTS at fixed samples: with a home's 13 it doubled the error and cost more;
@@ -88,18 +88,27 @@ DENOISE_BELOW_SAMPLES = 512
 ADAPTIVE_FROM_SAMPLES = 16
 ADAPTIVE_THRESHOLD = 0.01
 #: The denoiser of a render with a noise target under ACCURATE_PREFILTER_FROM_WIDTH wide: OIDN at
-#: quality BALANCED with the FAST prefilter.
+#: quality BALANCED with no prefilter (the albedo and normal passes used as rendered).
 #: HIGH with the ACCURATE prefilter (the fixed preset's) costs about 0.15 CPU-s per 128 x 64 render
 #: whatever the samples (8 spp: 0.57 CPU-s against 0.42, tree on), a sixth of a 16-spp render, and
 #: lowers the faces' ambient error no further (8 spp, 6 demo panoramas x 4 seeds, medians: 4.9 %
 #: against 4.8 %, noise 3.1 % against 3.3 %; FAST quality 5.7 %; bench notes in docs/accuracy_time.md).
+#: No prefilter rather than FAST: on these diffuse faces the guiding passes are clean after a few
+#: samples, and FAST's joint filtering of colour and guides blurs the small faces' edges (16 spp,
+#: same seeds, tree off: `bench synth-paired` at 128 x 64, error^2 x CPU over the fixed preset's
+#: 0.58 and 0.62 against FAST's 0.69 and 0.74 in two runs at the same CPU, error 1.06 against
+#: 1.14 of the fixed preset's; on 12 demo panoramas x 10 seeds 1.08 against 1.16, lower on 7 of
+#: 12; 2026-12-15, docs/accuracy_time.md, "Third pass").
 #: From ACCURATE_PREFILTER_FROM_WIDTH wide the ACCURATE prefilter pays for itself (same seeds a
 #: side, 16 spp, tree on, errors against 256-spp references): at 256 x 128, 1.9, 1.6, 1.1 % in
 #: 3.0-3.7 CPU-s against FAST's 2.6, 1.8, 1.2 % in 2.7-3.2 (error^2 x CPU lower on 3 of 3 demo
 #: panoramas; FAST's bias on small faces dominates once the noise is low); at 512 x 256, 1.6 and
 #: 1.0 % against 2.0 and 1.0 % for 15 % more CPU (lower on 1, 9 % higher on the other). Quality
-#: HIGH and BALANCED were bit-identical with the FAST prefilter (docs/accuracy_time.md).
-NOISE_TARGET_DENOISER = {"denoising_quality": "BALANCED", "denoising_prefilter": "FAST"}
+#: HIGH and BALANCED were bit-identical with the FAST prefilter (docs/accuracy_time.md). No
+#: prefilter at 256 x 128 (synth-paired, 4 seeds, two runs): error^2 x CPU 0.68 and 0.77 against
+#: ACCURATE's 0.72 and 0.68, error 1.07 against 0.97, 1.8 times ACCURATE's on one of the 4
+#: panoramas: ACCURATE kept there.
+NOISE_TARGET_DENOISER = {"denoising_quality": "BALANCED", "denoising_prefilter": "NONE"}
 FIXED_DENOISER = {"denoising_quality": "HIGH", "denoising_prefilter": "ACCURATE"}
 ACCURATE_PREFILTER_FROM_WIDTH = 256
 #: The light tree is for many emitters. On a glossy glazed home with 13 (fixtures, windows' portals,
@@ -133,11 +142,14 @@ PILOT_SAMPLES = 2
 #: with 1 / sqrt(pixels x samples), so a quarter of the pixels measures it at a quarter of the cost.
 PILOT_DOWNSCALE = 2
 MIN_SAMPLES = 4
-#: The pilots' estimate is low where the light arrives by rare bright paths (without the light
-#: tree most of all): two 2-sample pilots on a quarter of the pixels see fewer of them than the
-#: final render. Measured noise over predicted in bench synth's selected section (6 demo
-#: panoramas x 6 renders, tree off, 2026-12-15): 1.78, 1.19, 1.10, 0.97, 0.68, 1.97; the pilots'
-#: error is scaled by the median before the samples are chosen.
+#: An allowance for what an error target holds beside the noise. Against the error with the
+#: reference, the selection's noise seemed under-predicted (bench synth's selected section, 6 demo
+#: panoramas x 6 renders, tree off: measured over predicted 1.78, 1.19, 1.10, 0.97, 0.68, 1.97;
+#: the median, 1.15, scales the pilots' error before the samples are chosen). Measured apart
+#: (docs/accuracy_time.md, "Third pass": 12 panoramas, 20 seeds, 8 pilot pairs each), the pilots
+#: over-predict the noise itself a little (1.14 on the median; `bench synth-paired`'s section
+#: `pilots` 0.98 against 6 seeds); the rest of that error is the denoiser's bias, which the
+#: factor stands in for where the target is an error against a reference.
 PILOT_NOISE_FACTOR = 1.15
 
 
@@ -248,24 +260,25 @@ def _denoise_needed(f: dict) -> tuple[bool, str]:
     why = (f"samples {f['samples']} < {DENOISE_BELOW_SAMPLES}: denoised (the thesis rule's face ambient "
            f"cuts noisy pixels at ambient_max; undenoised it was further off, bench synth)")
     if f.get("noise_target") is not None:
-        if _fast_prefilter(f):
-            why += (f"; {f['resolution']} wide (< {ACCURATE_PREFILTER_FROM_WIDTH}): quality BALANCED, prefilter "
-                    f"FAST (HIGH / ACCURATE cost 0.15 CPU-s more at 128 x 64 for no lower error)")
+        if _light_prefilter(f):
+            why += (f"; {f['resolution']} wide (< {ACCURATE_PREFILTER_FROM_WIDTH}): quality BALANCED, no "
+                    f"prefilter (HIGH / ACCURATE cost 0.15 CPU-s more at 128 x 64 for no lower error; FAST "
+                    f"blurred small faces' edges)")
         else:
             why += (f"; {f['resolution'] or 'unknown'} wide: quality HIGH, prefilter ACCURATE (from "
                     f"{ACCURATE_PREFILTER_FROM_WIDTH} wide its lower bias on small faces outweighs its cost)")
     return True, why
 
 
-def _fast_prefilter(f: dict) -> bool:
-    """With a noise target, the FAST prefilter below ACCURATE_PREFILTER_FROM_WIDTH wide (a known
-    width only); ACCURATE at and above it."""
+def _light_prefilter(f: dict) -> bool:
+    """With a noise target, NOISE_TARGET_DENOISER (no prefilter) below
+    ACCURATE_PREFILTER_FROM_WIDTH wide (a known width only); the ACCURATE prefilter at and above it."""
     return f.get("resolution") is not None and int(f["resolution"]) < ACCURATE_PREFILTER_FROM_WIDTH
 
 
 def _denoiser_on(f: dict) -> dict:
-    fast = f.get("noise_target") is not None and _fast_prefilter(f)
-    return {"use_denoising": True, **(NOISE_TARGET_DENOISER if fast else FIXED_DENOISER)}
+    light = f.get("noise_target") is not None and _light_prefilter(f)
+    return {"use_denoising": True, **(NOISE_TARGET_DENOISER if light else FIXED_DENOISER)}
 
 
 def _light_tree_needed(f: dict) -> tuple[bool, str]:
@@ -380,13 +393,13 @@ CALIBRATION = {
                                  "more CPU than 8 (docs/accuracy_time.md)"},
         "unclamped": {"face_ambient_bias": 0.0, "time_saved_fraction": 0.0, "note": "bit-identical"},
     },
-    #: bench synth, section "selected" (6 demo panoramas, 128 x 64, 2026-12-15, 6 renders a side):
-    #: the selection's labels' bias against the full-effects reference (median; paired_bias of two
-    #: seed-sharing pairs), its CPU time with the fixed preset's error as its noise target over the
-    #: fixed preset's (median), and its error over the fixed preset's (median).
-    #: held_out: the same on demo homes 3-5 (docs/accuracy_time.md).
-    "selection": {"label_error_vs_reference": 0.0007, "time_fraction_at_the_fixed_error_as_target": 0.61,
-                  "error_over_fixed": 0.97, "held_out": {"time_fraction": 0.71, "error_over_fixed": 0.89},
+    #: bench synth, section "selected" (6 demo panoramas, 128 x 64, 2026-12-15 12:55 UTC, 12
+    #: renders a side): the selection's labels' bias against the full-effects reference (median;
+    #: paired_bias of two seed-sharing pairs), its CPU time with the fixed preset's error as its
+    #: noise target over the fixed preset's (median), and its error over the fixed preset's
+    #: (median). held_out: the same on demo homes 3-5 (docs/accuracy_time.md).
+    "selection": {"label_error_vs_reference": 0.0007, "time_fraction_at_the_fixed_error_as_target": 0.63,
+                  "error_over_fixed": 1.12, "held_out": {"time_fraction": 0.66, "error_over_fixed": 0.93},
                   "source": "cuboidmaps bench synth (selected), docs/accuracy_time.md"},
 }
 
