@@ -234,9 +234,11 @@ def fixed_preset(plan, samples: int) -> dict:
 #: Renders a side (the fixed preset and the selection) with independent seeds, the j-th seed
 #: the panorama's + j x SEED_STEP: each side's error is the RMS over them. One render's error
 #: over six faces scatters by about a third from seed to seed, and a 63-pixel face by +-11..18 %
-#: per render; with two a side the error ratio itself scattered by a fifth. They are cheap
-#: beside the 256-spp references (about 1 CPU-s against 10 each at 128 x 64).
-RENDERS_PER_SIDE = 6
+#: per render; with two a side the error ratio itself scattered by a fifth, and with six the
+#: same selection's section moved by 0.03 in time fraction between two runs (CPU timing and the
+#: small faces' heavy tails). They are cheap beside the 256-spp references (about 1 CPU-s
+#: against 10 each at 128 x 64): twelve add about 25 s to the bench.
+RENDERS_PER_SIDE = 12
 QUICK_RENDERS_PER_SIDE = 2
 SEED_STEP = 7919
 #: The seeds of the full-effects references (and of the high-sample renders paired with them).
