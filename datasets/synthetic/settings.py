@@ -93,8 +93,8 @@ ADAPTIVE_THRESHOLD = 0.01
 #: whatever the samples (8 spp: 0.57 CPU-s against 0.42, tree on), a sixth of a 16-spp render, and
 #: lowers the faces' ambient error no further (8 spp, 6 demo panoramas x 4 seeds, medians: 4.9 %
 #: against 4.8 %, noise 3.1 % against 3.3 %; FAST quality 5.7 %; bench notes in docs/accuracy_time.md).
-#: No prefilter rather than FAST: on these diffuse faces the guiding passes are clean after a few
-#: samples, and FAST's joint filtering of colour and guides blurs the small faces' edges (16 spp,
+#: No prefilter rather than FAST: on these diffuse faces the albedo and normal passes are nearly
+#: clean after a few samples, so filtering them buys nothing, and the labels came out closer (16 spp,
 #: same seeds, tree off: `bench synth-paired` at 128 x 64, error^2 x CPU over the fixed preset's
 #: 0.58 and 0.62 against FAST's 0.69 and 0.74 in two runs at the same CPU, error 1.06 against
 #: 1.14 of the fixed preset's; on 12 demo panoramas x 10 seeds 1.08 against 1.16, lower on 7 of
@@ -263,7 +263,7 @@ def _denoise_needed(f: dict) -> tuple[bool, str]:
         if _light_prefilter(f):
             why += (f"; {f['resolution']} wide (< {ACCURATE_PREFILTER_FROM_WIDTH}): quality BALANCED, no "
                     f"prefilter (HIGH / ACCURATE cost 0.15 CPU-s more at 128 x 64 for no lower error; FAST "
-                    f"blurred small faces' edges)")
+                    f"was further off, bench synth-paired)")
         else:
             why += (f"; {f['resolution'] or 'unknown'} wide: quality HIGH, prefilter ACCURATE (from "
                     f"{ACCURATE_PREFILTER_FROM_WIDTH} wide its lower bias on small faces outweighs its cost)")
