@@ -225,10 +225,8 @@ def label_values_of(d: Path, name: str, faces, lights, min_pixels: int = 20) -> 
 def fixed_preset(plan, samples: int) -> dict:
     """The settings every panorama of a home got before the selection was per panorama (issue
     16): the home's selection with 8 diffuse bounces and the light tree on."""
-    s = settings_mod.select(plan, samples)
-    s["cycles"].update(diffuse_bounces=settings_mod.DIFFUSE_BASE, use_light_tree=True)
-    s["cycles"]["max_bounces"] = s["cycles"]["diffuse_bounces"] + s["cycles"]["glossy_bounces"]
-    return s
+    return settings_mod.with_cycles(settings_mod.select(plan, samples), diffuse_bounces=settings_mod.DIFFUSE_BASE,
+                                    use_light_tree=True)
 
 
 #: Renders a side (the fixed preset and the selection) with independent seeds, the j-th seed

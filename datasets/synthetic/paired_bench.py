@@ -82,8 +82,7 @@ def config_stats(runs: list[dict], ref: dict) -> dict:
     faces = [k for k in keys if k.startswith("f") and mean[k] > 0]
     noise = None
     if faces and len(runs) > 1:
-        rel_sd = [np.std([v[k] for v in runs], ddof=1) / mean[k] for k in faces]
-        noise = float(np.sqrt(np.mean(np.square(rel_sd))))
+        noise = rms([np.std([v[k] for v in runs], ddof=1) / mean[k] for k in faces])
     return {"error": rms(errs) if None not in errs else None,
             "noise": noise, "mean_bias": settings_mod.label_error(mean, ref)}
 
