@@ -170,7 +170,8 @@ def test_noise_samples_known_answers():
     assert ST.noise_samples(0.001, 4, 0.01) == ST.MIN_SAMPLES
     assert ST.noise_samples(0.5, 4, 0.01, hi=64) == 64
     assert ST.noise_samples(None, 4, 0.01, hi=32) == 32
-    assert ST.noise_samples(0.03, 4, 0.01) == 36  # 4 * 9 = 36, a multiple of 4
+    assert ST.noise_samples(0.03, 4, 0.01) == 36  # 4 * 9 = 36 exactly (no float round-up to 37)
+    assert ST.noise_samples(0.021, 4, 0.01) == 18  # 4 * 4.41 = 17.64, rounded up to a whole sample
     assert math.isclose(ST.predicted_error(0.02, 4, 16), 0.01)
     with pytest.raises(ValueError):
         ST.noise_samples(0.02, 4, 0.0)

@@ -126,7 +126,13 @@ LIGHT_TREE_MIN_LIGHTS = 64
 #: 11:20 run, docs/accuracy_time.md). So with a
 #: noise target the tree follows the same rule as at fixed samples (from 64 emitters), and is off
 #: in a space lit only through a passageway whatever the count (home0001 pano00: 3.9 % without
-#: against 7.4 % with, at 16 spp: the tree picks lights behind walls).
+#: against 7.4 % with, at 16 spp: the tree picks lights behind walls). Scored instead by the CPU
+#: at which the labels reach the fixed preset's error (synth-paired's time_at_fixed_error, 16 seeds
+#: on 8 demo panoramas: docs/accuracy_time.md, "Fourth pass") the tree on was ahead, 0.70 against
+#: 1.11 on the median, since the tree lowers the denoiser's bias; but with the noise target's
+#: pilots, which measure the undenoised noise, it over-sampled: bench synth 0.83 of the fixed
+#: preset's CPU at 1.05 of its error, homes 3-5 1.02 at 0.89, against 0.60 / 1.18 and 0.65 / 0.95
+#: without it (whole samples both). So the rule stays.
 LIGHT_TREE_NOISE_TARGET_MIN = LIGHT_TREE_MIN_LIGHTS
 #: Path guiding in spaces lit only through a passageway, if it lowered the error per second. It did
 #: not: at 16 spp 9.9 % in 1.14 CPU-s against 4.1 % in 0.92 without, at 64 spp 5.0 % against 2.0 %
@@ -565,13 +571,14 @@ def noise_samples(pilot_error: float | None, pilot_samples: int, target: float =
     """Samples per pixel that bring a relative error measured by pilots of `pilot_samples`
     (both together) at `pixel_fraction` of the final's pixels to `target`. A face's mean
     averages independent pixels, so its noise falls as 1 / sqrt(pixels x samples):
-    n = pilot_samples * pixel_fraction * (pilot_error / target)^2, rounded up to a multiple
-    of 4 and kept in [lo, hi]. No measurement (None): `hi`."""
+    n = pilot_samples * pixel_fraction * (pilot_error / target)^2, rounded up to a whole
+    sample (a multiple of 4 until 2026-12-15, which overshot by 2 samples on the average, a
+    tenth of a 20-spp render) and kept in [lo, hi]. No measurement (None): `hi`."""
     if not target > 0:
         raise ValueError(f"noise target must be > 0, got {target}")
     if pilot_error is None:
         return int(hi)
-    n = math.ceil(pilot_samples * pixel_fraction * (pilot_error / target) ** 2 / 4.0) * 4
+    n = math.ceil(pilot_samples * pixel_fraction * (pilot_error / target) ** 2 - 1e-9)
     return int(min(max(n, lo), hi))
 
 
