@@ -71,6 +71,8 @@ def register(sub) -> None:
     p.add_argument("--out", help="folder for a bench's plots and tables, for benches that write them (accuracy-time)")
     p.add_argument("--train-budget", type=float, help="accuracy-time: run train-sweep's full grid, starting no new "
                                                       "milestone after this many seconds (default: its quick shape)")
+    p.add_argument("--seeds", type=int, help="synth-paired: seeds a configuration at 128 wide (default 6)")
+    p.add_argument("--homes", type=int, help="synth-paired: the first K demo homes (default 3, bench synth's)")
     p.set_defaults(func=main)
 
 

@@ -222,11 +222,66 @@ def test_paired_bench_config_stats_known_answers():
     x = summarise(rows)["128"]["x"]
     # per panorama error^2 x CPU over the fixed's: 0.5 and 2.0 -> median 1.25; CPU 2 and 0.5; error 0.5 and 2
     assert x == {"error2_cpu_over_fixed": 1.25, "cpu_over_fixed": 1.25, "error_over_fixed": 1.25, "panoramas": 2}
+    assert "time_at_fixed_error_over_fixed" not in x  # rows without noise and 1-spp CPU: no bound
     # the pilots section: predicted over measured 0.5 and 2.0 -> median 1.25, log-sd ln 2
     pil = summarise(rows + [{"section": "pilots", "predicted_over_measured": [0.5, 2.0]}])["pilots"]
     assert pil["median_predicted_over_measured"] == 1.25 and pil["pairs"] == 2 and pil["panoramas"] == 1
     assert math.isclose(pil["log_sd"], math.log(2), abs_tol=1e-3)
     assert summarise(rows)["128"]["x"] == x and "pilots" not in summarise(rows)
+
+
+def test_time_at_error_known_answers():
+    """paired_bench.time_at_error: error^2 = B^2 + noise^2 x 16 / n, B^2 the seeds' mean bias
+    less noise^2 / seeds; CPU linear through the 1-spp and 16-spp renders."""
+    from cuboidmaps.datasets.synthetic.paired_bench import time_at_error
+
+    # mean bias 2 % over 4 seeds of noise 4 %: all of it is the mean's noise (0.04 / 2), B = 0
+    n, cpu = time_at_error(0.04, 0.02, 4, 16, 1.6, 0.1, 0.03)
+    assert math.isclose(n, 16 * 0.04 ** 2 / 0.03 ** 2) and math.isclose(cpu, 0.1 + 1.5 * (n - 1) / 15)
+    # a real bias: B^2 = 0.03^2 - 0.02^2 / 4 = 0.0008; target 4 %: n = 16 x 0.0004 / (0.0016 - 0.0008) = 8
+    n, cpu = time_at_error(0.02, 0.03, 4, 16, 1.6, 0.1, 0.04)
+    assert math.isclose(n, 8.0) and math.isclose(cpu, 0.1 + 1.5 * 7 / 15)
+    # the bias alone above the target: unreachable; a noise-free configuration below it: 1 spp
+    assert time_at_error(0.01, 0.05, 4, 16, 1.6, 0.1, 0.03) is None
+    assert time_at_error(0.0, 0.01, 4, 16, 1.6, 0.1, 0.03) == (1.0, 0.1)
+
+
+def test_paired_bench_bound_known_answers():
+    """summarise's bound: per configuration the median over panoramas of time_at_error's CPU at
+    the fixed preset's error over the fixed preset's CPU (inf where unreachable, counted)."""
+    from cuboidmaps.datasets.synthetic.paired_bench import summarise
+
+    def row(home, config, noise, bias, cpu, error=0.03):
+        return {"width": 128, "home": home, "camera": "c", "config": config, "error": error, "noise": noise,
+                "mean_bias": bias, "seeds": 4, "samples": 16, "cpu_s": cpu, "cpu_1spp_s": 0.1}
+
+    rows = [row("h", "fixed", 0.03, 0.015, 1.6), row("g", "fixed", 0.03, 0.015, 1.6), row("k", "fixed", 0.03, 0.015, 1.6),
+            # h: B = 0, n = 16 x (0.02 / 0.03)^2 = 7.11; g: the bias alone above 3 %; k: noise-free, 1 spp
+            row("h", "x", 0.02, 0.01, 0.8), row("g", "x", 0.01, 0.05, 0.8), row("k", "x", 0.0, 0.0, 0.8)]
+    s = summarise(rows)["128"]
+    t_hx = (0.1 + 0.7 * (16 * (0.02 / 0.03) ** 2 - 1) / 15) / 1.6
+    assert s["x"]["unreachable"] == 1 and s["x"]["time_at_fixed_error_over_fixed"] == round(t_hx, 3)  # median of 0.0625, t, inf
+    # fixed: B^2 = 0.015^2 - 0.03^2 / 4 = 0: n = 16, its own CPU -> 1.0 on every panorama
+    assert s["fixed"]["time_at_fixed_error_over_fixed"] == 1.0 and s["fixed"]["unreachable"] == 0
+    assert summarise([r for r in rows if r["home"] != "k"])["128"]["x"]["time_at_fixed_error_over_fixed"] is None
+
+
+def test_paired_bench_rejects_bad_seeds_and_homes():
+    """--seeds below 2 (no spread) and --homes outside the demo's are usage errors naming the
+    option, raised before any render."""
+    import argparse
+
+    from cuboidmaps.datasets.synthetic.generate import resolve_config
+    from cuboidmaps.datasets.synthetic.paired_bench import run
+    from cuboidmaps.errors import UsageError
+
+    with pytest.raises(UsageError, match="at least 2 seeds") as e:
+        run(argparse.Namespace(quick=True, seeds=1, homes=None))
+    assert e.value.field == "--seeds"
+    for bad in (0, resolve_config("demo").homes + 1):
+        with pytest.raises(UsageError, match="demo homes") as e:
+            run(argparse.Namespace(quick=True, seeds=None, homes=bad))
+        assert e.value.field == "--homes"
 
 
 def test_pilot_prediction_carries_the_pilots_error_to_the_final_render():
@@ -378,13 +433,16 @@ def test_paired_bench_quick_run():
     out = run(argparse.Namespace(quick=True))
     s = out["summary"]["64"]
     assert set(s) == {"fixed", "selection", "selection_8_bounces", "tree_on", "tree_off", "prefilter_none",
-                      "prefilter_fast", "prefilter_accurate"}
-    assert s["fixed"] == {"error2_cpu_over_fixed": 1.0, "cpu_over_fixed": 1.0, "error_over_fixed": 1.0, "panoramas": 1}
+                      "prefilter_fast", "prefilter_accurate", "undenoised"}
+    assert {k: s["fixed"][k] for k in ("error2_cpu_over_fixed", "cpu_over_fixed", "error_over_fixed", "panoramas")} == \
+        {"error2_cpu_over_fixed": 1.0, "cpu_over_fixed": 1.0, "error_over_fixed": 1.0, "panoramas": 1}
+    assert all(v["time_at_fixed_error_over_fixed"] is None or v["time_at_fixed_error_over_fixed"] > 0 for v in s.values())
     rows = {r["config"]: r for r in out["table"] if r["section"] == "paired"}
     assert rows["selection_8_bounces"]["diffuse_bounces"] == ST.DIFFUSE_BASE
     assert rows["tree_on"]["light_tree"] and not rows["tree_off"]["light_tree"]
     assert rows["prefilter_fast"]["prefilter"] == "FAST" and rows["prefilter_none"]["prefilter"] == "NONE"
     assert all(r["error"] > 0 and r["cpu_s"] > 0 and r["seeds"] == 2 for r in rows.values())
+    assert all(0 < r["cpu_1spp_s"] < r["cpu_s"] for r in rows.values())
     from cuboidmaps.datasets.synthetic.paired_bench import PILOT_REPS
     (pil,) = [r for r in out["table"] if r["section"] == "pilots"]
     assert pil["pilot_pairs"] == PILOT_REPS and len(pil["predicted_noise"]) == PILOT_REPS

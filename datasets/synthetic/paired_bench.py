@@ -16,11 +16,21 @@ Configurations (16 spp): `fixed` (bench.fixed_preset), `selection` (the selectio
 noise target, its samples fixed here), `selection_8_bounces` (its diffuse depth at the old 8),
 `tree_on` / `tree_off` (its light tree either way: one of them is the selection),
 `prefilter_none` / `prefilter_fast` / `prefilter_accurate` (its denoiser at quality BALANCED
-without a prefilter / with the FAST one, the ACCURATE one at HIGH). At the demo's width
+without a prefilter / with the FAST one, the ACCURATE one at HIGH), `undenoised` (the selection
+without a denoiser: the labels' bias without the denoiser's part; LABELS_ONLY, since a dataset
+keeps a denoised image for people and models). At the demo's width
 (WIDE_WIDTH) the panoramas whose camera space has its own fixture or window take `fixed`, the
 three prefilters and the tree either way, with WIDE_SEEDS seeds. Per configuration the summary gives the median over panoramas of
 error^2 x CPU over the fixed preset's (below 1: a better use of the time), of the CPU fraction
-and of the error ratio.
+and of the error ratio, and the bound `time_at_fixed_error_over_fixed`: the CPU at which the
+configuration would reach the fixed preset's error (`time_at_error`: its noise and bias measured
+here, CPU linear in the samples through a 1-spp render of it and the 16-spp ones) over the
+fixed preset's, as a sampler that knew each panorama's noise and bias would take it (pilots
+left out), and how many panoramas no sample count brings there (`unreachable`: the bias alone
+is above the fixed preset's error). Unlike error^2 x CPU, which treats the whole error as noise
+falling with the samples, it holds a bias that samples do not lower: it is the score issue 16's
+time target asks for. No best-of-configurations per panorama is taken: with SEEDS seeds the
+least of eight noisy estimates is biased low (docs/accuracy_time.md, "Fourth pass").
 
 Section `pilots` (at WIDTH): what the noise target's pilots predict against what they are
 meant to predict. PILOT_REPS pilot pairs per panorama with their own seeds
@@ -34,6 +44,7 @@ pilots' scatter, the measured noise's own uncertainty with SEEDS seeds included)
 """
 from __future__ import annotations
 
+import math
 import tempfile
 import time
 from pathlib import Path
@@ -41,6 +52,7 @@ from pathlib import Path
 import numpy as np
 
 from cuboidmaps import blender
+from cuboidmaps.errors import UsageError
 
 from . import settings as settings_mod
 from .bench import (JOB, REFERENCE_SEEDS, SELECTED_CAMERAS, SELECTED_HOMES, fixed_preset, label_values_of, rms,
@@ -56,6 +68,9 @@ PILOT_REPS = 8
 PILOT_SEED_OFFSET = 104729
 WIDTH, WIDE_WIDTH = 128, 256
 REFERENCE_SAMPLES = 256
+#: Configurations measured for the labels' estimator only: their image is not one a dataset keeps
+#: (undenoised at 16 spp: too noisy for people and models); no selection takes them.
+LABELS_ONLY = ("undenoised",)
 
 
 def configurations(plan, camera: int, width: int, samples: int, wide: bool) -> dict[str, dict]:
@@ -70,7 +85,26 @@ def configurations(plan, camera: int, width: int, samples: int, wide: bool) -> d
     out["prefilter_none"] = settings_mod.with_cycles(sel, **settings_mod.NOISE_TARGET_DENOISER)
     out["prefilter_fast"] = settings_mod.with_cycles(sel, denoising_quality="BALANCED", denoising_prefilter="FAST")
     out["prefilter_accurate"] = settings_mod.with_cycles(sel, **settings_mod.FIXED_DENOISER)
+    out["undenoised"] = settings_mod.with_cycles(sel, use_denoising=False)
     return out
+
+
+def time_at_error(noise: float, mean_bias: float, seeds: int, samples: int, cpu_s: float, cpu_1spp_s: float,
+                  target: float) -> tuple[float, float] | None:
+    """(samples, CPU seconds) at which a configuration measured at `samples` spp (its faces'
+    relative `noise` of one render, the `mean_bias` of its `seeds` renders' mean, CPU seconds
+    `cpu_s` there and `cpu_1spp_s` at 1 spp) reaches the relative error `target`, under
+    error^2 = B^2 + noise^2 x samples / n with B^2 = mean_bias^2 - noise^2 / seeds (the mean of
+    the seeds holds noise / sqrt(seeds); the reference's own noise stays in B, so B is an upper
+    bound) held constant in n (the denoiser's part falls slowly with the samples, the thesis
+    cut's on an undenoised image about as 1 / n: there n is an upper bound), at least 1 spp; the
+    CPU linear in the samples through the two measured renders. None where B >= target: no
+    sample count reaches it."""
+    b2 = max(mean_bias ** 2 - noise ** 2 / seeds, 0.0)
+    if target ** 2 <= b2:
+        return None
+    n = max(samples * noise ** 2 / (target ** 2 - b2), 1.0)
+    return n, cpu_1spp_s + (cpu_s - cpu_1spp_s) * (n - 1.0) / (samples - 1.0)
 
 
 def config_stats(runs: list[dict], ref: dict) -> dict:
@@ -94,6 +128,9 @@ def _panorama(tmp: Path, demo, index: int, cam: int, width: int, n_seeds: int, w
     seeds = side_seeds(index, cam, n_seeds)
     variants = [{"name": "ref", "settings": settings_mod.reference(ref_samples), "seed": REFERENCE_SEEDS[0]}]
     variants += [{"name": f"{c}_{j}", "settings": s, "seed": sd} for c, s in configs.items() for j, sd in enumerate(seeds)]
+    # each configuration at 1 spp: its fixed costs (the denoiser's, the render's), for time_at_error
+    variants += [{"name": f"{c}_1spp", "settings": settings_mod.with_cycles(s, samples=1), "seed": seeds[0]}
+                 for c, s in configs.items()]
     pilot_seeds = [] if wide else [s + PILOT_SEED_OFFSET for s in side_seeds(index, cam, PILOT_REPS)]
     if pilot_seeds:  # the selection's pilots; the render after them capped at MIN_SAMPLES (cheap)
         cheap = settings_mod.select(plan, settings_mod.MIN_SAMPLES, camera=cam, resolution=width,
@@ -113,7 +150,8 @@ def _panorama(tmp: Path, demo, index: int, cam: int, width: int, n_seeds: int, w
                      "config": c, "seeds": n_seeds, "samples": s["cycles"]["samples"],
                      "diffuse_bounces": s["cycles"]["diffuse_bounces"], "light_tree": bool(s["cycles"]["use_light_tree"]),
                      "prefilter": s["cycles"]["denoising_prefilter"],
-                     **{k: None if v is None else round(v, 5) for k, v in st.items()}, "cpu_s": round(cpu, 3)})
+                     **{k: None if v is None else round(v, 5) for k, v in st.items()}, "cpu_s": round(cpu, 3),
+                     "cpu_1spp_s": round(r["cpu_seconds"][f"{c}_1spp"], 4)})
     if pilot_seeds:
         measured = next(x["noise"] for x in rows if x["config"] == "selection")
         pred = [pilot_prediction(r["noise"][f"pilot_{j}"], width, demo.samples) for j in range(len(pilot_seeds))]
@@ -138,7 +176,8 @@ def pilot_prediction(record: dict, width: int, samples: int) -> float | None:
 
 def summarise(rows: list[dict]) -> dict:
     """Per width and configuration: medians over panoramas of error^2 x CPU over the fixed
-    preset's, of CPU over the fixed preset's and of error over the fixed preset's; under
+    preset's, of CPU over the fixed preset's and of error over the fixed preset's, and where the
+    rows carry what it reads `_bound`'s time_at_fixed_error_over_fixed and unreachable; under
     "pilots" (where the section ran) the median and log-sd of predicted over measured noise."""
     out: dict = {}
     pilots = [x for r in rows if r.get("section") == "pilots" for x in r["predicted_over_measured"]]
@@ -162,21 +201,53 @@ def summarise(rows: list[dict]) -> dict:
                                "cpu_over_fixed": round(float(np.median([x[1] for x in v])), 3),
                                "error_over_fixed": round(float(np.median([x[2] for x in v])), 3),
                                "panoramas": len(v)} for c, v in per.items()}
+        for c, v in _bound(at, fixed).items():
+            out[str(width)][c].update(v)
+    return out
+
+
+def _bound(rows: list[dict], fixed: dict) -> dict:
+    """Per configuration: time_at_error's CPU at the fixed preset's error over the fixed
+    preset's CPU, its median over panoramas (None where that median is unreachable) and the
+    count of panoramas where it is unreachable. Rows without the fields it reads are left out."""
+    need = ("noise", "mean_bias", "seeds", "samples", "cpu_s", "cpu_1spp_s")
+    per: dict = {}
+    for r in rows:
+        f = fixed[(r["home"], r["camera"])]
+        if any(r.get(k) is None for k in need) or not f.get("error"):
+            continue
+        t = time_at_error(r["noise"], r["mean_bias"], r["seeds"], r["samples"], r["cpu_s"], r["cpu_1spp_s"], f["error"])
+        per.setdefault(r["config"], []).append(math.inf if t is None else t[1] / f["cpu_s"])
+    out = {}
+    for c, v in per.items():
+        m = float(np.median(v))
+        out[c] = {"time_at_fixed_error_over_fixed": None if math.isinf(m) else round(m, 3),
+                  "unreachable": sum(math.isinf(x) for x in v)}
     return out
 
 
 def run(args) -> dict:
-    """The bench (module docstring); --quick: one panorama at 64 x 32, two seeds, 64-spp reference."""
+    """The bench (module docstring); --quick: one panorama at 64 x 32, two seeds, 64-spp reference.
+    --seeds N: seeds a configuration at WIDTH (default SEEDS; the bound's bias estimate tightens
+    with them: docs/accuracy_time.md's fourth pass took 16); --homes K: the first K demo homes
+    (default SELECTED_HOMES, bench synth's)."""
     quick = bool(getattr(args, "quick", False))
     demo = resolve_config("demo")
+    n_seeds, n_homes = getattr(args, "seeds", None), getattr(args, "homes", None)
+    if n_seeds is not None and n_seeds < 2:
+        raise UsageError(None, "--seeds", f"synth-paired needs at least 2 seeds a configuration (its noise is their "
+                                          f"spread), got {n_seeds}")
+    if n_homes is not None and not 1 <= n_homes <= demo.homes:
+        raise UsageError(None, "--homes", f"synth-paired takes 1 to {demo.homes} demo homes, got {n_homes}")
+    seeds = n_seeds or (2 if quick else SEEDS)
     t0 = time.perf_counter()
     rows: list[dict] = []
     ref_samples = 64 if quick else REFERENCE_SAMPLES
-    pans = [(0, 0)] if quick else [(i, c) for i in range(SELECTED_HOMES) for c in range(SELECTED_CAMERAS)]
+    pans = [(0, 0)] if quick else [(i, c) for i in range(n_homes or SELECTED_HOMES) for c in range(SELECTED_CAMERAS)]
     with tempfile.TemporaryDirectory(prefix="cuboidmaps-bench-paired-") as tmp:
         tmp = Path(tmp)
         for index, cam in pans:
-            rows += _panorama(tmp, demo, index, cam, 64 if quick else WIDTH, 2 if quick else SEEDS, False, ref_samples)
+            rows += _panorama(tmp, demo, index, cam, 64 if quick else WIDTH, seeds, False, ref_samples)
         for index, cam in ([] if quick else pans):
             if not settings_mod.scene_facts(generate_home(demo.seed, index, demo.plan), cam)["lit_only_indirectly"]:
                 rows += _panorama(tmp, demo, index, cam, WIDE_WIDTH, WIDE_SEEDS, True, ref_samples)
