@@ -17,8 +17,8 @@ noise target, its samples fixed here), `selection_8_bounces` (its diffuse depth 
 `tree_on` / `tree_off` (its light tree either way: one of them is the selection),
 `prefilter_none` / `prefilter_fast` / `prefilter_accurate` (its denoiser at quality BALANCED
 without a prefilter / with the FAST one, the ACCURATE one at HIGH), `undenoised` (the selection
-without a denoiser: the labels' bias without the denoiser's part; LABELS_ONLY, since a dataset
-keeps a denoised image for people and models). At the demo's width
+without a denoiser: the labels' bias without the denoiser's part; a label estimator only, since
+a dataset keeps a denoised image for people and models). At the demo's width
 (WIDE_WIDTH) the panoramas whose camera space has its own fixture or window take `fixed`, the
 three prefilters and the tree either way, with WIDE_SEEDS seeds. Per configuration the summary gives the median over panoramas of
 error^2 x CPU over the fixed preset's (below 1: a better use of the time), of the CPU fraction
@@ -68,9 +68,6 @@ PILOT_REPS = 8
 PILOT_SEED_OFFSET = 104729
 WIDTH, WIDE_WIDTH = 128, 256
 REFERENCE_SAMPLES = 256
-#: Configurations measured for the labels' estimator only: their image is not one a dataset keeps
-#: (undenoised at 16 spp: too noisy for people and models); no selection takes them.
-LABELS_ONLY = ("undenoised",)
 
 
 def configurations(plan, camera: int, width: int, samples: int, wide: bool) -> dict[str, dict]:

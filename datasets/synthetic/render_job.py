@@ -298,8 +298,8 @@ def noise_target_samples(scene, plan: HomePlan, k: int, settings: dict, seed: in
     """Two pilot renders of panorama k (settings.pilot_settings at 1 / PILOT_DOWNSCALE of the
     width and height, seeds seed + 1 and seed + 2), the relative standard error of their mean
     over the faces' ambient and fixtures' strengths from their pixel-wise difference
-    (`pilot_noise`), scaled by settings.PILOT_NOISE_FACTOR (the pilots' measured
-    under-estimate), and the samples that bring it to `target` at full size
+    (`pilot_noise`), scaled by settings.PILOT_NOISE_FACTOR (an allowance for the denoiser's
+    bias, which an error target also holds), and the samples that bring it to `target` at full size
     (settings.noise_samples, at most `max_samples`). Returns {"samples", "pilot_samples" (both
     pilots), "pilot_resolution", "pilot_error" (unscaled), "noise_factor", "predicted_error"
     (scaled), "pilot_seconds", "target"}."""
