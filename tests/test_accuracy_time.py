@@ -433,7 +433,7 @@ def test_paired_bench_quick_run():
     out = run(argparse.Namespace(quick=True))
     s = out["summary"]["64"]
     assert set(s) == {"fixed", "selection", "selection_8_bounces", "tree_on", "tree_off", "prefilter_none",
-                      "prefilter_fast", "prefilter_accurate", "undenoised"}
+                      "prefilter_fast", "prefilter_accurate", "undenoised", "undenoised_tree_on", "blue_noise"}
     assert {k: s["fixed"][k] for k in ("error2_cpu_over_fixed", "cpu_over_fixed", "error_over_fixed", "panoramas")} == \
         {"error2_cpu_over_fixed": 1.0, "cpu_over_fixed": 1.0, "error_over_fixed": 1.0, "panoramas": 1}
     assert all(v["time_at_fixed_error_over_fixed"] is None or v["time_at_fixed_error_over_fixed"] > 0 for v in s.values())
@@ -441,6 +441,9 @@ def test_paired_bench_quick_run():
     assert rows["selection_8_bounces"]["diffuse_bounces"] == ST.DIFFUSE_BASE
     assert rows["tree_on"]["light_tree"] and not rows["tree_off"]["light_tree"]
     assert rows["prefilter_fast"]["prefilter"] == "FAST" and rows["prefilter_none"]["prefilter"] == "NONE"
+    assert rows["undenoised_tree_on"]["light_tree"] and not rows["undenoised_tree_on"]["denoised"]
+    assert rows["blue_noise"]["sampling_pattern"] == "BLUE_NOISE"
+    assert {r["sampling_pattern"] for c, r in rows.items() if c != "blue_noise"} == {ST.SAMPLING_PATTERN}
     assert all(r["error"] > 0 and r["cpu_s"] > 0 and r["seeds"] == 2 for r in rows.values())
     assert all(0 < r["cpu_1spp_s"] < r["cpu_s"] for r in rows.values())
     from cuboidmaps.datasets.synthetic.paired_bench import PILOT_REPS

@@ -18,7 +18,9 @@ noise target, its samples fixed here), `selection_8_bounces` (its diffuse depth 
 `prefilter_none` / `prefilter_fast` / `prefilter_accurate` (its denoiser at quality BALANCED
 without a prefilter / with the FAST one, the ACCURATE one at HIGH), `undenoised` (the selection
 without a denoiser: the labels' bias without the denoiser's part; a label estimator only, since
-a dataset keeps a denoised image for people and models). At the demo's width
+a dataset keeps a denoised image for people and models), `undenoised_tree_on` (the same
+with the light tree on), `blue_noise` (the selection with Cycles' blue-noise sampling pattern,
+which spreads each pixel's error as blue noise, in place of settings.SAMPLING_PATTERN). At the demo's width
 (WIDE_WIDTH) the panoramas whose camera space has its own fixture or window take `fixed`, the
 three prefilters and the tree either way, with WIDE_SEEDS seeds. Per configuration the summary gives the median over panoramas of
 error^2 x CPU over the fixed preset's (below 1: a better use of the time), of the CPU fraction
@@ -83,6 +85,9 @@ def configurations(plan, camera: int, width: int, samples: int, wide: bool) -> d
     out["prefilter_fast"] = settings_mod.with_cycles(sel, denoising_quality="BALANCED", denoising_prefilter="FAST")
     out["prefilter_accurate"] = settings_mod.with_cycles(sel, **settings_mod.FIXED_DENOISER)
     out["undenoised"] = settings_mod.with_cycles(sel, use_denoising=False)
+    if not wide:
+        out["undenoised_tree_on"] = settings_mod.with_cycles(sel, use_denoising=False, use_light_tree=True)
+        out["blue_noise"] = settings_mod.with_cycles(sel, sampling_pattern="BLUE_NOISE")
     return out
 
 
@@ -146,7 +151,8 @@ def _panorama(tmp: Path, demo, index: int, cam: int, width: int, n_seeds: int, w
         rows.append({"section": "paired", "width": width, "home": plan.id, "camera": plan.cameras[cam].id,
                      "config": c, "seeds": n_seeds, "samples": s["cycles"]["samples"],
                      "diffuse_bounces": s["cycles"]["diffuse_bounces"], "light_tree": bool(s["cycles"]["use_light_tree"]),
-                     "prefilter": s["cycles"]["denoising_prefilter"],
+                     "prefilter": s["cycles"]["denoising_prefilter"], "denoised": bool(s["cycles"]["use_denoising"]),
+                     "sampling_pattern": s["cycles"]["sampling_pattern"],
                      **{k: None if v is None else round(v, 5) for k, v in st.items()}, "cpu_s": round(cpu, 3),
                      "cpu_1spp_s": round(r["cpu_seconds"][f"{c}_1spp"], 4)})
     if pilot_seeds:

@@ -368,9 +368,17 @@ EFFECTS_BY_NAME = {e.name: e for e in EFFECT_TABLE}
 EFFECT_KEYS = {e.name: e.keys for e in EFFECT_TABLE}
 #: What `with_effect` accepts: an effect of the table, or "denoising_off".
 EFFECTS = (*EFFECT_KEYS, "denoising_off")
-#: Settings no row varies: the same in the selection and the reference.
+#: Settings no row varies: the same in the selection and the reference. The sampling pattern is
+#: the factory scene's, stated so that every render.json records it and a bench variant that
+#: changes it cannot leak into the next render of a reused scene. Cycles' blue-noise pattern
+#: spreads a pixel's error as blue noise, which a face's mean over hundreds of pixels could have
+#: gained from; at 16 spp the faces' noise came out the same (blue noise over tabulated Sobol
+#: 0.90-1.09 per panorama, 0.99 on the median of 8; the error 0.95) for 9 % more CPU, error^2 x
+#: CPU 0.94 of the fixed preset's against the selection's 0.92 (`bench synth-paired --seeds 16
+#: --homes 4`'s `blue_noise`; docs/accuracy_time.md, fifth pass).
+SAMPLING_PATTERN = "TABULATED_SOBOL"
 FIXED_CYCLES = {"denoiser": "OPENIMAGEDENOISE", "denoising_input_passes": "RGB_ALBEDO_NORMAL", "blur_glossy": 0.0,
-                "sample_clamp_direct": 0.0}
+                "sample_clamp_direct": 0.0, "sampling_pattern": SAMPLING_PATTERN}
 VIEW_LAYER = {"use_pass_combined": True, "use_pass_z": True, "use_pass_object_index": True,
               "pass_alpha_threshold": 0.0}
 
