@@ -142,7 +142,7 @@ def test_reference_and_variants_come_from_the_table():
     ref = ST.reference(256)
     for e in ST.EFFECT_TABLE:
         for k, v in e.reference.items():
-            assert ref["cycles"][k] == v
+            assert ref[e.section][k] == v
     plain = next(q for q in STD if not q.has_glossy)
     sel = ST.select(plain, 256, camera=0)
     names = {v["name"] for v in ST.effect_variants(sel, 256)}
@@ -356,6 +356,34 @@ def test_noise_target_selects_the_tree_and_a_cheaper_denoiser():
     assert not ST.select(p, 1024, camera=k_lit, noise_target=0.02)["cycles"]["use_denoising"]
 
 
+def test_noise_target_drops_the_portals_where_daylight_is_not_the_space_s_light():
+    """Window portals (a sampler row of the "scene" section): kept without a noise target (the
+    fixed samples' renders as before) and in a space whose own light is daylight through its
+    windows; left out with a noise target where the space has a fixture or no window. The
+    reference keeps them; `with_effect` / `without_effect` move the scene section."""
+    has = lambda p, k, want_fix, want_win: (  # noqa: E731
+        (sum(li.space == p.cameras[k].space for li in p.lights) > 0) == want_fix
+        and (sum(w.spaces[0] == p.cameras[k].space for w in p.windows) > 0) == want_win)
+    p, k = _cam_where(lambda p, k, c: has(p, k, True, True))
+    f = ST.scene_facts(p, k)
+    assert f["space_fixtures"] >= 1 and f["space_windows"] >= 1
+    assert ST.select(p, 16, camera=k, resolution=128)["scene"] == {"window_portals": True}
+    target = ST.select(p, 16, camera=k, resolution=128, noise_target=0.02)
+    assert target["scene"] == {"window_portals": False} and "fixture" in target["reasons"]["window_portals"]
+    assert "window_portals" not in target["cycles"] and ST.reference(64)["scene"] == {"window_portals": True}
+    assert ST.with_effect(target, "window_portals")["scene"] == {"window_portals": True}
+    assert ST.without_effect(ST.reference(64), "window_portals", target)["scene"] == {"window_portals": False}
+    assert ST.pilot_settings(target)["scene"] == {"window_portals": False}
+    # a space lit by daylight alone keeps its portals
+    day = dataclasses.replace(p, lights=tuple(li for li in p.lights if li.space != p.cameras[k].space))
+    kept = ST.select(day, 16, camera=k, resolution=128, noise_target=0.02)
+    assert ST.scene_facts(day, k)["space_fixtures"] == 0
+    assert kept["scene"] == {"window_portals": True} and "daylight" in kept["reasons"]["window_portals"]
+    # a space with no window of its own: the portals are elsewhere
+    dark = dataclasses.replace(p, windows=tuple(w for w in p.windows if w.spaces[0] != p.cameras[k].space))
+    assert ST.select(dark, 16, camera=k, resolution=128, noise_target=0.02)["scene"] == {"window_portals": False}
+
+
 def test_pareto_front():
     from cuboidmaps.metrics.accuracy_time import pareto_front
 
@@ -385,6 +413,27 @@ def test_render_json_records_the_selection_and_noise_target(tmp_path):
         assert n["pilot_resolution"] == [32, 16] and n["samples"] >= ST.MIN_SAMPLES and n["pilot_samples"] == 4
         assert n["predicted_error"] <= 0.05 or n["samples"] == 64
         assert rec["cycles"]["denoising_prefilter"] == ST.NOISE_TARGET_DENOISER["denoising_prefilter"]  # 64 wide
+        assert rec["scene"]["window_portals"] == (rec["facts"]["space_windows"] > 0 and
+                                                  rec["facts"]["space_fixtures"] == 0)
+
+
+@pytest.mark.slow
+def test_window_portals_switch_reaches_the_render(tmp_path):
+    """`settings.apply` takes the portals out of the render and puts them back: without them the
+    same seed gives other pixels (the sky is sampled otherwise), with them again the same bytes."""
+    from cuboidmaps import blender, hdrio
+
+    p, k = _cam_where(lambda p, k, c: any(w.spaces[0] == c.space for w in p.windows))
+    sel = ST.select(p, 4, camera=k, resolution=64)
+    off = json.loads(json.dumps(sel))
+    off["scene"]["window_portals"] = False
+    variants = [{"name": "with", "settings": sel}, {"name": "without", "settings": off},
+                {"name": "with_again", "settings": sel}]
+    blender.run_job("cuboidmaps.datasets.synthetic.render_job:render_variants",
+                    {"index": STD.index(p), "seed": 0, "plan_config": STANDARD.to_json(), "camera": k,
+                     "resolution": 64, "variants": variants, "out_dir": str(tmp_path)}, threads=2)
+    a, b, c = (hdrio.read_rgb(tmp_path / f"{n}.exr") for n in ("with", "without", "with_again"))
+    assert np.array_equal(a, c) and not np.array_equal(a, b)
 
 
 def test_dataset_knobs_change_one_knob_at_a_time():

@@ -135,11 +135,11 @@ def build_scene(plan: HomePlan, width: int, settings: dict, *, threads: int | No
     for w in plan.windows:
         s = plan.space(w.spaces[0])
         axis, plane, inward = s.wall_plane(w.faces[0])
-        pl = bpy.data.lights.new(f"portal_{w.id}", "AREA")
+        pl = bpy.data.lights.new(f"{settings_mod.PORTAL_PREFIX}{w.id}", "AREA")
         pl.cycles.is_portal = True
         pl.shape = "RECTANGLE"
         pl.size, pl.size_y = w.hi - w.lo, w.top - w.bottom
-        po = bpy.data.objects.new(f"portal_{w.id}", pl)
+        po = bpy.data.objects.new(f"{settings_mod.PORTAL_PREFIX}{w.id}", pl)
         centre = [0.0, 0.0, (w.bottom + w.top) / 2]
         centre[axis] = plane
         centre[1 - axis] = (w.lo + w.hi) / 2
@@ -148,6 +148,7 @@ def build_scene(plan: HomePlan, width: int, settings: dict, *, threads: int | No
         outward[axis] = -inward  # the portal emits along its -Z: into the room
         # its local Y (the rectangle's size_y) stays vertical: track Z outward, Y up
         po.rotation_euler = Vector([float(c) for c in to_world @ outward]).to_track_quat("Z", "Y").to_euler()
+        po.hide_render = not settings.get("scene", {}).get("window_portals", True)  # as `apply` sets it
         scene.collection.objects.link(po)
     return scene
 
@@ -360,7 +361,8 @@ def render_panorama(scene, plan: HomePlan, k: int, pano_dir: Path, settings: dic
     schema.write_json(pano_dir / schema.POSE_JSON, schema.pose_json(pose))
     record = {
         "engine": "CYCLES", "device": "CPU", "resolution": [w, h], "seed": seed, "hdr_scale": HDR_SCALE,
-        "cycles": settings["cycles"], "view_layer": settings["view_layer"], "passes": settings["passes"],
+        "cycles": settings["cycles"], "view_layer": settings["view_layer"], "scene": settings["scene"],
+        "passes": settings["passes"],
         "reasons": settings["reasons"], "effects_off": settings["effects_off"],
         "approximations": settings["approximations"], "facts": settings["facts"],
         "calibration": settings["calibration"],
@@ -447,6 +449,16 @@ def render_home(dataset: str, index: int, seed: int, plan_config: dict, resoluti
 
 
 # ---------------------------------------------------------------- bench jobs (cuboidmaps bench synth)
+def _warm_up(scene, scratch: Path, light_ids: np.ndarray) -> None:
+    """One untimed 1-spp 32 x 16 render of the scene as it is set (kernels, BVH, a scene
+    switch's re-sync); the resolution is put back."""
+    w, h, n = scene.render.resolution_x, scene.render.resolution_y, scene.cycles.samples
+    scene.render.resolution_x, scene.render.resolution_y = 32, 16
+    scene.cycles.samples = 1
+    _render(scene, scratch, light_ids)
+    scene.render.resolution_x, scene.render.resolution_y, scene.cycles.samples = w, h, n
+
+
 def render_variants(index: int, seed: int, plan_config: dict, camera: int, resolution: int, variants: list[dict],
                     out_dir: str) -> dict:
     """Bench job: build home `index` once and render camera `camera` under each variant
@@ -455,7 +467,8 @@ def render_variants(index: int, seed: int, plan_config: dict, camera: int, resol
     variant's settings are the pilots' and its samples the cap; the render takes the
     selection at the samples the pilots ask for)}, writing out_dir/<name>.exr (stored units;
     fixture pixels undenoised as in the dataset) and out_dir/<name>.faces.exr. A warm-up
-    render first loads the kernels. Returns {"seconds": {name: render seconds, pilots
+    render first loads the kernels, and another (untimed) follows each change of the settings'
+    "scene" switches. Returns {"seconds": {name: render seconds, pilots
     included}, "cpu_seconds": {name: this process's CPU seconds for the variant (all threads,
     pilots and reading the render back included, writing the files not)}, "noise": {name: noise_target_samples' record}}."""
     plan = generate_home(seed, index, PlanConfig.from_json(plan_config))
@@ -465,13 +478,19 @@ def render_variants(index: int, seed: int, plan_config: dict, camera: int, resol
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     scratch = out / f"render-{os.getpid()}.exr"
-    scene.render.resolution_x, scene.render.resolution_y = 32, 16
-    scene.cycles.samples = 1
-    _render(scene, scratch, ids)  # warm-up: kernels, BVH
+    _warm_up(scene, scratch, ids)  # kernels, BVH
+    switches = variants[0]["settings"].get("scene", {})
     seconds, cpu, noise = {}, {}, {}
     for v in variants:
-        c0 = time.process_time()
         settings = v["settings"]
+        if settings.get("scene", {}) != switches:
+            # a change of the scene switches re-syncs the scene (putting the portals back cost
+            # about 0.5 CPU-s at 64 x 32, more than a 16-spp render there): untimed, so that each
+            # variant is timed as a render after renders of its own kind
+            settings_mod.apply(scene, settings)
+            _warm_up(scene, scratch, ids)
+            switches = settings.get("scene", {})
+        c0 = time.process_time()
         w = int(v.get("resolution", resolution))
         scene.render.resolution_x, scene.render.resolution_y = w, w // 2
         pano_seed = int(v.get("seed", panorama_seed(seed, index, camera)))

@@ -216,18 +216,21 @@ def scene_facts(plan: HomePlan, camera: int | None = None, resolution: int | Non
                 samples: int = 16, noise_target: float | None = None) -> dict:
     """What the effect tests read: material kinds, windows, emitters, and for the camera's space
     (camera index `camera`; None = the worst camera of the home) the passageways to the nearest
-    light and whether it is lit only indirectly. JSON-able."""
+    light, its own fixtures and windows (None: the fewest over the cameras' spaces) and whether
+    it is lit only indirectly. JSON-able."""
     kinds = sorted({m.kind for m in plan.materials.values()})
     hops = passage_hops(plan)
     spaces = [plan.cameras[camera].space] if camera is not None else sorted({c.space for c in plan.cameras})
     far = max((hops.get(s, REFERENCE_DIFFUSE) for s in spaces), default=0)
     direct = {li.space for li in plan.lights} | {w.spaces[0] for w in plan.windows}
     albedo = max(space_albedo(plan, s) for s in spaces) if spaces else 0.0
+    fixtures = min((sum(li.space == s for li in plan.lights) for s in spaces), default=0)
+    windows = min((sum(w.spaces[0] == s for w in plan.windows) for s in spaces), default=0)
     return {"material_kinds": kinds, "glossy_lobe": [k for k in kinds if k in ("glossy", "thin_glass")],
             "refractive": plan.has_refractive, "windows": len(plan.windows), "volumes": 0,
             "emitters": len(plan.lights) + len(plan.windows) + (1 if plan.sky.sun_irradiance > 0 else 0),
             "camera_space": spaces[0] if camera is not None else None, "passageways_to_light": int(far),
-            "space_albedo": albedo,
+            "space_albedo": albedo, "space_fixtures": int(fixtures), "space_windows": int(windows),
             "lit_only_indirectly": any(s not in direct for s in spaces),
             "resolution": resolution, "samples": int(samples), "noise_target": noise_target}
 
@@ -235,10 +238,11 @@ def scene_facts(plan: HomePlan, camera: int | None = None, resolution: int | Non
 # ---------------------------------------------------------------- the table
 @dataclass(frozen=True)
 class Effect:
-    """One row of the selection: `keys` are its Cycles properties; `needs(facts)` says whether
-    a scene calls for it and why; `on(facts)` / `off` are the values the selection uses when it
-    does / does not; `reference` the full-effects values. `kind`: "effect" (dropped where
-    absent), "approximation" (kept by every render, measured against the reference) or
+    """One row of the selection: `keys` are its Cycles properties (`section` "cycles") or its
+    scene switches (`section` "scene": what `apply` does to the scene's objects); `needs(facts)`
+    says whether a scene calls for it and why; `on(facts)` / `off` are the values the selection
+    uses when it does / does not; `reference` the full-effects values. `kind`: "effect" (dropped
+    where absent), "approximation" (kept by every render, measured against the reference) or
     "sampler" (how the samples are spent: no bias, only noise and time)."""
 
     name: str
@@ -248,6 +252,7 @@ class Effect:
     off: dict
     reference: dict
     kind: str = "effect"
+    section: str = "cycles"
 
 
 def _diffuse_depth(f: dict) -> dict:
@@ -295,6 +300,18 @@ def _light_tree_needed(f: dict) -> tuple[bool, str]:
     return (f["emitters"] >= LIGHT_TREE_NOISE_TARGET_MIN,
             f"noise target: {f['emitters']} emitters (tree from {LIGHT_TREE_NOISE_TARGET_MIN}: below that the "
             f"labels' error per CPU-s was lower without it, bench synth-paired)")
+
+
+def _portals_needed(f: dict) -> tuple[bool, str]:
+    if f.get("noise_target") is None:
+        return True, "a portal at every window (the fixed samples' renders were not measured without them)"
+    if f["space_windows"] and not f["space_fixtures"]:
+        return True, (f"noise target, the space's own light is daylight through its {f['space_windows']} "
+                      f"window(s): their portals guide the sky's samples")
+    return False, (f"noise target, the space has {f['space_fixtures']} fixture(s) and {f['space_windows']} "
+                   f"window(s): without the portals the faces' error was 0.96 of the fixed preset's against "
+                   f"1.22 with them, for about a fifth less CPU (8 demo panoramas; docs/accuracy_time.md, "
+                   f"fifth pass)")
 
 
 def _const(d: dict) -> Callable[[dict], dict]:
@@ -350,6 +367,8 @@ EFFECT_TABLE: tuple[Effect, ...] = (
            kind="sampler"),
     Effect("light_tree", ("use_light_tree",), _light_tree_needed,
            _const({"use_light_tree": True}), {"use_light_tree": False}, {"use_light_tree": True}, kind="sampler"),
+    Effect("window_portals", ("window_portals",), _portals_needed, _const({"window_portals": True}),
+           {"window_portals": False}, {"window_portals": True}, kind="sampler", section="scene"),
     Effect("path_guiding", ("use_guiding", "use_surface_guiding", "use_deterministic_guiding",
                             "guiding_training_samples"),
            lambda f: (GUIDING_WHERE_INDIRECT and f["lit_only_indirectly"],
@@ -377,6 +396,9 @@ EFFECTS = (*EFFECT_KEYS, "denoising_off")
 #: CPU 0.94 of the fixed preset's against the selection's 0.92 (`bench synth-paired --seeds 16
 #: --homes 4`'s `blue_noise`; docs/accuracy_time.md, fifth pass).
 SAMPLING_PATTERN = "TABULATED_SOBOL"
+#: The name prefix of the windows' portal lights (`render_job.build_scene`), which the
+#: "window_portals" row switches.
+PORTAL_PREFIX = "portal_"
 FIXED_CYCLES = {"denoiser": "OPENIMAGEDENOISE", "denoising_input_passes": "RGB_ALBEDO_NORMAL", "blur_glossy": 0.0,
                 "sample_clamp_direct": 0.0, "sampling_pattern": SAMPLING_PATTERN}
 VIEW_LAYER = {"use_pass_combined": True, "use_pass_z": True, "use_pass_object_index": True,
@@ -434,7 +456,8 @@ def select(plan: HomePlan, samples: int, *, camera: int | None = None, resolutio
     `noise_target`: the samples were chosen by the pilots for that target (kept in "facts").
 
     Returns {"cycles": {property: value} for scene.cycles, "view_layer": {property: value},
-    "passes": {pass: how it is sampled}, "reasons": {effect: why}, "effects_off": [names],
+    "scene": {switch: value} (`apply`: "window_portals", whether the windows' portal lights are in
+    the render), "passes": {pass: how it is sampled}, "reasons": {effect: why}, "effects_off": [names],
     "approximations": [names], "facts": scene_facts, "calibration": {effect: measured bias and
     time saved}}.
     """
@@ -442,10 +465,11 @@ def select(plan: HomePlan, samples: int, *, camera: int | None = None, resolutio
         raise ValueError(f"samples must be >= 1, got {samples}")
     facts = scene_facts(plan, camera, resolution, int(samples), noise_target)
     cyc = {"samples": int(samples), **FIXED_CYCLES}
+    scn: dict = {}
     reasons, off, approx, on = {}, [], [], {}
     for e in EFFECT_TABLE:
         vals, needed, why = _row_values(e, facts)
-        cyc.update(vals)
+        (scn if e.section == "scene" else cyc).update(vals)
         reasons[e.name] = why
         on[e.name] = needed
         if e.kind == "effect" and not needed:
@@ -461,6 +485,7 @@ def select(plan: HomePlan, samples: int, *, camera: int | None = None, resolutio
     return {
         "cycles": cyc,
         "view_layer": dict(VIEW_LAYER),
+        "scene": scn,
         "passes": {
             "Combined": {"adaptive_sampling": cyc["use_adaptive_sampling"], "denoised": denoise,
                          **({"fixture_pixels": "undenoised (emission has no sampling noise)"} if denoise else {})},
@@ -479,15 +504,23 @@ def reference(samples: int) -> dict:
     """Every row at its reference value: full effects, unclamped, no denoising, no adaptive
     stopping, no guiding, the light tree on: the bench's reference."""
     cyc = {"samples": int(samples), **FIXED_CYCLES}
+    scn: dict = {}
     for e in EFFECT_TABLE:
-        cyc.update(e.reference)
+        (scn if e.section == "scene" else cyc).update(e.reference)
     cyc["max_bounces"] = 32
-    return {"cycles": cyc, "view_layer": dict(VIEW_LAYER), "passes": {},
+    return {"cycles": cyc, "view_layer": dict(VIEW_LAYER), "scene": scn, "passes": {},
             "reasons": {"all": "reference: every effect on"}, "effects_off": [], "approximations": []}
 
 
 def _copy_effect(settings: dict, effect: str, source: dict) -> dict:
-    return with_cycles(settings, **{k: source["cycles"][k] for k in EFFECT_KEYS[effect] if k in source["cycles"]})
+    section = EFFECTS_BY_NAME[effect].section
+    src = source.get(section, {})
+    vals = {k: src[k] for k in EFFECT_KEYS[effect] if k in src}
+    if section == "cycles":
+        return with_cycles(settings, **vals)
+    s = copy.deepcopy(settings)
+    s.setdefault(section, {}).update(vals)
+    return s
 
 
 def with_cycles(settings: dict, **cycles) -> dict:
@@ -606,9 +639,16 @@ def pilot_settings(settings: dict, samples: int = PILOT_SAMPLES) -> dict:
 
 
 def apply(scene, settings: dict) -> None:
-    """Set `settings` (from `select` / `reference`) on a bpy scene and its first view layer."""
+    """Set `settings` (from `select` / `reference`) on a bpy scene and its first view layer, and
+    its "scene" switches on the scene's objects (window_portals: the lights named PORTAL_PREFIX...
+    in the render or not)."""
     for k, v in settings["cycles"].items():
         setattr(scene.cycles, k, v)
     vl = scene.view_layers[0]
     for k, v in settings["view_layer"].items():
         setattr(vl, k, v)
+    portals = settings.get("scene", {}).get("window_portals")
+    if portals is not None:
+        for ob in scene.objects:
+            if ob.type == "LIGHT" and ob.name.startswith(PORTAL_PREFIX):
+                ob.hide_render = not portals
