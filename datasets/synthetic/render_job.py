@@ -88,7 +88,6 @@ def build_scene(plan: HomePlan, width: int, settings: dict, *, threads: int | No
 
     scene = blender.new_scene(width, width // 2, samples=settings["cycles"]["samples"], seed=0, threads=threads)
     scene.render.use_persistent_data = True  # keep the synced scene between the panoramas
-    settings_mod.apply(scene, settings)
     ids = {e["key"]: e["id"] for e in sc_mod.legend(plan)}
     to_world = plan.to_world[:3, :3]
     by_key: dict[str, list] = {}
@@ -148,8 +147,8 @@ def build_scene(plan: HomePlan, width: int, settings: dict, *, threads: int | No
         outward[axis] = -inward  # the portal emits along its -Z: into the room
         # its local Y (the rectangle's size_y) stays vertical: track Z outward, Y up
         po.rotation_euler = Vector([float(c) for c in to_world @ outward]).to_track_quat("Z", "Y").to_euler()
-        po.hide_render = not settings.get("scene", {}).get("window_portals", True)  # as `apply` sets it
         scene.collection.objects.link(po)
+    settings_mod.apply(scene, settings)  # last: its scene switches act on the objects built above
     return scene
 
 
